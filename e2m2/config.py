@@ -1,0 +1,359 @@
+"""Configuration: two frozen dataclasses, named profiles, validation and a JSON round trip.
+
+- :class:`AlgorithmConfig` is what the learner needs (networks and update rule).
+- :class:`RunConfig` is what the training loop needs (environment, budgets, evaluation, files)
+  and holds an :class:`AlgorithmConfig`.
+
+Field names are a contract shared by the command line (``--total-steps``), the notebooks'
+papermill parameters (``total_steps``) and ``config.json``; they are unique across both classes
+so that one flat namespace addresses every field (:func:`flat_fields`, :func:`build_config`).
+Defaults are the MOMA-AC / TD3 values of ``shared/reference/moma-ac.md``.
+
+Every field is validated when the object is built (``__post_init__``), so a bad value is
+rejected, with a message naming it and what is allowed, before any work starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+METHODS = ("e2m2", "e2m2-ddpg", "moma-td3", "moma-ddpg")
+"""Learners: E2M2 on the TD3 backbone (``e2m2``) or DDPG (``e2m2-ddpg``), and MOMA-AC's two."""
+
+PROFILES = ("smoke", "quick", "paper")
+
+
+class ConfigError(ValueError):
+    """A user-given value is not allowed; the message names the value and what is allowed."""
+
+
+def _check(ok: bool, name: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{name}={value!r} is not allowed: {allowed}")
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _positive_int(name: str, value: Any, minimum: int = 1) -> None:
+    _check(isinstance(value, int) and not isinstance(value, bool) and value >= minimum,
+           name, value, f"an integer >= {minimum}")
+
+
+def _real(name: str, value: Any, lo: float, hi: float, lo_open=False, hi_open=False) -> None:
+    ok = _is_number(value) and (value > lo if lo_open else value >= lo) and (
+        value < hi if hi_open else value <= hi)
+    lb, rb = ("(" if lo_open else "["), (")" if hi_open else "]")
+    _check(ok, name, value, f"a finite number in {lb}{lo}, {hi}{rb}")
+
+
+def _hidden(name: str, value: Any, allow_empty: bool = False) -> None:
+    ok = isinstance(value, tuple) and all(
+        isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in value)
+    ok = ok and (allow_empty or len(value) >= 1)
+    _check(ok, name, value, "a tuple of positive layer widths" + ("" if allow_empty else
+                                                                 " (at least one)"))
+
+
+@dataclass(frozen=True)
+class AlgorithmConfig:
+    """Networks and update rule of MOMA-TD3 / MOMA-DDPG / E2M2 (paper §4, MOMA-AC reference)."""
+
+    method: str = "e2m2"
+    """Learner: one of ``METHODS``. ``e2m2`` = E2M2 on MOMA-TD3; ``moma-td3`` the baseline."""
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Actor trunk widths (ReLU). For ``moma-*`` with ``param_match`` they are widened."""
+    critic_hidden_sizes: tuple[int, ...] = (256, 256)
+    """Critic widths (ReLU); each critic is an MLP on [state, joint action, w]."""
+    num_experts: int = 4
+    """E2M2: experts per agent (M). Ignored by ``moma-*``."""
+    expert_hidden_sizes: tuple[int, ...] = ()
+    """E2M2: hidden layers inside each expert; () = one linear layer + tanh (the paper's)."""
+    router_entropy_coef: float = 0.01
+    """E2M2: lambda of eq. 3, the weight of the router's negative entropy in the actor loss."""
+    router_log_eps: float = 1e-8
+    """E2M2: the constant inside log(alpha) for numerical safety (paper §4.2)."""
+    param_match: bool = True
+    """``moma-*``: widen the actor trunk until its parameter count is closest to E2M2's."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Soft target update rate: target <- (1 - tau) target + tau online."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the critic(s)."""
+    batch_size: int = 256
+    """Transitions per update."""
+    policy_noise: float = 0.2
+    """TD3 target-policy smoothing noise std (ignored by DDPG backbones)."""
+    noise_clip: float = 0.5
+    """TD3 clip of the target-policy noise (ignored by DDPG backbones)."""
+    policy_delay: int = 2
+    """Critic updates per actor/target update. DDPG backbones force 1."""
+    grad_clip: float = 1.0
+    """Max global gradient norm of the actor and of the critics; 0 disables clipping."""
+
+    @property
+    def is_td3(self) -> bool:
+        """True for the TD3 backbone (twin critics, target noise, delayed actor)."""
+        return self.method in ("e2m2", "moma-td3")
+
+    @property
+    def is_e2m2(self) -> bool:
+        """True when the actor is E2M2's mixture of experts."""
+        return self.method.startswith("e2m2")
+
+    @property
+    def effective_policy_delay(self) -> int:
+        """Policy delay actually used: DDPG updates the actor every step."""
+        return self.policy_delay if self.is_td3 else 1
+
+    def __post_init__(self) -> None:
+        _check(self.method in METHODS, "method", self.method, f"one of {', '.join(METHODS)}")
+        _hidden("hidden_sizes", self.hidden_sizes)
+        _hidden("critic_hidden_sizes", self.critic_hidden_sizes)
+        _hidden("expert_hidden_sizes", self.expert_hidden_sizes, allow_empty=True)
+        _positive_int("num_experts", self.num_experts)
+        _real("router_entropy_coef", self.router_entropy_coef, 0.0, 1e3)
+        _real("router_log_eps", self.router_log_eps, 0.0, 1e-2, lo_open=True)
+        _check(isinstance(self.param_match, bool), "param_match", self.param_match,
+               "true or false")
+        _real("gamma", self.gamma, 0.0, 1.0, hi_open=True)
+        _real("tau", self.tau, 0.0, 1.0, lo_open=True)
+        _real("actor_lr", self.actor_lr, 0.0, 1.0, lo_open=True)
+        _real("critic_lr", self.critic_lr, 0.0, 1.0, lo_open=True)
+        _positive_int("batch_size", self.batch_size)
+        _real("policy_noise", self.policy_noise, 0.0, 10.0)
+        _real("noise_clip", self.noise_clip, 0.0, 10.0)
+        _positive_int("policy_delay", self.policy_delay)
+        _real("grad_clip", self.grad_clip, 0.0, 1e6)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One training run: environment, budgets, evaluation protocol, output location."""
+
+    env: str = "Ant-2x4"
+    """Scenario name from ``e2m2.envs.SCENARIOS`` (``Ant-2x4`` is the paper's)."""
+    seed: int = 0
+    """Training seed: networks, replay sampling, exploration, preferences, env resets."""
+    profile: str = "paper"
+    """Profile whose defaults were applied (``smoke``, ``quick``, ``paper``); names the folder."""
+    results_dir: str = "results"
+    """Root of results; the run lands in ``<results_dir>/<profile>/<env>/<method>/seed<k>/``."""
+    total_steps: int = 2_000_000
+    """Environment steps of training (the x-axis of every curve)."""
+    start_steps: int = 25_000
+    """Uniform-random-action steps before learning starts (the replay warm-up)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity (transitions)."""
+    exploration_noise: float = 0.1
+    """Std of the Gaussian noise added to each action while collecting data."""
+    eval_every: int = 50_000
+    """Environment steps between evaluations (one is also done at the end)."""
+    n_eval_preferences: int = 100
+    """Preferences in the evaluation sweep, linearly from [0.01, 0.99] to [0.99, 0.01]."""
+    episodes_per_preference: int = 1
+    """Evaluation episodes per preference, returns averaged (paper: 1; MOMA-AC: 5)."""
+    eval_seed: int = 1_000_000
+    """Base of the evaluation seeds (preference j, episode k: eval_seed + k * n + j); kept
+    apart from training seeds so that every checkpoint is scored on the same starts."""
+    checkpoint_every: int = 50_000
+    """Environment steps between checkpoints (one is also written on Ctrl-C / SIGTERM)."""
+    log_every: int = 1_000
+    """Environment steps between rows of the training log (losses, router statistics)."""
+    reference_point: tuple[float, ...] = (0.0, -3000.0)
+    """Hypervolume reference point, one number per objective (paper: [0, -3000])."""
+    torch_threads: int = 1
+    """Torch intra-op threads; one per process is fastest here (run seeds side by side)."""
+    algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
+    """The learner's configuration."""
+
+    @property
+    def method(self) -> str:
+        """Shortcut for ``algorithm.method``."""
+        return self.algorithm.method
+
+    def __post_init__(self) -> None:
+        # imported here: envs is downstream-free but heavy (mujoco); config must stay light
+        from e2m2.envs.registry import SCENARIOS
+
+        _check(isinstance(self.env, str) and self.env in SCENARIOS, "env", self.env,
+               f"one of {', '.join(SCENARIOS)}")
+        _check(isinstance(self.seed, int) and not isinstance(self.seed, bool) and
+               0 <= self.seed < 2**31, "seed", self.seed, "an integer in [0, 2**31)")
+        _check(self.profile in PROFILES, "profile", self.profile,
+               f"one of {', '.join(PROFILES)}")
+        _check(isinstance(self.results_dir, str) and self.results_dir != "", "results_dir",
+               self.results_dir, "a non-empty path")
+        _positive_int("total_steps", self.total_steps)
+        _positive_int("start_steps", self.start_steps, minimum=0)
+        _positive_int("buffer_size", self.buffer_size)
+        _real("exploration_noise", self.exploration_noise, 0.0, 10.0)
+        _positive_int("eval_every", self.eval_every)
+        _positive_int("n_eval_preferences", self.n_eval_preferences, minimum=2)
+        _positive_int("episodes_per_preference", self.episodes_per_preference)
+        _positive_int("eval_seed", self.eval_seed, minimum=0)
+        _positive_int("checkpoint_every", self.checkpoint_every)
+        _positive_int("log_every", self.log_every)
+        _positive_int("torch_threads", self.torch_threads)
+        _check(isinstance(self.reference_point, tuple) and all(
+            _is_number(x) for x in self.reference_point), "reference_point",
+            self.reference_point, "a list of finite numbers, one per objective")
+        n_obj = SCENARIOS[self.env].n_objectives
+        _check(len(self.reference_point) == n_obj, "reference_point", list(self.reference_point),
+               f"{n_obj} numbers for {self.env}'s objectives {SCENARIOS[self.env].objectives}")
+        _check(isinstance(self.algorithm, AlgorithmConfig), "algorithm", self.algorithm,
+               "an AlgorithmConfig")
+        batch = self.algorithm.batch_size
+        _check(batch <= max(self.start_steps, 1) or self.start_steps == 0, "batch_size", batch,
+               f"at most start_steps={self.start_steps} (the warm-up must fill one batch)")
+        _check(batch <= self.buffer_size, "batch_size", batch,
+               f"at most buffer_size={self.buffer_size}")
+        _check(self.start_steps < self.total_steps, "start_steps", self.start_steps,
+               f"less than total_steps={self.total_steps}")
+
+    # --- paths ---------------------------------------------------------------------------
+    def run_dir(self) -> str:
+        """``<results_dir>/<profile>/<env>/<method>/seed<k>``."""
+        import os
+
+        return os.path.join(self.results_dir, self.profile, self.env, self.method,
+                            f"seed{self.seed}")
+
+    # --- serialisation ------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Nested plain-JSON dict (tuples become lists)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are an error."""
+        data = dict(data)
+        algo = dict(data.pop("algorithm", {}))
+        return cls(**_coerce(cls, data), algorithm=AlgorithmConfig(**_coerce(AlgorithmConfig,
+                                                                              algo)))
+
+    def flat(self) -> dict[str, Any]:
+        """Every field in one namespace (the CLI / notebook / config.json contract)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "algorithm"}
+        out.update({f.name: getattr(self.algorithm, f.name) for f in fields(AlgorithmConfig)})
+        return out
+
+
+# --- profiles ------------------------------------------------------------------------------
+PROFILE_DEFAULTS: dict[str, dict[str, Any]] = {
+    # CI: the whole pipeline in minutes. Tiny networks keep the updates cheap.
+    "smoke": dict(total_steps=3_000, start_steps=1_000, eval_every=1_500,
+                  n_eval_preferences=5, checkpoint_every=1_500, log_every=500,
+                  buffer_size=10_000, batch_size=64, hidden_sizes=(64, 64),
+                  critic_hidden_sizes=(64, 64)),
+    # A real, small reproduction on 2 cores in about an hour (see README for the budget).
+    "quick": dict(total_steps=60_000, start_steps=10_000, eval_every=10_000,
+                  n_eval_preferences=20, checkpoint_every=10_000, buffer_size=60_000),
+    # The paper's protocol.
+    "paper": dict(),
+}
+"""Overrides of the dataclass defaults per profile."""
+
+PROFILE_SEEDS = {"smoke": (0,), "quick": (0, 1), "paper": (0, 1, 2, 3, 4)}
+"""Seeds that ``make reproduce`` runs per profile (``SEEDS=...`` overrides)."""
+
+
+def flat_fields() -> dict[str, dataclasses.Field]:
+    """Every overridable field by name (RunConfig's then AlgorithmConfig's)."""
+    out = {f.name: f for f in fields(RunConfig) if f.name != "algorithm"}
+    out.update({f.name: f for f in fields(AlgorithmConfig)})
+    return out
+
+
+def field_doc(name: str) -> str:
+    """The docstring of a field (read from the source), for ``--help``."""
+    import inspect
+    import re
+
+    for cls in (RunConfig, AlgorithmConfig):
+        src = inspect.getsource(cls)
+        m = re.search(rf"^\s+{name}: [^\n]*\n\s+\"\"\"(.*?)\"\"\"", src, re.S | re.M)
+        if m:
+            return " ".join(m.group(1).split())
+    return ""
+
+
+def build_config(profile: str = "paper", **overrides: Any) -> RunConfig:
+    """Profile defaults, then ``overrides`` (flat names; ``None`` means "not given").
+
+    Values are coerced from the strings that papermill or a CLI may pass (``"1e-3"``,
+    ``"[0, -3000]"``, ``"true"``) and then validated; a wrong one raises :class:`ConfigError`.
+    """
+    _check(profile in PROFILES, "profile", profile, f"one of {', '.join(PROFILES)}")
+    known = flat_fields()
+    unknown = sorted(k for k in overrides if k not in known)
+    if unknown:
+        raise ConfigError(f"unknown config field(s) {unknown}; known: {', '.join(known)}")
+    values = {**PROFILE_DEFAULTS[profile], "profile": profile}
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    values = {k: _coerce_value(known[k], k, v) for k, v in values.items()}
+    run_names = {f.name for f in fields(RunConfig)}
+    algo = AlgorithmConfig(**{k: v for k, v in values.items() if k not in run_names})
+    return RunConfig(**{k: v for k, v in values.items() if k in run_names}, algorithm=algo)
+
+
+def _coerce(cls, data: dict[str, Any]) -> dict[str, Any]:
+    names = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ConfigError(f"unknown config field(s) {unknown} for {cls.__name__}")
+    return {k: _coerce_value(names[k], k, v) for k, v in data.items()}
+
+
+def _coerce_value(f: dataclasses.Field, name: str, value: Any) -> Any:
+    """Turn strings and lists (from JSON, YAML, papermill, argparse) into the field's type."""
+    kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    if isinstance(value, str):
+        text = value.strip()
+        if kind == "bool":
+            low = text.lower()
+            _check(low in ("true", "false", "1", "0", "yes", "no"), name, value, "true or false")
+            return low in ("true", "1", "yes")
+        if kind.startswith("tuple"):
+            try:
+                value = json.loads(text if text.startswith("[") else f"[{text}]")
+            except json.JSONDecodeError:
+                raise ConfigError(f"{name}={value!r} is not allowed: a list of numbers such as "
+                                  f"[0, -3000]") from None
+        elif kind in ("int", "float"):
+            try:
+                num = float(text)
+            except ValueError:
+                raise ConfigError(f"{name}={value!r} is not allowed: a {kind}") from None
+            if kind == "int":
+                _check(num.is_integer(), name, value, "an integer")
+                return int(num)
+            return num
+        else:
+            return text
+    if kind.startswith("tuple") and isinstance(value, list | tuple):
+        is_int = "int" in kind
+        out = []
+        for v in value:
+            ok = _is_number(v) if not isinstance(v, str) else False
+            _check(ok, name, value, "a list of finite numbers")
+            if is_int:
+                _check(float(v).is_integer(), name, value, "a list of integers")
+                v = int(v)
+            else:
+                v = float(v)
+            out.append(v)
+        return tuple(out)
+    if kind == "float" and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if kind == "int" and isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value

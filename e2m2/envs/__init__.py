@@ -1,0 +1,46 @@
+"""Multi-objective multi-agent environments: MaMuJoCo scenarios and an analytic task.
+
+Public API::
+
+    env = e2m2.envs.make("Ant-2x4")                 # PettingZoo ParallelEnv, vector rewards
+    benv = e2m2.envs.make_batched("Ant-2x4", 8)     # N copies behind one array API
+
+See :mod:`e2m2.envs.registry` for the scenarios and their objectives.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from e2m2.envs.registry import SCENARIOS, Objective, Scenario, get_scenario
+
+__all__ = ["SCENARIOS", "Objective", "Scenario", "get_scenario", "make", "make_batched"]
+
+
+def make(name: str, **options: Any):
+    """The scenario ``name`` as a PettingZoo ParallelEnv with vector rewards.
+
+    ``options`` override the scenario's MaMuJoCo options (``agent_obsk``,
+    ``local_categories``, ``global_categories``, ...) or are passed to Gymnasium's robot
+    (``ctrl_cost_weight``, ...). For ``Analytic-2``: ``n_agents``, ``horizon``.
+    """
+    scenario = get_scenario(name)
+    if scenario.kind == "analytic":
+        from e2m2.envs.analytic import AnalyticParallelEnv
+
+        return AnalyticParallelEnv(scenario, **options)
+    from e2m2.envs.mamujoco import MultiObjectiveMaMuJoCo
+
+    return MultiObjectiveMaMuJoCo(scenario, **options)
+
+
+def make_batched(name: str, num_envs: int, autoreset: bool = True, **options: Any):
+    """``num_envs`` copies of scenario ``name`` stepped together (arrays in, arrays out)."""
+    scenario = get_scenario(name)
+    if scenario.kind == "analytic":
+        from e2m2.envs.analytic import BatchedAnalytic
+
+        return BatchedAnalytic(scenario, num_envs, autoreset=autoreset, **options)
+    from e2m2.envs.batched import BatchedMaMuJoCo
+
+    return BatchedMaMuJoCo(scenario, num_envs, autoreset=autoreset, **options)

@@ -1,0 +1,98 @@
+"""The scenario registry: a scenario name -> robot, agent partition, observations, objectives.
+
+A new MaMuJoCo robot or partition is a new entry here, not a new code path: the ParallelEnv
+(:mod:`e2m2.envs.mamujoco`) and the batched stepper (:mod:`e2m2.envs.batched`) read everything
+they need from the entry. This module imports nothing heavy so that configs can validate names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Objective:
+    """One objective of a scenario: a name and the reward terms (with signs) that it sums."""
+
+    name: str
+    """Column name in results files (``return_<name>``, ``w_<name>``)."""
+    terms: tuple[str, ...]
+    """Keys of the base Gymnasium environment's ``info`` dict summed into this objective."""
+    description: str
+    """What the objective rewards, for docs and figure captions."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A multi-objective MaMuJoCo task: a base robot, a partition and a reward split."""
+
+    name: str
+    """Registry key, e.g. ``Ant-2x4``."""
+    kind: str
+    """``mamujoco`` (a Gymnasium MuJoCo robot split by MaMuJoCo) or ``analytic``."""
+    robot: str = ""
+    """MaMuJoCo scenario (Gymnasium ``<robot>-v5``), e.g. ``Ant``."""
+    agent_conf: str = ""
+    """MaMuJoCo partition, e.g. ``2x4``."""
+    objectives: tuple[Objective, ...] = ()
+    """The reward vector, in order. Their sum is the base environment's scalar reward."""
+    default_options: dict = field(default_factory=dict)
+    """MaMuJoCo keyword arguments used unless the caller overrides them."""
+    complete: bool = True
+    """False for entries whose batched-stepper physics are not written yet (the batched
+    stepper implements Gymnasium's Ant-v5 reward and observation; other robots differ, e.g.
+    HalfCheetah measures velocity on ``qpos[0]``). Their ParallelEnv works already."""
+    max_episode_steps: int = 1000
+    """Truncation limit (Gymnasium's TimeLimit for MuJoCo robots)."""
+
+    @property
+    def n_objectives(self) -> int:
+        return len(self.objectives)
+
+    @property
+    def objective_names(self) -> tuple[str, ...]:
+        return tuple(o.name for o in self.objectives)
+
+
+_SPEED = Objective(
+    "speed", ("reward_forward", "reward_survive", "reward_contact"),
+    "forward velocity of the torso (x, m/s) + 1 per healthy step + the (small, <= 0) "
+    "contact cost 5e-4 * sum(clip(cfrc_ext, -1, 1)^2)")
+_EFFICIENCY = Objective(
+    "efficiency", ("reward_ctrl",),
+    "negative control cost -0.5 * sum(a^2) over all torques (<= 0)")
+_FORWARD = Objective("speed", ("reward_forward",), "forward velocity of the torso (x)")
+_FORWARD_SURVIVE = Objective("speed", ("reward_forward", "reward_survive"),
+                             "forward velocity of the torso (x) + 1 per healthy step")
+
+# The paper's observations: each agent sees its own joints' positions and velocities, plus
+# the torso (MaMuJoCo's globals) position and velocity; observation depth 0.
+_LOCAL_QPOS_QVEL = dict(agent_obsk=0, local_categories=[["qpos", "qvel"]],
+                        global_categories=("qpos", "qvel"))
+
+SCENARIOS: dict[str, Scenario] = {
+    "Ant-2x4": Scenario("Ant-2x4", "mamujoco", "Ant", "2x4", (_SPEED, _EFFICIENCY),
+                        _LOCAL_QPOS_QVEL),
+    "Ant-4x2": Scenario("Ant-4x2", "mamujoco", "Ant", "4x2", (_SPEED, _EFFICIENCY),
+                        _LOCAL_QPOS_QVEL),
+    "HalfCheetah-2x3": Scenario("HalfCheetah-2x3", "mamujoco", "HalfCheetah", "2x3",
+                                (_FORWARD, _EFFICIENCY), _LOCAL_QPOS_QVEL, complete=False),
+    "Walker2d-2x3": Scenario("Walker2d-2x3", "mamujoco", "Walker2d", "2x3",
+                             (_FORWARD_SURVIVE, _EFFICIENCY), _LOCAL_QPOS_QVEL,
+                             complete=False),
+    "Hopper-3x1": Scenario("Hopper-3x1", "mamujoco", "Hopper", "3x1",
+                           (_FORWARD_SURVIVE, _EFFICIENCY), _LOCAL_QPOS_QVEL, complete=False),
+    "Analytic-2": Scenario(
+        "Analytic-2", "analytic",
+        objectives=(Objective("x", (), "cos(theta) per step"),
+                    Objective("y", (), "sin(theta) per step")),
+        max_episode_steps=5),
+}
+"""Every scenario by name. ``Analytic-2`` is the closed-form task of :mod:`e2m2.envs.analytic`."""
+
+
+def get_scenario(name: str) -> Scenario:
+    """The registry entry of ``name``; a ``ValueError`` naming it and the valid ones if unknown."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
+    return SCENARIOS[name]

@@ -1,0 +1,254 @@
+"""Environments: objectives, observations, the batched stepper against MaMuJoCo, the analytic
+task's front, seeding, termination vs truncation, and input validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import e2m2.envs as envs
+from e2m2.envs import analytic
+
+AGENTS = ("agent_0", "agent_1")
+
+
+def _dict_actions(actions: np.ndarray) -> dict[str, np.ndarray]:
+    return {a: actions[i] for i, a in enumerate(AGENTS)}
+
+
+@pytest.fixture(scope="module")
+def ant():
+    return envs.make("Ant-2x4")
+
+
+def test_objectives_sum_to_scalar_reward_over_long_rollout(ant):
+    rng = np.random.default_rng(0)
+    ant.reset(seed=3)
+    contact_nonzero = 0
+    for _ in range(2000):
+        obs, rew, term, trunc, info = ant.step(_dict_actions(rng.uniform(-1, 1, (2, 4))))
+        vec = rew["agent_0"]
+        assert vec.shape == (2,)
+        i = info["agent_0"]
+        assert vec[0] + vec[1] == pytest.approx(i["scalar_reward"], abs=1e-12)
+        assert vec[1] == i["reward_ctrl"] <= 0.0
+        assert vec[0] == i["reward_forward"] + i["reward_survive"] + i["reward_contact"]
+        contact_nonzero += i["reward_contact"] != 0.0
+        np.testing.assert_array_equal(rew["agent_0"], rew["agent_1"])  # one team reward
+        if term["agent_0"] or trunc["agent_0"]:
+            ant.reset()
+    assert contact_nonzero > 0  # the contact term is exercised
+
+
+def test_observation_contents_match_mamujoco_joints_and_torso(ant):
+    obs, _ = ant.reset(seed=1)
+    base = ant.mamujoco.single_agent_env.unwrapped
+    qpos, qvel = base.data.qpos, base.data.qvel
+    model = base.model
+    joints = {"agent_0": ("hip_1", "ankle_1", "hip_2", "ankle_2"),
+              "agent_1": ("hip_3", "ankle_3", "hip_4", "ankle_4")}
+    for agent, names in joints.items():
+        o = obs[agent]
+        assert o.shape == (19,)
+        own_pos = sorted(qpos[model.joint(n).qposadr[0]] for n in names)
+        own_vel = sorted(qvel[model.joint(n).dofadr[0]] for n in names)
+        assert sorted(o[0:8:2]) == own_pos  # positions and velocities interleaved per joint
+        assert sorted(o[1:8:2]) == own_vel
+        np.testing.assert_array_equal(o[8:13], qpos[2:7])  # torso z + quaternion
+        np.testing.assert_array_equal(o[13:19], qvel[0:6])  # torso linear + angular velocity
+    assert ant.state().shape == (105,)
+    # the action partition: front legs for agent_0, back legs for agent_1
+    parts = ant.mamujoco.agent_action_partitions
+    assert [n.act_ids for n in parts[0]] == [2, 3, 4, 5]
+    assert [n.act_ids for n in parts[1]] == [6, 7, 0, 1]
+
+
+def test_parallel_api_and_reward_space(ant):
+    from pettingzoo.test import parallel_api_test
+
+    parallel_api_test(envs.make("Ant-2x4"), num_cycles=50)
+    space = ant.reward_space("agent_0")
+    assert space.shape == (2,)
+    assert ant.objective_names == ("speed", "efficiency")
+
+
+def _rollout(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    out = [obs["agent_0"]]
+    for a in actions:
+        obs, rew, term, trunc, _ = env.step(_dict_actions(a))
+        out.append(np.concatenate([obs["agent_0"], rew["agent_0"]]))
+        if term["agent_0"] or trunc["agent_0"]:
+            break
+    return np.concatenate(out)
+
+
+def test_same_seed_same_trajectory(ant):
+    actions = np.random.default_rng(5).uniform(-1, 1, (100, 2, 4))
+    np.testing.assert_array_equal(_rollout(ant, 7, actions), _rollout(ant, 7, actions))
+    assert not np.array_equal(_rollout(ant, 7, actions), _rollout(ant, 8, actions))
+
+
+def test_batched_stepper_equals_mamujoco_including_autoreset():
+    n_copies, steps = 3, 1200  # > 1000: every copy ends (falls or is truncated) at least once
+    batched = envs.make_batched("Ant-2x4", n_copies)
+    refs = [envs.make("Ant-2x4") for _ in range(n_copies)]
+    obs, info = batched.reset(seed=20)
+    for n, ref in enumerate(refs):
+        ref_obs, _ = ref.reset(seed=20 + n)
+        for i, a in enumerate(AGENTS):
+            np.testing.assert_array_equal(obs[n, i], ref_obs[a])
+        np.testing.assert_array_equal(info["state"][n], ref.state())
+    rng = np.random.default_rng(0)
+    ends = np.zeros(n_copies, int)
+    for _ in range(steps):
+        actions = rng.uniform(-1, 1, (n_copies, 2, 4))
+        obs, rew, term, trunc, info = batched.step(actions)
+        for n, ref in enumerate(refs):
+            r_obs, r_rew, r_term, r_trunc, _ = ref.step(_dict_actions(actions[n]))
+            np.testing.assert_array_equal(rew[n], r_rew["agent_0"])
+            assert term[n] == r_term["agent_0"] and trunc[n] == r_trunc["agent_0"]
+            if term[n] or trunc[n]:
+                ends[n] += 1
+                for i, a in enumerate(AGENTS):
+                    np.testing.assert_array_equal(info["final_obs"][n, i], r_obs[a])
+                np.testing.assert_array_equal(info["final_state"][n], ref.state())
+                r_obs, _ = ref.reset()  # unseeded: continues the copy's own generator
+            for i, a in enumerate(AGENTS):
+                np.testing.assert_array_equal(obs[n, i], r_obs[a])
+            np.testing.assert_array_equal(info["state"][n], ref.state())
+    assert (ends >= 1).all()
+
+
+def test_termination_and_truncation_are_kept_apart():
+    batched = envs.make_batched("Ant-2x4", 2, autoreset=False)
+    batched.reset(seed=0)
+    zero = np.zeros((2, 2, 4))
+    for t in range(1, 1001):
+        _, rew, term, trunc, _ = batched.step(zero)
+        assert not term.any()  # standing still stays healthy
+        assert trunc.all() == (t == 1000)
+    # an unhealthy torso terminates: lift it above the healthy range z in [0.2, 1.0]
+    batched.reset(seed=0)
+    batched.datas[0].qpos[2] = 1.5
+    _, rew, term, trunc, _ = batched.step(zero)
+    assert term.tolist() == [True, False] and not trunc.any()
+    assert rew[0, 0] < 0.5 < rew[1, 0]  # no survival bonus when unhealthy
+
+
+def test_batched_checkpoint_state_continues_bit_for_bit():
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1, 1, (60, 2, 2, 4))
+    a = envs.make_batched("Ant-2x4", 2)
+    a.reset(seed=4)
+    for t in range(30):
+        a.step(actions[t])
+    saved = a.get_state()
+    rest_a = [a.step(actions[t])[1] for t in range(30, 60)]
+    b = envs.make_batched("Ant-2x4", 2)
+    b.set_state(saved)
+    rest_b = [b.step(actions[t])[1] for t in range(30, 60)]
+    np.testing.assert_array_equal(np.array(rest_a), np.array(rest_b))
+
+
+def test_active_mask_steps_only_active_copies():
+    batched = envs.make_batched("Ant-2x4", 2, autoreset=False)
+    obs0, _ = batched.reset(seed=0)
+    actions = np.ones((2, 2, 4)) * 0.5
+    obs, rew, term, trunc, _ = batched.step(actions, active=np.array([True, False]))
+    assert not np.array_equal(obs[0], obs0[0])
+    np.testing.assert_array_equal(obs[1], obs0[1])
+    assert (rew[1] == 0).all() and not term[1] and not trunc[1]
+
+
+def test_bad_names_and_options_are_rejected_with_clear_messages():
+    with pytest.raises(ValueError, match=r"unknown scenario 'Ant-3x9'.*Ant-2x4"):
+        envs.make("Ant-3x9")
+    with pytest.raises(ValueError, match=r"agent_obsk=-1"):
+        envs.make("Ant-2x4", agent_obsk=-1)
+    with pytest.raises(ValueError, match=r"local_categories"):
+        envs.make("Ant-2x4", local_categories=[["qpos", "velocity"]])
+    with pytest.raises(ValueError, match=r"not accepted.*bogus_option"):
+        envs.make("Ant-2x4", bogus_option=3)
+    with pytest.raises(ValueError, match=r"num_envs=0"):
+        envs.make_batched("Ant-2x4", 0)
+    with pytest.raises(ValueError, match=r"actions have shape"):
+        envs.make_batched("Ant-2x4", 2).step(np.zeros((2, 4)))
+    bad = np.zeros((1, 2, 4))
+    bad[0, 1, 2] = np.nan
+    with pytest.raises(ValueError, match=r"non-finite action"):
+        envs.make_batched("Ant-2x4", 1).step(bad)
+    with pytest.raises(ValueError, match=r"does not support HalfCheetah-2x3"):
+        envs.make_batched("HalfCheetah-2x3", 1)
+
+
+def test_other_observation_options_stay_selectable():
+    env = envs.make("Ant-2x4", agent_obsk=1, local_categories=None, global_categories=None)
+    obs, _ = env.reset(seed=0)
+    assert obs["agent_0"].shape[0] > 19  # MaMuJoCo's own defaults (neighbours, contacts)
+    batched = envs.make_batched("Ant-2x4", 1, agent_obsk=1, local_categories=None,
+                                global_categories=None)
+    b_obs, _ = batched.reset(seed=0)
+    np.testing.assert_array_equal(b_obs[0, 0, : obs["agent_0"].shape[0]], obs["agent_0"])
+
+
+def test_registry_lists_the_suite():
+    assert {"Ant-2x4", "HalfCheetah-2x3", "Walker2d-2x3", "Hopper-3x1", "Ant-4x2"} <= set(
+        envs.SCENARIOS)
+    env = envs.make("HalfCheetah-2x3")  # an entry, not a new code path: the ParallelEnv works
+    env.reset(seed=0)
+    _, rew, *_ = env.step({a: np.zeros(3) for a in env.possible_agents})
+    assert rew["agent_0"].shape == (2,)
+
+
+# --- the analytic task ----------------------------------------------------------------------
+def test_analytic_optimal_actions_reach_the_exact_front():
+    w = np.array([[0.01, 0.99], [0.5, 0.5], [0.99, 0.01], [0.3, 0.7]])
+    u = analytic.optimal_action(w)
+    np.testing.assert_allclose(u[1], 0.0, atol=1e-15)  # equal weights: theta = pi/4
+    env = envs.make_batched("Analytic-2", len(w), autoreset=False)
+    env.reset(seed=0)
+    total = np.zeros((len(w), 2))
+    for _ in range(5):
+        _, rew, term, trunc, _ = env.step(np.repeat(u[:, None, None], 2, axis=1))
+        total += rew
+    assert trunc.all() and not term.any()
+    np.testing.assert_allclose(total, analytic.optimal_returns(w), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(total, axis=1), 5.0)  # on the radius-T arc
+
+
+def test_analytic_disagreement_and_other_angles_are_dominated_in_utility():
+    rng = np.random.default_rng(0)
+    w = np.array([0.3, 0.7])
+    best = float(w @ analytic._reward(np.full(2, analytic.optimal_action(w)[0])))
+    for a in rng.uniform(-1, 1, (2000, 2)):
+        assert w @ analytic._reward(a) <= best + 1e-12
+    # disagreement shrinks the reward vector (g < 1) at the same mean action
+    np.testing.assert_allclose(analytic._reward(np.array([0.2, -0.2])),
+                               0.96 * analytic._reward(np.array([0.0, 0.0])))
+
+
+def test_analytic_hypervolume_closed_form():
+    # two preferences: points 5*(cos t, sin t) for t = atan2(w1, w0); HV by hand
+    w = np.array([[0.5, 0.5], [1 / (1 + np.sqrt(3)), np.sqrt(3) / (1 + np.sqrt(3))]])
+    p1 = 5 * np.array([np.cos(np.pi / 4), np.sin(np.pi / 4)])
+    p2 = 5 * np.array([np.cos(np.pi / 3), np.sin(np.pi / 3)])
+    by_hand = (p1[0] - p2[0]) * p1[1] + p2[0] * p2[1]
+    assert analytic.optimal_sweep_hypervolume(w) == pytest.approx(by_hand, rel=1e-12)
+    # a dense sweep approaches the whole front's pi T^2 / 4
+    dense = np.stack([np.linspace(0.001, 0.999, 4000), 1 - np.linspace(0.001, 0.999, 4000)], 1)
+    assert analytic.optimal_sweep_hypervolume(dense) == pytest.approx(
+        analytic.front_hypervolume(), rel=2e-3)
+
+
+def test_analytic_parallel_env_api():
+    from pettingzoo.test import parallel_api_test
+
+    env = envs.make("Analytic-2", n_agents=3)
+    parallel_api_test(env, num_cycles=20)
+    obs, _ = env.reset(seed=0)
+    assert obs["agent_2"].tolist() == [0.0, 0.0, 0.0, 1.0]
+    _, rew, _, _, _ = env.step({a: np.array([0.0]) for a in env.possible_agents})
+    np.testing.assert_allclose(rew["agent_0"], [np.cos(np.pi / 4), np.sin(np.pi / 4)])
+    with pytest.raises(ValueError, match="n_agents=1"):
+        envs.make("Analytic-2", n_agents=1)
