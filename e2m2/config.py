@@ -240,6 +240,10 @@ class RunConfig:
         return cls(**_coerce(cls, data), algorithm=AlgorithmConfig(**_coerce(AlgorithmConfig,
                                                                               algo)))
 
+    def flat_json(self) -> dict[str, Any]:
+        """:meth:`flat` as plain JSON values (tuples become lists)."""
+        return json.loads(json.dumps(self.flat()))
+
     def flat(self) -> dict[str, Any]:
         """Every field in one namespace (the CLI / notebook / config.json contract)."""
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "algorithm"}

@@ -97,6 +97,7 @@ class Trunk(nn.Module):
             raise ValueError("Trunk needs at least one hidden layer")
         layers: list[nn.Module] = []
         for width in hidden_sizes:
+            # in place: Linear's backward does not need its output, ReLU's needs only its own
             layers += [nn.Linear(in_dim, width), nn.ReLU()]
             in_dim = width
         self.net = nn.Sequential(*layers)

@@ -144,7 +144,7 @@ def _check_row(w: np.ndarray, raw: Any, d: int, what: str) -> None:
                               f"{w[w < 0].tolist()} are negative; expected {allowed}")
     total = float(w.sum())
     if abs(total - 1.0) > SUM_TOLERANCE:
-        raise PreferenceError(f"{what} {shown!r} is not allowed: its weights sum to {total!r}, "
+        raise PreferenceError(f"{what} {shown!r} is not allowed: its weights sum to {total:.9g}, "
                               f"not 1 (preferences are never renormalised); expected {allowed}")
 
 

@@ -1,0 +1,134 @@
+"""Speed of one learner update iteration, against the single-thread matmul rate.
+
+The update is most of the training time (``shared/reference/pitfalls.md``: ~10-14 ms at batch
+256 on one thread), and it is almost all matrix products, so its honest yardstick is the
+float32 matmul rate of the same core. :func:`measure_update` reports milliseconds per
+iteration averaged over whole critic+actor cycles (TD3: two critic steps, one actor step and
+target update), the FLOPs of one such iteration (forward and backward, counted by
+``torch.utils.flop_counter.FlopCounterMode``, which counts matmul-like ops only) and the
+achieved GFLOP/s.
+
+Run ``python -m e2m2.bench_updates`` for the paper's Ant-2x4 sizes (one thread).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import time
+from typing import Any
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from e2m2.config import AlgorithmConfig
+from e2m2.networks import Dims
+from e2m2.replay import Batch
+
+ANT_2X4 = Dims(n_agents=2, obs_dim=19, state_dim=105, action_dim=4, n_objectives=2)
+"""The paper's task: two agents, 19 observations each, 105-number state, 4 actions, 2 objectives."""
+
+
+def synthetic_batch(dims: Dims, batch_size: int, seed: int = 0) -> Batch:
+    """A plausible random minibatch (actions in [-1, 1], w on the simplex, a few terminals)."""
+    g = torch.Generator().manual_seed(seed)
+    b, a = batch_size, dims.n_agents
+    w = torch.rand(b, dims.n_objectives, generator=g)
+    return Batch(
+        obs=torch.randn(b, a, dims.obs_dim, generator=g),
+        state=torch.randn(b, dims.state_dim, generator=g),
+        actions=torch.rand(b, a, dims.action_dim, generator=g) * 2 - 1,
+        rewards=torch.randn(b, dims.n_objectives, generator=g),
+        next_obs=torch.randn(b, a, dims.obs_dim, generator=g),
+        next_state=torch.randn(b, dims.state_dim, generator=g),
+        terminated=(torch.rand(b, generator=g) < 0.01).float(),
+        weights=w / w.sum(dim=1, keepdim=True),
+    )
+
+
+def matmul_peak_gflops(n: int = 1024, repeats: int = 20, blocks: int = 5) -> float:
+    """Float32 ``n x n`` matmul GFLOP/s on the current torch thread setting (best block)."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    out = torch.empty(n, n)
+    for _ in range(3):
+        torch.mm(a, b, out=out)
+    best = float("inf")
+    for _ in range(blocks):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            torch.mm(a, b, out=out)
+        best = min(best, (time.perf_counter() - start) / repeats)
+    return 2.0 * n**3 / best / 1e9
+
+
+def measure_update(cfg: AlgorithmConfig, dims: Dims = ANT_2X4, batch_size: int = 256,
+                   iterations: int = 200, warmup: int = 20, blocks: int = 5,
+                   seed: int = 0) -> dict[str, Any]:
+    """Time :meth:`Learner.update` on a fixed synthetic batch of ``batch_size``.
+
+    ``iterations`` (rounded up to whole critic+actor cycles) are run in ``blocks`` timed
+    blocks; ``ms_per_update`` is the median block's mean, which is robust to other processes
+    on a shared machine (``ms_per_update_min`` is the best block). The FLOPs are counted over
+    one cycle and divided by its length.
+    """
+    from e2m2.algorithm import Learner  # here: keep `import e2m2.bench_updates` light
+
+    cfg = dataclasses.replace(cfg, batch_size=batch_size)
+    learner = Learner(cfg, dims, seed)
+    batch = synthetic_batch(dims, batch_size, seed)
+    cycle = cfg.effective_policy_delay
+    per_block = max(cycle, -(-iterations // blocks // cycle) * cycle)
+    for _ in range(-(-warmup // cycle) * cycle):
+        learner.update(batch)
+
+    block_ms = []
+    for _ in range(blocks):
+        start = time.perf_counter()
+        for _ in range(per_block):
+            learner.update(batch)
+        block_ms.append((time.perf_counter() - start) / per_block * 1e3)
+
+    # the counter sees the same calls: the cycle starts where the timing left off
+    with FlopCounterMode(display=False) as counter:
+        for _ in range(cycle):
+            learner.update(batch)
+    flops = counter.get_total_flops() / cycle
+    ms = statistics.median(block_ms)
+    return {
+        "method": cfg.method,
+        "batch_size": batch_size,
+        "dims": dataclasses.asdict(dims),
+        "actor_parameters": learner.actor_info["actor_parameters"],
+        "actor_hidden_sizes": list(learner.actor_info["actor_hidden_sizes"]),
+        "critic_hidden_sizes": list(cfg.critic_hidden_sizes),
+        "threads": torch.get_num_threads(),
+        "iterations": per_block * blocks,
+        "cycle": cycle,
+        "ms_per_update": ms,
+        "ms_per_update_min": min(block_ms),
+        "flops_per_update": flops,
+        "gflops": flops / (ms * 1e-3) / 1e9,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--methods", nargs="+", default=["e2m2", "moma-td3"])
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--iterations", type=int, default=300)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    peak = matmul_peak_gflops()
+    for method in args.methods:
+        result = measure_update(AlgorithmConfig(method=method), ANT_2X4, args.batch_size,
+                                args.iterations)
+        result["matmul_peak_gflops"] = peak
+        result["fraction_of_peak"] = result["gflops"] / peak
+        print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,145 @@
+"""Deterministic evaluation of a preference-conditioned policy over a preference sweep.
+
+Every (preference, episode) pair is one copy of the batched stepper; all copies run in
+lockstep with ONE policy call per step on the copies still running, and finished episodes drop
+out (their copies are no longer simulated). Copy ``c = k * n + j`` (preference ``j``, episode
+``k``) is reset with seed ``eval_seed + c``: evaluation starts depend only on the preference
+index, never on training, so two checkpoints are scored on exactly the same starts.
+
+A *policy* is any callable ``policy(obs [B, agents, obs_dim], w [B, d]) -> actions
+[B, agents, action_dim]``: a trained actor (``Learner.act``), or the reference policies
+:func:`random_policy` and :func:`zero_policy`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from e2m2.envs import get_scenario, make_batched
+from e2m2.preferences import validate_preferences
+
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def random_policy(action_dim: int, seed: int = 0) -> Policy:
+    """Uniform random torques in [-1, 1] (ignores the preference), from its own generator."""
+    rng = np.random.default_rng(seed)
+
+    def act(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return rng.uniform(-1.0, 1.0, (obs.shape[0], obs.shape[1], action_dim))
+
+    return act
+
+
+def zero_policy(action_dim: int) -> Policy:
+    """Zero torques everywhere: the Ant stands still (a lower bound on control cost)."""
+
+    def act(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return np.zeros((obs.shape[0], obs.shape[1], action_dim))
+
+    return act
+
+
+@dataclass
+class SweepResult:
+    """The outcome of a sweep: ``n`` preferences x ``k`` episodes each."""
+
+    preferences: np.ndarray
+    """Preferences, shape (n, d)."""
+    episode_returns: np.ndarray
+    """Undiscounted vector return of every episode, shape (n, k, d)."""
+    episode_lengths: np.ndarray
+    """Steps of every episode, shape (n, k)."""
+    terminated: np.ndarray
+    """Whether each episode ended by termination (not the time limit), shape (n, k)."""
+    objective_names: tuple[str, ...]
+    """Names of the d objectives."""
+    env_steps: int
+    """Environment steps simulated in total."""
+
+    @property
+    def returns(self) -> np.ndarray:
+        """Mean vector return per preference over its episodes, shape (n, d)."""
+        return self.episode_returns.mean(axis=1)
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per preference: ``pref_index, w_<obj>..., return_<obj>..., episode_length,
+        terminated`` (means over the preference's episodes)."""
+        cols: dict[str, np.ndarray] = {"pref_index": np.arange(len(self.preferences))}
+        for k, name in enumerate(self.objective_names):
+            cols[f"w_{name}"] = self.preferences[:, k]
+        for k, name in enumerate(self.objective_names):
+            cols[f"return_{name}"] = self.returns[:, k]
+        cols["episode_length"] = self.episode_lengths.mean(axis=1)
+        cols["terminated"] = self.terminated.mean(axis=1)
+        return pd.DataFrame(cols)
+
+
+class SweepEvaluator:
+    """Holds one batched environment sized for the sweep, reused across evaluations."""
+
+    def __init__(self, env_name: str, preferences: np.ndarray, episodes_per_preference: int = 1,
+                 eval_seed: int = 1_000_000, env_options: dict | None = None) -> None:
+        if not (isinstance(episodes_per_preference, int) and episodes_per_preference >= 1):
+            raise ValueError(f"episodes_per_preference={episodes_per_preference!r} is not "
+                             "allowed: an integer >= 1")
+        scenario = get_scenario(env_name)
+        self.preferences = validate_preferences(preferences, scenario.n_objectives)
+        self.episodes = episodes_per_preference
+        copies = len(self.preferences) * episodes_per_preference
+        self.env = make_batched(env_name, copies, autoreset=False, **(env_options or {}))
+        self.eval_seed = int(eval_seed)
+        self._weights = np.tile(self.preferences, (episodes_per_preference, 1))  # copy c -> w
+
+    def run(self, policy: Policy, progress: bool = False) -> SweepResult:
+        """Run every (preference, episode) to its end; see the module docstring."""
+        env = self.env
+        n, k, copies = len(self.preferences), self.episodes, env.num_envs
+        obs, _ = env.reset(seed=[self.eval_seed + c for c in range(copies)])
+        returns = np.zeros((copies, env.n_objectives))
+        lengths = np.zeros(copies, dtype=np.int64)
+        terminated = np.zeros(copies, dtype=bool)
+        active = np.ones(copies, dtype=bool)
+        actions = np.zeros((copies, env.n_agents, env.action_dim))
+        steps = 0
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=copies, desc="sweep", unit="episode", leave=False)
+        while active.any():
+            idx = np.flatnonzero(active)
+            actions[:] = 0.0
+            actions[idx] = policy(obs[idx], self._weights[idx])
+            obs, rewards, term, trunc, _ = env.step(actions, active=active)
+            returns[idx] += rewards[idx]
+            lengths[idx] += 1
+            steps += len(idx)
+            terminated |= term
+            done = (term | trunc) & active
+            active &= ~done
+            if bar is not None and done.any():
+                bar.update(int(done.sum()))
+        if bar is not None:
+            bar.close()
+        shape = (k, n)
+        return SweepResult(
+            preferences=self.preferences,
+            episode_returns=returns.reshape(k, n, -1).transpose(1, 0, 2),
+            episode_lengths=lengths.reshape(shape).T,
+            terminated=terminated.reshape(shape).T,
+            objective_names=tuple(env.objective_names),
+            env_steps=steps)
+
+
+def evaluate_sweep(env_name: str, policy: Policy, preferences: np.ndarray,
+                   episodes_per_preference: int = 1, eval_seed: int = 1_000_000,
+                   env_options: dict | None = None, progress: bool = False) -> SweepResult:
+    """One-shot :class:`SweepEvaluator` run (builds the batched environment each call)."""
+    evaluator = SweepEvaluator(env_name, preferences, episodes_per_preference, eval_seed,
+                               env_options)
+    return evaluator.run(policy, progress=progress)

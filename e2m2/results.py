@@ -1,0 +1,678 @@
+"""Result files of a run: schema, atomic writes, provenance, loading and aggregation.
+
+One run lives in ``results/<profile>/<env>/<method>/seed<k>/`` (``shared/DESIGN.md``)::
+
+    config.json      {"config": ..., "provenance": ..., <extra>..., "started_at": ...}
+    metrics.csv      one row per evaluation: env, method, seed, step, hypervolume, eum,
+                     cardinality, sparsity, wall_time_s
+    evaluations.csv  one row per (evaluation, preference): env, method, seed, step,
+                     pref_index, w_<objective>..., return_<objective>..., episode_length,
+                     terminated
+    run.json         written last, when the run is complete (the Make target)
+
+Every file is replaced atomically (a temporary file in the same folder, fsync, ``os.replace``),
+so a process killed at any moment leaves either the old or the new file, never a truncated
+one. The CSV files are plain: ``pd.read_csv(path)`` with no options reads them back.
+
+Aggregation follows the paper's Figure 1 (mean +- SEM across seeds on a common step grid) and
+its headline number (the relative hypervolume improvement of E2M2 over the parameter-matched
+MOMA-AC baseline, "22%"), reported here with its spread across seeds and a bootstrap interval.
+
+This module never imports torch (figures import it); callers add torch threads / GPU to the
+provenance themselves.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import importlib.metadata
+import json
+import math
+import numbers
+import os
+import platform
+import socket
+import subprocess
+import sys
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+CONFIG_FILE = "config.json"
+METRICS_FILE = "metrics.csv"
+EVALUATIONS_FILE = "evaluations.csv"
+RUN_FILE = "run.json"
+
+RUN_KEY = ("env", "method", "seed")
+"""Columns that identify a run (one run folder holds one value of each)."""
+METRIC_NAMES = ("hypervolume", "eum", "cardinality", "sparsity")
+"""The sweep metrics of :func:`e2m2.metrics.sweep_metrics`."""
+METRICS_COLUMNS = (*RUN_KEY, "step", *METRIC_NAMES, "wall_time_s")
+"""Required columns of ``metrics.csv``, in file order (extra columns follow them)."""
+EVALUATION_KEY_COLUMNS = (*RUN_KEY, "step", "pref_index")
+"""Leading columns of ``evaluations.csv``; then ``w_*``, ``return_*`` and the tail columns."""
+EVALUATION_TAIL_COLUMNS = ("episode_length", "terminated")
+"""Required columns of ``evaluations.csv`` after the per-objective ones."""
+PROVENANCE_PACKAGES = ("torch", "numpy", "mujoco", "gymnasium", "gymnasium-robotics",
+                       "pettingzoo", "moocore", "pandas", "e2m2")
+"""Distributions whose versions :func:`provenance` records (read from metadata, not imported)."""
+
+
+# --- atomic writes ---------------------------------------------------------------------------
+def _fsync_dir(folder: Path) -> None:
+    """Flush the folder entry so that the rename itself survives a power cut (POSIX only)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some file systems (and Windows) cannot fsync a folder; the rename still holds
+    finally:
+        os.close(fd)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Replace ``path`` with ``text`` (UTF-8) so that readers see the old or the new file only.
+
+    The text goes to a hidden temporary file in the same folder (same file system, so the
+    rename is atomic), is fsynced, then ``os.replace``-d onto ``path``. On any failure,
+    including Ctrl-C, the temporary file is removed and ``path`` is untouched. A SIGKILL can
+    leave a ``.<name>.*.tmp`` file behind, never a truncated ``path``. Missing parent folders
+    are created.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        # newline="" writes the text verbatim (CSV from pandas already carries its newlines)
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; results are meant to be shared
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _json_default(obj: Any) -> Any:
+    """JSON for the numpy scalars/arrays and paths that configs and metrics carry."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if isinstance(obj, datetime.datetime | datetime.date):
+        return obj.isoformat()
+    if isinstance(obj, set | frozenset):
+        return sorted(obj)
+    raise TypeError(f"{type(obj).__name__} {obj!r} cannot be written to JSON")
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
+    """:func:`atomic_write_text` of ``obj`` as indented JSON (numpy values become numbers).
+
+    Non-finite floats are written as Python's ``NaN`` / ``Infinity`` (read back by ``json``
+    and pandas, though not by strict JSON parsers).
+    """
+    atomic_write_text(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+
+
+def _write_csv(path: Path, frame: pd.DataFrame) -> None:
+    atomic_write_text(path, frame.to_csv(index=False, lineterminator="\n"))
+
+
+def _now() -> str:
+    """Local time with its UTC offset, to the second (unambiguous and readable)."""
+    return datetime.datetime.now().astimezone().isoformat(timespec="seconds")
+
+
+# --- provenance ------------------------------------------------------------------------------
+def _git(args: Sequence[str], cwd: Path) -> str | None:
+    """Output of a read-only git command, or None when git or the repository is missing."""
+    try:
+        # --no-optional-locks: `git status` must not rewrite the index of a tree in use
+        done = subprocess.run(["git", "--no-optional-locks", *args], cwd=cwd,
+                              capture_output=True, text=True, timeout=10, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout if done.returncode == 0 else None
+
+
+def _cpu_model() -> str | None:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as handle:
+            for line in handle:
+                if line.lower().startswith(("model name", "hardware", "processor\t: ")):
+                    name = line.split(":", 1)[1].strip()
+                    if name and not name.isdigit():
+                        return name
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
+def _version(distribution: str) -> str | None:
+    try:
+        return importlib.metadata.version(distribution)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def provenance() -> dict[str, Any]:
+    """Where and with what a result was made: code version, packages, machine.
+
+    Keys: ``git_commit`` (HEAD of the repository that contains this package, or None: no git,
+    no repository, or no commit yet), ``git_dirty`` (True when tracked files are modified or
+    untracked, non-ignored files exist; None without a repository), ``packages`` (distribution
+    -> version or None, read from metadata so that nothing heavy is imported), ``python``,
+    ``python_executable``, ``platform``, ``machine``, ``cpu_model`` (``/proc/cpuinfo``),
+    ``cpu_count`` (logical CPUs), ``cpus_usable`` (this process's affinity), ``hostname``.
+    Callers add torch threads and GPU themselves (this module never imports torch).
+    """
+    package_dir = Path(__file__).resolve().parent
+    top = _git(["rev-parse", "--show-toplevel"], package_dir)
+    commit = dirty = None
+    if top is not None:
+        head = _git(["rev-parse", "HEAD"], package_dir)
+        commit = head.strip() if head else None
+        status = _git(["status", "--porcelain"], package_dir)
+        dirty = None if status is None else status.strip() != ""
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    return {
+        "git_commit": commit,
+        "git_dirty": dirty,
+        "packages": {name: _version(name) for name in PROVENANCE_PACKAGES},
+        "python": platform.python_version(),
+        "python_executable": sys.executable,
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "cpu_model": _cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "cpus_usable": usable,
+        "hostname": socket.gethostname(),
+    }
+
+
+# --- writing a run ---------------------------------------------------------------------------
+def write_config(run_dir: str | os.PathLike, config: Mapping[str, Any],
+                 extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Write ``config.json`` = ``{"config": config, "provenance": ..., **extra, "started_at"}``.
+
+    ``config`` is the resolved configuration as plain JSON (e.g. ``RunConfig.to_dict()``).
+    ``extra`` adds top-level keys (e.g. ``{"torch": {"threads": 1}}``); it may not reuse
+    ``config``, ``provenance`` or ``started_at``. Calling it again (on resume) replaces the
+    file, so ``started_at`` is then the time of that call. Returns the written document.
+    """
+    extra = dict(extra or {})
+    clash = sorted({"config", "provenance", "started_at"} & set(extra))
+    if clash:
+        raise ValueError(f"extra keys {clash} are not allowed: config.json sets them itself")
+    document = {"config": dict(config), "provenance": provenance(), **extra,
+                "started_at": _now()}
+    atomic_write_json(Path(run_dir) / CONFIG_FILE, document)
+    return document
+
+
+def evaluation_frame(*, env: str, method: str, seed: int, step: int,
+                     objectives: Sequence[str], preferences: Any, returns: Any,
+                     episode_lengths: Any, terminated: Any) -> pd.DataFrame:
+    """Build the ``evaluations.csv`` rows of one sweep in the file's column order.
+
+    Args:
+        objectives: the scenario's objective names (Ant: ``("speed", "efficiency")``); they
+            name the ``w_<objective>`` and ``return_<objective>`` columns.
+        preferences, returns: arrays ``(n, d)``; row ``i`` becomes ``pref_index = i``.
+        episode_lengths: ``(n,)`` (mean over episodes when there are several per preference).
+        terminated: ``(n,)``: whether the episode ended by termination rather than the time
+            limit (a fraction when there are several episodes per preference).
+    """
+    names = list(objectives)
+    prefs = np.asarray(preferences, dtype=np.float64)
+    rets = np.asarray(returns, dtype=np.float64)
+    n = prefs.shape[0] if prefs.ndim == 2 else -1
+    if prefs.shape != (n, len(names)) or rets.shape != prefs.shape:
+        raise ValueError(f"preferences {prefs.shape} and returns {rets.shape} must both have "
+                         f"shape (n, {len(names)}) for objectives {names}")
+    lengths, ended = np.asarray(episode_lengths), np.asarray(terminated)
+    if lengths.shape != (n,) or ended.shape != (n,):
+        raise ValueError(f"episode_lengths {lengths.shape} and terminated {ended.shape} must "
+                         f"have shape ({n},)")
+    columns: dict[str, Any] = {"env": [env] * n, "method": [method] * n, "seed": [seed] * n,
+                               "step": [step] * n, "pref_index": np.arange(n)}
+    columns.update({f"w_{name}": prefs[:, j] for j, name in enumerate(names)})
+    columns.update({f"return_{name}": rets[:, j] for j, name in enumerate(names)})
+    columns.update({"episode_length": lengths, "terminated": ended})
+    return pd.DataFrame(columns)
+
+
+def _objective_columns(frame: pd.DataFrame) -> tuple[list[str], list[str]]:
+    weights = [c for c in frame.columns if c.startswith("w_")]
+    returns = [c for c in frame.columns if c.startswith("return_")]
+    if not weights or [c[2:] for c in weights] != [c[7:] for c in returns]:
+        raise ValueError(f"evaluation rows need one w_<objective> and one return_<objective> "
+                         f"column per objective, in the same order; got {weights} and {returns}")
+    return weights, returns
+
+
+def _ordered(columns: Iterable[str], leading: Sequence[str]) -> list[str]:
+    columns = list(columns)
+    return [*leading, *(c for c in columns if c not in leading)]
+
+
+def _same_run(frame: pd.DataFrame, key: Mapping[str, Any], where: str) -> None:
+    """Every row of ``frame`` belongs to the run ``key`` (a run folder holds one run)."""
+    for col in RUN_KEY:
+        wrong = frame[col] != key[col]
+        if wrong.any():
+            raise ValueError(f"{where} has {col}={frame.loc[wrong, col].iloc[0]!r}, but this "
+                             f"run is {key['env']}/{key['method']}/seed{key['seed']}")
+
+
+def _replace_step(path: Path, new: pd.DataFrame, key: Mapping[str, Any],
+                  sort_by: Sequence[str]) -> None:
+    """Write ``path`` = its rows of other steps + ``new`` (re-evaluating a step replaces it)."""
+    if path.is_file():
+        old = pd.read_csv(path)
+        _same_run(old, key, str(path))
+        old = old[old["step"] != key["step"]]
+        columns = [*old.columns, *(c for c in new.columns if c not in old.columns)]
+        frames = [f for f in (old, new) if not f.empty]
+        combined = pd.concat(frames, ignore_index=True) if len(frames) > 1 else new
+        combined = combined.reindex(columns=columns)
+    else:
+        combined = new
+    _write_csv(path, combined.sort_values(list(sort_by), kind="stable"))
+
+
+def append_evaluation(run_dir: str | os.PathLike, metrics_row: Mapping[str, Any],
+                      evaluation_rows: pd.DataFrame) -> None:
+    """Record one evaluation: a row of ``metrics.csv`` and its rows of ``evaluations.csv``.
+
+    Rows already stored for the same ``step`` are replaced, so re-evaluating a step after a
+    resume is idempotent; rows of other steps are kept. Each file is rewritten atomically
+    (:func:`atomic_write_text`), ``evaluations.csv`` first: a ``metrics.csv`` row thus implies
+    that its evaluation rows exist, and a process killed between the two writes leaves a step
+    that the resumed run re-evaluates and replaces. One process writes a run folder (there is
+    no lock).
+
+    Args:
+        metrics_row: the :data:`METRICS_COLUMNS` (extra keys become extra columns).
+        evaluation_rows: one row per preference with env, method, seed, step, pref_index,
+            ``w_<objective>...``, ``return_<objective>...``, episode_length, terminated (see
+            :func:`evaluation_frame`); env/method/seed/step must equal ``metrics_row``'s.
+
+    Raises:
+        ValueError: on a missing column, rows of another run or step, or a repeated
+            pref_index.
+    """
+    run_dir = Path(run_dir)
+    row = dict(metrics_row)
+    missing = [c for c in METRICS_COLUMNS if c not in row]
+    if missing:
+        raise ValueError(f"metrics_row lacks {missing}; required: {list(METRICS_COLUMNS)}")
+    step = row["step"]
+    if not isinstance(step, numbers.Integral) or isinstance(step, bool) or step < 0:
+        raise ValueError(f"metrics_row step={step!r} is not allowed: an integer >= 0")
+    if not isinstance(evaluation_rows, pd.DataFrame) or evaluation_rows.empty:
+        raise ValueError("evaluation_rows must be a non-empty DataFrame, one row per preference")
+    missing = [c for c in (*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMNS)
+               if c not in evaluation_rows.columns]
+    if missing:
+        raise ValueError(f"evaluation_rows lack columns {missing}")
+    weights, returns = _objective_columns(evaluation_rows)
+    _same_run(evaluation_rows, row, "evaluation_rows")
+    if (evaluation_rows["step"] != step).any():
+        raise ValueError(f"evaluation_rows hold step(s) {sorted(set(evaluation_rows['step']))}"
+                         f", but metrics_row is step {step}")
+    if evaluation_rows["pref_index"].duplicated().any():
+        raise ValueError("evaluation_rows repeat a pref_index; one row per preference")
+
+    leading = [*EVALUATION_KEY_COLUMNS, *weights, *returns, *EVALUATION_TAIL_COLUMNS]
+    evaluations = evaluation_rows[_ordered(evaluation_rows.columns, leading)]
+    metrics = pd.DataFrame([row], columns=_ordered(row, METRICS_COLUMNS))
+    _replace_step(run_dir / EVALUATIONS_FILE, evaluations, row, ("step", "pref_index"))
+    _replace_step(run_dir / METRICS_FILE, metrics, row, ("step",))
+
+
+def write_run_json(run_dir: str | os.PathLike, info: Mapping[str, Any]) -> None:
+    """Write ``run.json`` (``info`` + ``completed_at``): the run is complete. Call it last."""
+    document = dict(info)
+    document.setdefault("completed_at", _now())
+    atomic_write_json(Path(run_dir) / RUN_FILE, document)
+
+
+def is_complete(run_dir: str | os.PathLike) -> bool:
+    """True when ``run.json`` exists and is a JSON object (it is written atomically, last)."""
+    try:
+        with open(Path(run_dir) / RUN_FILE, encoding="utf-8") as handle:
+            return isinstance(json.load(handle), dict)
+    except (OSError, ValueError):
+        return False
+
+
+# --- reading ---------------------------------------------------------------------------------
+def _read_csv(path: Path, columns: Sequence[str]) -> pd.DataFrame:
+    return pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(columns))
+
+
+def read_run(run_dir: str | os.PathLike) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
+    """Read one run folder.
+
+    Returns:
+        ``(document, metrics, evaluations)``: ``document`` is the whole of ``config.json``
+        (the configuration is ``document["config"]``, next to ``provenance`` and
+        ``started_at``); the two frames are empty (with the required columns) before the
+        first evaluation.
+
+    Raises:
+        FileNotFoundError: when ``config.json`` is missing (not a run folder).
+    """
+    run_dir = Path(run_dir)
+    config_path = run_dir / CONFIG_FILE
+    if not config_path.is_file():
+        raise FileNotFoundError(f"{config_path} not found: {run_dir} is not a run folder")
+    with open(config_path, encoding="utf-8") as handle:
+        document = json.load(handle)
+    metrics = _read_csv(run_dir / METRICS_FILE, METRICS_COLUMNS)
+    evaluations = _read_csv(run_dir / EVALUATIONS_FILE,
+                            (*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMNS))
+    return document, metrics, evaluations
+
+
+def load_results(results_dir: str | os.PathLike,
+                 complete_only: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """All runs under ``results_dir`` (any depth) as two tidy frames: metrics, evaluations.
+
+    Every folder holding a ``metrics.csv`` is a run; its ``evaluations.csv`` is read when
+    present. Both frames get a ``run_dir`` column (the folder, as a path usable with
+    :func:`read_run`). Pass one profile's folder (``results/<profile>``) so that runs of
+    different profiles are not mixed (:func:`aggregate` rejects such mixtures).
+
+    Args:
+        complete_only: keep only runs whose ``run.json`` exists (finished runs).
+    """
+    root = Path(results_dir)
+    if not root.is_dir():
+        raise FileNotFoundError(f"results folder {root} not found")
+    metric_frames, evaluation_frames = [], []
+    for metrics_path in sorted(root.rglob(METRICS_FILE)):
+        run_dir = metrics_path.parent
+        if complete_only and not is_complete(run_dir):
+            continue
+        metric_frames.append(pd.read_csv(metrics_path).assign(run_dir=str(run_dir)))
+        if (run_dir / EVALUATIONS_FILE).is_file():
+            evaluations = pd.read_csv(run_dir / EVALUATIONS_FILE)
+            evaluation_frames.append(evaluations.assign(run_dir=str(run_dir)))
+    metrics = (pd.concat(metric_frames, ignore_index=True) if metric_frames else
+               pd.DataFrame(columns=[*METRICS_COLUMNS, "run_dir"]))
+    evaluations = (pd.concat(evaluation_frames, ignore_index=True) if evaluation_frames else
+                   pd.DataFrame(columns=[*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMNS,
+                                         "run_dir"]))
+    return metrics, evaluations
+
+
+# --- aggregation -----------------------------------------------------------------------------
+def _require_columns(frame: pd.DataFrame, columns: Sequence[str]) -> None:
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise ValueError(f"metrics lack column(s) {missing}; got {list(frame.columns)}")
+
+
+def _run_name(env: Any, method: Any, seed: Any) -> str:
+    return f"{env}/{method}/seed{seed}"
+
+
+def _check_unique(metrics: pd.DataFrame) -> None:
+    """One row per (env, method, seed, step): otherwise two result sets are mixed."""
+    repeated = metrics[metrics.duplicated([*RUN_KEY, "step"], keep=False)]
+    if not repeated.empty:
+        first = repeated.iloc[0]
+        raise ValueError(
+            f"{len(repeated)} metrics rows repeat an (env, method, seed, step), e.g. "
+            f"{_run_name(first['env'], first['method'], first['seed'])} step {first['step']}; "
+            "are several profiles or results folders mixed? Load one profile's folder")
+
+
+def aggregate(metrics: pd.DataFrame, metric: str = "hypervolume") -> pd.DataFrame:
+    """Mean and standard error of ``metric`` across seeds at every evaluation step.
+
+    The paper's Figure 1 statistic: for each (env, method, step), ``mean`` over the seeds and
+    ``sem = std(ddof=1) / sqrt(n_seeds)`` (NaN for a single seed).
+
+    Every seed of an (env, method) must have been evaluated at the same steps; a seed that
+    misses a step of the others (an unfinished or differently configured run) would bias the
+    mean at that step, so it is an error rather than silently averaged over fewer seeds.
+
+    Returns:
+        columns ``env, method, step, mean, sem, n_seeds``, sorted by env, method, step.
+
+    Raises:
+        ValueError: naming the run (env/method/seed) and its missing steps, or repeated rows.
+    """
+    _require_columns(metrics, (*RUN_KEY, "step", metric))
+    columns = ["env", "method", "step", "mean", "sem", "n_seeds"]
+    if metrics.empty:
+        return pd.DataFrame(columns=columns)
+    _check_unique(metrics)
+    problems = []
+    for (env, method), group in metrics.groupby(["env", "method"], sort=True):
+        grid = set(group["step"].tolist())
+        for seed, run in group.groupby("seed", sort=True):
+            missing = sorted(grid - set(run["step"].tolist()))
+            if missing:
+                shown = ", ".join(str(s) for s in missing[:20])
+                more = f" and {len(missing) - 20} more" if len(missing) > 20 else ""
+                problems.append(f"{_run_name(env, method, seed)} lacks step(s) {shown}{more}")
+            bad = run[~np.isfinite(run[metric].to_numpy(dtype=np.float64))]
+            if not bad.empty:
+                problems.append(f"{_run_name(env, method, seed)} has a non-finite {metric} at "
+                                f"step(s) {bad['step'].tolist()}")
+    if problems:
+        raise ValueError(f"cannot aggregate {metric} across seeds on a common step grid: "
+                         + "; ".join(problems))
+    stats = metrics.groupby(["env", "method", "step"], sort=True)[metric].agg(
+        ["mean", "sem", "count"])
+    out = stats.reset_index().rename(columns={"count": "n_seeds"})
+    out["mean"] = out["mean"].astype(np.float64)
+    out["sem"] = out["sem"].astype(np.float64)
+    return out[columns]
+
+
+def _mean_sem(values: np.ndarray) -> tuple[float, float]:
+    """Mean and SEM (ddof=1) of a 1-D sample; SEM is NaN below 2 values."""
+    if values.size == 0:
+        return math.nan, math.nan
+    sem = float(np.std(values, ddof=1) / math.sqrt(values.size)) if values.size > 1 else math.nan
+    return float(np.mean(values)), sem
+
+
+def _relative(candidate: np.ndarray | float, baseline: np.ndarray | float) -> Any:
+    """``(c - b) / |b|``; NaN where the baseline is 0 (a relative change is undefined)."""
+    c, b = np.asarray(candidate, dtype=np.float64), np.asarray(baseline, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(b != 0, (c - b) / np.abs(b), np.nan)
+    return float(out) if out.ndim == 0 else out
+
+
+def _bootstrap_ci(candidate: np.ndarray, baseline: np.ndarray, n_bootstrap: int,
+                  rng: np.random.Generator) -> tuple[float, float]:
+    """Percentile bootstrap 95% interval of ``(mean_c - mean_b) / |mean_b|``.
+
+    The seeds of each method are resampled independently with replacement (Efron and
+    Tibshirani, 1993, ch. 13). Fewer than 2 seeds in either method gives NaNs: a single seed
+    has no spread to resample, and a degenerate interval would look like certainty.
+    """
+    if candidate.size < 2 or baseline.size < 2:
+        return math.nan, math.nan
+    cand = candidate[rng.integers(0, candidate.size, size=(n_bootstrap, candidate.size))]
+    base = baseline[rng.integers(0, baseline.size, size=(n_bootstrap, baseline.size))]
+    ratios = _relative(cand.mean(axis=1), base.mean(axis=1))
+    ratios = ratios[np.isfinite(ratios)]
+    if ratios.size == 0:
+        return math.nan, math.nan
+    low, high = np.percentile(ratios, [2.5, 97.5])
+    return float(low), float(high)
+
+
+SUMMARY_COLUMNS = (
+    "env", "method", "n_seeds", "final_step",
+    *(f"{name}_{stat}" for name in METRIC_NAMES for stat in ("mean", "sem")),
+    "baseline", "hv_improvement", "hv_improvement_paired_mean", "hv_improvement_paired_sem",
+    "n_paired_seeds", "hv_improvement_ci_low", "hv_improvement_ci_high",
+)
+"""Columns of :func:`summarize` (and of ``results/<profile>/summary.csv``)."""
+
+
+def summarize(metrics: pd.DataFrame, baseline: str = "moma-td3", candidate: str = "e2m2",
+              n_bootstrap: int = 10_000, seed: int = 0) -> pd.DataFrame:
+    """Final-step metrics per (env, method) and the candidate's hypervolume improvement.
+
+    For each run the last evaluation (largest step) is its final result; all seeds of an
+    (env, method), and the candidate and baseline of an env, must end at the same step.
+
+    Columns (:data:`SUMMARY_COLUMNS`): ``<metric>_mean`` / ``<metric>_sem`` across seeds
+    (SEM with ddof=1, NaN for one seed) for hypervolume, eum, cardinality, sparsity; then, on
+    the candidate's rows only (NaN elsewhere), against ``baseline`` of the same env:
+
+    - ``hv_improvement``: ``(mean_c - mean_b) / |mean_b|`` of the final hypervolume (the
+      paper's "22% higher"), a fraction;
+    - ``hv_improvement_paired_mean`` / ``_sem``: mean and SEM of the per-seed improvements
+      ``(hv_c[s] - hv_b[s]) / |hv_b[s]|`` over the ``n_paired_seeds`` seeds present in both;
+    - ``hv_improvement_ci_low`` / ``_high``: percentile bootstrap 95% interval of the ratio of
+      means, resampling each method's seeds independently (``n_bootstrap`` resamples from
+      ``np.random.default_rng(seed)``, fresh per env); NaN with fewer than 2 seeds each.
+
+    A baseline mean (or seed) of exactly 0 makes the relative improvement NaN.
+    """
+    _require_columns(metrics, (*RUN_KEY, "step", *METRIC_NAMES))
+    if not isinstance(n_bootstrap, numbers.Integral) or n_bootstrap < 1:
+        raise ValueError(f"n_bootstrap={n_bootstrap!r} is not allowed: an integer >= 1")
+    if metrics.empty:
+        return pd.DataFrame(columns=list(SUMMARY_COLUMNS))
+    _check_unique(metrics)
+    table = metrics.reset_index(drop=True)
+    final = table.loc[table.groupby(list(RUN_KEY), sort=True)["step"].idxmax()]
+
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    finals: dict[tuple[str, str], pd.DataFrame] = {}
+    for (env, method), runs in final.groupby(["env", "method"], sort=True):
+        steps = sorted(set(runs["step"].tolist()))
+        if len(steps) > 1:
+            last = max(steps)
+            short = runs[runs["step"] != last]
+            names = ", ".join(f"{_run_name(env, method, r.seed)} (step {r.step})"
+                              for r in short.itertuples())
+            raise ValueError(f"seeds of {env}/{method} end at different steps: {names} vs "
+                             f"{last}; final metrics must compare equal budgets")
+        row: dict[str, Any] = {"env": env, "method": method, "n_seeds": len(runs),
+                               "final_step": steps[0]}
+        for name in METRIC_NAMES:
+            row[f"{name}_mean"], row[f"{name}_sem"] = _mean_sem(
+                runs[name].to_numpy(dtype=np.float64))
+        rows[(env, method)] = row
+        finals[(env, method)] = runs.set_index("seed")
+
+    for (env, method), row in rows.items():
+        if method != candidate or (env, baseline) not in rows:
+            continue
+        cand_runs, base_runs = finals[(env, candidate)], finals[(env, baseline)]
+        if row["final_step"] != rows[(env, baseline)]["final_step"]:
+            raise ValueError(
+                f"{env}: {candidate} ends at step {row['final_step']} but {baseline} at step "
+                f"{rows[(env, baseline)]['final_step']}; the improvement needs equal budgets")
+        cand_hv = cand_runs["hypervolume"].to_numpy(dtype=np.float64)
+        base_hv = base_runs["hypervolume"].to_numpy(dtype=np.float64)
+        paired = cand_runs.index.intersection(base_runs.index)
+        per_seed = _relative(cand_runs.loc[paired, "hypervolume"].to_numpy(dtype=np.float64),
+                             base_runs.loc[paired, "hypervolume"].to_numpy(dtype=np.float64))
+        per_seed = np.asarray(per_seed, dtype=np.float64)
+        per_seed = per_seed[np.isfinite(per_seed)]
+        paired_mean, paired_sem = _mean_sem(per_seed)
+        low, high = _bootstrap_ci(cand_hv, base_hv, int(n_bootstrap),
+                                  np.random.default_rng(seed))
+        row.update(baseline=baseline,
+                   hv_improvement=_relative(row["hypervolume_mean"],
+                                            rows[(env, baseline)]["hypervolume_mean"]),
+                   hv_improvement_paired_mean=paired_mean, hv_improvement_paired_sem=paired_sem,
+                   n_paired_seeds=per_seed.size, hv_improvement_ci_low=low,
+                   hv_improvement_ci_high=high)
+    return pd.DataFrame(list(rows.values())).reindex(columns=list(SUMMARY_COLUMNS))
+
+
+def _format_number(value: float, magnitude: float) -> str:
+    """One format for a mean and its SEM, chosen from the mean's magnitude so they align."""
+    size = abs(magnitude) if math.isfinite(magnitude) else 0.0
+    if size >= 1000:
+        return f"{value:,.0f}"
+    if size >= 10:
+        return f"{value:.1f}"
+    if size >= 1:
+        return f"{value:.2f}"
+    return f"{value:.3g}"
+
+
+def _mean_pm_sem(mean: float, sem: float) -> str:
+    if not math.isfinite(mean):
+        return "n/a"
+    text = _format_number(mean, mean)
+    return f"{text} ± {_format_number(sem, mean)}" if math.isfinite(sem) else text
+
+
+def _percent(value: float, signed: bool = True) -> str:
+    return f"{value * 100:+.1f}%" if signed else f"{value * 100:.1f}%"
+
+
+def _improvement_text(row: Mapping[str, Any]) -> str:
+    """E.g. "+22.0% vs moma-td3 (paired +21.5% ± 3.1%, n=5; 95% CI [+10.2%, +35.0%])"."""
+    value = row.get("hv_improvement")
+    if value is None or not math.isfinite(float(value)):
+        return "–"
+    against = row.get("baseline")
+    head = _percent(float(value)) + (f" vs {against}" if isinstance(against, str) else "")
+    details = []
+    paired, paired_sem = row.get("hv_improvement_paired_mean"), row.get(
+        "hv_improvement_paired_sem")
+    if paired is not None and math.isfinite(float(paired)):
+        spread = (f" ± {_percent(float(paired_sem), signed=False)}"
+                  if math.isfinite(float(paired_sem)) else "")
+        details.append(f"paired {_percent(float(paired))}{spread}, "
+                       f"n={int(row['n_paired_seeds'])}")
+    low, high = row.get("hv_improvement_ci_low"), row.get("hv_improvement_ci_high")
+    if low is not None and math.isfinite(float(low)) and math.isfinite(float(high)):
+        details.append(f"95% CI [{_percent(float(low))}, {_percent(float(high))}]")
+    return head + (f" ({'; '.join(details)})" if details else "")
+
+
+def summary_markdown(summary: pd.DataFrame) -> str:
+    """A Markdown table of :func:`summarize`'s output: "mean ± SEM" across seeds per metric.
+
+    The last column is the candidate's relative hypervolume improvement over the baseline,
+    with the paired per-seed mean ± SEM and the bootstrap 95% interval when available.
+    """
+    header = ["env", "method", "seeds", "final step", "hypervolume", "EUM", "cardinality",
+              "sparsity", "HV vs baseline"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    for row in summary.to_dict("records"):
+        improvement = _improvement_text(row)
+        cells = [str(row["env"]), str(row["method"]), str(int(row["n_seeds"])),
+                 f"{int(row['final_step']):,}",
+                 *(_mean_pm_sem(float(row[f"{name}_mean"]), float(row[f"{name}_sem"]))
+                   for name in METRIC_NAMES),
+                 improvement]
+        lines.append("| " + " | ".join(cells) + " |")
+    notes = ("Final evaluation of each run; mean ± SEM (ddof=1) across seeds. HV vs baseline: "
+             "(mean_candidate - mean_baseline) / |mean_baseline|; paired: mean ± SEM of the "
+             "per-seed ratios; 95% CI: percentile bootstrap over seeds.")
+    return "\n".join(lines) + "\n\n" + notes + "\n"

@@ -1,0 +1,310 @@
+"""Results files: round trip, idempotent appends, atomic writes, loading and aggregation."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from e2m2 import results
+from e2m2.results import (
+    aggregate,
+    append_evaluation,
+    atomic_write_json,
+    atomic_write_text,
+    evaluation_frame,
+    is_complete,
+    load_results,
+    provenance,
+    read_run,
+    summarize,
+    summary_markdown,
+    write_config,
+    write_run_json,
+)
+
+OBJECTIVES = ("speed", "efficiency")
+
+
+def metrics_row(env="Ant-2x4", method="e2m2", seed=0, step=1000, hv=10.0, **kw):
+    row = dict(env=env, method=method, seed=seed, step=step, hypervolume=hv, eum=1.5,
+               cardinality=3, sparsity=0.25, wall_time_s=12.5)
+    row.update(kw)
+    return row
+
+
+def eval_rows(env="Ant-2x4", method="e2m2", seed=0, step=1000, n=3, offset=0.0):
+    w0 = np.linspace(0.01, 0.99, n)
+    prefs = np.stack([w0, 1 - w0], axis=1)
+    returns = np.stack([100 * w0 + offset, -1000 * w0 + offset], axis=1)
+    return evaluation_frame(env=env, method=method, seed=seed, step=step, objectives=OBJECTIVES,
+                            preferences=prefs, returns=returns,
+                            episode_lengths=np.full(n, 1000), terminated=np.zeros(n, bool))
+
+
+def record(run_dir, step, hv, env="Ant-2x4", method="e2m2", seed=0, **kw):
+    append_evaluation(run_dir, metrics_row(env, method, seed, step, hv, **kw),
+                      eval_rows(env, method, seed, step))
+
+
+# --- round trip ------------------------------------------------------------------------------
+def test_round_trip_write_and_read(tmp_path):
+    run = tmp_path / "quick" / "Ant-2x4" / "e2m2" / "seed0"
+    config = {"env": "Ant-2x4", "method": "e2m2", "seed": 0, "reference_point": [0.0, -3000.0]}
+    written = write_config(run, config, extra={"torch": {"threads": 1}})
+    assert not is_complete(run)
+    record(run, 1000, 10.0)
+    record(run, 2000, 20.0)
+    write_run_json(run, {"final_step": 2000, "hypervolume": np.float64(20.0)})
+    assert is_complete(run)
+
+    document, metrics, evaluations = read_run(run)
+    assert document == written
+    assert document["config"] == config and document["torch"] == {"threads": 1}
+    assert set(document) == {"config", "provenance", "torch", "started_at"}
+    assert list(metrics.columns) == list(results.METRICS_COLUMNS)
+    assert metrics["step"].tolist() == [1000, 2000]
+    assert metrics["hypervolume"].tolist() == [10.0, 20.0]
+    assert list(evaluations.columns) == [
+        "env", "method", "seed", "step", "pref_index", "w_speed", "w_efficiency",
+        "return_speed", "return_efficiency", "episode_length", "terminated"]
+    assert len(evaluations) == 6 and evaluations["terminated"].dtype == bool
+    assert evaluations.loc[evaluations.step == 1000, "pref_index"].tolist() == [0, 1, 2]
+    # plain CSV: pandas reads it with no options
+    assert pd.read_csv(run / "metrics.csv").equals(metrics)
+    run_info = json.loads((run / "run.json").read_text())
+    assert run_info["hypervolume"] == 20.0 and "completed_at" in run_info
+
+
+def test_read_run_before_any_evaluation_and_outside_a_run(tmp_path):
+    write_config(tmp_path, {"seed": 1})
+    _, metrics, evaluations = read_run(tmp_path)
+    assert metrics.empty and "hypervolume" in metrics.columns and evaluations.empty
+    with pytest.raises(FileNotFoundError, match="not a run folder"):
+        read_run(tmp_path / "nothing")
+
+
+def test_write_config_rejects_reserved_extra_keys(tmp_path):
+    with pytest.raises(ValueError, match="started_at"):
+        write_config(tmp_path, {}, extra={"started_at": "yesterday"})
+
+
+def test_provenance_records_versions_without_importing_torch():
+    import sys
+
+    had_torch = "torch" in sys.modules
+    info = provenance()
+    assert set(info["packages"]) >= {"torch", "numpy", "mujoco", "gymnasium",
+                                     "gymnasium-robotics", "pettingzoo", "moocore", "pandas"}
+    assert info["packages"]["numpy"] == np.__version__
+    assert info["cpu_count"] >= 1 and info["hostname"] and info["python"]
+    assert info["git_commit"] is None or len(info["git_commit"]) == 40
+    assert info["git_dirty"] in (None, True, False)
+    assert ("torch" in sys.modules) == had_torch
+    json.dumps(info)
+
+
+# --- appends ---------------------------------------------------------------------------------
+def test_appending_the_same_step_twice_is_idempotent(tmp_path):
+    record(tmp_path, 1000, 10.0)
+    record(tmp_path, 2000, 20.0)
+    before_m = (tmp_path / "metrics.csv").read_text()
+    before_e = (tmp_path / "evaluations.csv").read_text()
+    record(tmp_path, 2000, 20.0)  # a resumed run re-evaluates step 2000
+    assert (tmp_path / "metrics.csv").read_text() == before_m
+    assert (tmp_path / "evaluations.csv").read_text() == before_e
+    # a different result at the same step replaces the old one, other steps are kept
+    append_evaluation(tmp_path, metrics_row(step=1000, hv=11.0), eval_rows(step=1000, offset=5))
+    metrics = pd.read_csv(tmp_path / "metrics.csv")
+    evaluations = pd.read_csv(tmp_path / "evaluations.csv")
+    assert metrics["step"].tolist() == [1000, 2000]
+    assert metrics["hypervolume"].tolist() == [11.0, 20.0]
+    assert len(evaluations) == 6
+    assert evaluations.loc[evaluations.step == 1000, "return_speed"].iloc[0] == 6.0
+
+
+def test_append_rejects_inconsistent_rows(tmp_path):
+    with pytest.raises(ValueError, match="lacks"):
+        append_evaluation(tmp_path, {"step": 1}, eval_rows())
+    with pytest.raises(ValueError, match="step"):
+        append_evaluation(tmp_path, metrics_row(step=2000), eval_rows(step=1000))
+    with pytest.raises(ValueError, match="seed"):
+        append_evaluation(tmp_path, metrics_row(seed=1), eval_rows(seed=0))
+    with pytest.raises(ValueError, match="terminated"):
+        append_evaluation(tmp_path, metrics_row(), eval_rows().drop(columns="terminated"))
+    with pytest.raises(ValueError, match="pref_index"):
+        append_evaluation(tmp_path, metrics_row(), pd.concat([eval_rows(), eval_rows()]))
+    record(tmp_path, 1000, 10.0)
+    with pytest.raises(ValueError, match="this run is Ant-2x4/e2m2/seed1"):
+        record(tmp_path, 2000, 10.0, seed=1)  # the wrong run folder
+
+
+# --- atomic writes ---------------------------------------------------------------------------
+def test_atomic_write_leaves_the_old_file_when_killed_before_the_rename(tmp_path, monkeypatch):
+    path = tmp_path / "config.json"
+    atomic_write_json(path, {"version": 1})
+
+    def crash(src, dst):
+        raise KeyboardInterrupt("killed mid-write")
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_json(path, {"version": 2, "big": list(range(10_000))})
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_text(tmp_path / "new.txt", "never")
+    assert json.loads(path.read_text()) == {"version": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["config.json"]  # no temp files left
+
+
+def test_append_killed_mid_write_keeps_earlier_rows(tmp_path, monkeypatch):
+    record(tmp_path, 1000, 10.0)
+    before = {name: (tmp_path / name).read_text() for name in ("metrics.csv",
+                                                               "evaluations.csv")}
+    def disk_full(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", disk_full)
+    with pytest.raises(OSError, match="disk"):
+        record(tmp_path, 2000, 20.0)
+    assert {name: (tmp_path / name).read_text() for name in before} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["evaluations.csv", "metrics.csv"]
+
+
+def test_atomic_write_json_handles_numpy_values(tmp_path):
+    atomic_write_json(tmp_path / "x.json", {"a": np.int64(3), "b": np.arange(2), "c": 0.5})
+    assert json.loads((tmp_path / "x.json").read_text()) == {"a": 3, "b": [0, 1], "c": 0.5}
+
+
+# --- loading and aggregation -----------------------------------------------------------------
+def make_tree(root, hv, steps=(1000, 2000), complete=True):
+    """``hv[(method, seed)] -> list of hypervolumes, one per step``."""
+    for (method, seed), values in hv.items():
+        run = root / "quick" / "Ant-2x4" / method / f"seed{seed}"
+        write_config(run, {"method": method, "seed": seed})
+        for step, value in zip(steps, values, strict=True):
+            record(run, step, value, method=method, seed=seed, eum=value / 10,
+                   cardinality=seed + 2, sparsity=float(seed))
+        if complete:
+            write_run_json(run, {})
+    return root
+
+
+HV = {("e2m2", 0): [10.0, 130.0], ("e2m2", 1): [14.0, 230.0],
+      ("moma-td3", 0): [8.0, 100.0], ("moma-td3", 1): [12.0, 200.0]}
+
+
+def test_load_results_over_two_methods_and_two_seeds(tmp_path):
+    make_tree(tmp_path, HV)
+    metrics, evaluations = load_results(tmp_path)
+    assert len(metrics) == 8 and len(evaluations) == 8 * 3
+    assert set(zip(metrics.method, metrics.seed, strict=True)) == set(HV)
+    assert {"run_dir", *results.METRICS_COLUMNS} <= set(metrics.columns)
+    first = metrics.iloc[0]
+    _, own, _ = read_run(first["run_dir"])  # run_dir points at the run folder
+    assert own["hypervolume"].iloc[0] == first["hypervolume"]
+    # incomplete runs can be left out
+    write_config(tmp_path / "quick" / "Ant-2x4" / "e2m2" / "seed9", {})
+    record(tmp_path / "quick" / "Ant-2x4" / "e2m2" / "seed9", 1000, 1.0, seed=9)
+    assert len(load_results(tmp_path)[0]) == 9
+    assert len(load_results(tmp_path, complete_only=True)[0]) == 8
+
+
+def test_load_results_of_an_empty_folder(tmp_path):
+    metrics, evaluations = load_results(tmp_path)
+    assert metrics.empty and evaluations.empty and "hypervolume" in metrics.columns
+    with pytest.raises(FileNotFoundError):
+        load_results(tmp_path / "missing")
+
+
+def test_aggregate_mean_and_sem_by_hand(tmp_path):
+    metrics, _ = load_results(make_tree(tmp_path, HV))
+    out = aggregate(metrics)
+    assert list(out.columns) == ["env", "method", "step", "mean", "sem", "n_seeds"]
+    e2m2 = out[out.method == "e2m2"].set_index("step")
+    # step 2000: values 130, 230 -> mean 180, std (ddof=1) 70.71 -> SEM 50
+    assert e2m2.loc[2000, "mean"] == pytest.approx(180.0)
+    assert e2m2.loc[2000, "sem"] == pytest.approx(50.0)
+    assert e2m2.loc[1000, "mean"] == pytest.approx(12.0)
+    assert e2m2.loc[1000, "sem"] == pytest.approx(2.0)
+    assert (out["n_seeds"] == 2).all()
+    eum = aggregate(metrics, "eum")
+    assert eum.loc[(eum.method == "moma-td3") & (eum.step == 2000), "mean"].item() == 15.0
+
+
+def test_aggregate_single_seed_has_nan_sem(tmp_path):
+    metrics, _ = load_results(make_tree(tmp_path, {("e2m2", 0): [1.0, 2.0]}))
+    out = aggregate(metrics)
+    assert out["mean"].tolist() == [1.0, 2.0] and out["sem"].isna().all()
+
+
+def test_aggregate_names_the_run_that_misses_a_step(tmp_path):
+    metrics, _ = load_results(make_tree(tmp_path, HV))
+    gap = metrics[~((metrics.method == "moma-td3") & (metrics.seed == 1)
+                    & (metrics.step == 1000))]
+    with pytest.raises(ValueError, match=r"Ant-2x4/moma-td3/seed1 lacks step\(s\) 1000"):
+        aggregate(gap)
+    with pytest.raises(ValueError, match="mixed"):
+        aggregate(pd.concat([metrics, metrics]))
+
+
+# --- summary ---------------------------------------------------------------------------------
+def test_summarize_hand_computed_improvement(tmp_path):
+    metrics, _ = load_results(make_tree(tmp_path, HV))
+    summary = summarize(metrics, n_bootstrap=10_000, seed=0)
+    assert list(summary.columns) == list(results.SUMMARY_COLUMNS)
+    rows = summary.set_index("method")
+    base, cand = rows.loc["moma-td3"], rows.loc["e2m2"]
+    assert base["final_step"] == cand["final_step"] == 2000
+    assert base["hypervolume_mean"] == 150.0 and base["hypervolume_sem"] == pytest.approx(50.0)
+    assert cand["hypervolume_mean"] == 180.0
+    assert cand["cardinality_mean"] == 2.5 and cand["cardinality_sem"] == pytest.approx(0.5)
+    # (180 - 150) / 150
+    assert cand["hv_improvement"] == pytest.approx(0.2)
+    # per seed: (130 - 100) / 100 = 0.3 and (230 - 200) / 200 = 0.15
+    assert cand["hv_improvement_paired_mean"] == pytest.approx(0.225)
+    assert cand["hv_improvement_paired_sem"] == pytest.approx(0.075)
+    assert cand["n_paired_seeds"] == 2
+    # 2 seeds each: the extreme resamples (prob 1/16 each, > 2.5%) are the percentile bounds
+    assert cand["hv_improvement_ci_low"] == pytest.approx((130 - 200) / 200)
+    assert cand["hv_improvement_ci_high"] == pytest.approx((230 - 100) / 100)
+    assert math.isnan(base["hv_improvement"]) and pd.isna(base["baseline"])
+    assert cand["baseline"] == "moma-td3"
+    # reproducible
+    assert summarize(metrics, seed=0).equals(summary)
+
+    table = summary_markdown(summary)
+    assert "| Ant-2x4 | e2m2 | 2 | 2,000 | 180.0 ± 50.0 |" in table
+    assert ("+20.0% vs moma-td3 (paired +22.5% ± 7.5%, n=2; 95% CI [-35.0%, +130.0%])"
+            in table)
+
+
+def test_summarize_uses_the_last_step_and_survives_a_csv_round_trip(tmp_path):
+    metrics, _ = load_results(make_tree(tmp_path, HV))
+    summary = summarize(metrics, n_bootstrap=200)
+    summary.to_csv(tmp_path / "summary.csv", index=False)
+    back = pd.read_csv(tmp_path / "summary.csv")
+    assert back["hv_improvement"].tolist()[0] == pytest.approx(0.2)
+    assert "±" in summary_markdown(back)
+
+
+def test_summarize_single_seed_has_no_interval(tmp_path):
+    metrics, _ = load_results(make_tree(tmp_path, {("e2m2", 0): [1.0, 12.0],
+                                                   ("moma-td3", 0): [1.0, 10.0]}))
+    cand = summarize(metrics).set_index("method").loc["e2m2"]
+    assert cand["hv_improvement"] == pytest.approx(0.2)
+    assert cand["hv_improvement_paired_mean"] == pytest.approx(0.2)
+    assert math.isnan(cand["hv_improvement_paired_sem"])
+    assert math.isnan(cand["hv_improvement_ci_low"])
+
+
+def test_summarize_rejects_unequal_budgets(tmp_path):
+    metrics, _ = load_results(make_tree(tmp_path, HV))
+    short = metrics[~((metrics.method == "e2m2") & (metrics.seed == 1)
+                      & (metrics.step == 2000))]
+    with pytest.raises(ValueError, match=r"Ant-2x4/e2m2/seed1 \(step 1000\)"):
+        summarize(short)
+    behind = metrics[~((metrics.method == "e2m2") & (metrics.step == 2000))]
+    with pytest.raises(ValueError, match="equal budgets"):
+        summarize(behind)

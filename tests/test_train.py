@@ -1,0 +1,145 @@
+"""The training loop: it learns the analytic task's known front, it is deterministic, a resumed
+run equals an uninterrupted one bit for bit, finished runs are left alone, and a run folder is
+never written by two processes."""
+
+from __future__ import annotations
+
+import fcntl
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from e2m2.algorithm import NonFiniteError
+from e2m2.config import build_config
+from e2m2.envs import analytic
+from e2m2.metrics import expected_utility
+from e2m2.preferences import evaluation_sweep
+from e2m2.train import RunLockedError, TrainingInterrupted, load_policy, train
+
+# Learning-test budget: 3,000 env steps (500 random), one update per step, 2x64 networks,
+# batch 64, evaluated on a 10-preference sweep; about 10 s per method on one core.
+LEARNING_BUDGET = dict(env="Analytic-2", total_steps=3000, start_steps=500, eval_every=1500,
+                       n_eval_preferences=10, batch_size=64, buffer_size=3000,
+                       hidden_sizes=(64, 64), critic_hidden_sizes=(64, 64),
+                       checkpoint_every=10_000, reference_point=(0.0, 0.0))
+
+
+def _final_sweep(run_dir: str) -> pd.DataFrame:
+    ev = pd.read_csv(f"{run_dir}/evaluations.csv")
+    return ev[ev.step == ev.step.max()]
+
+
+@pytest.mark.parametrize("method", ["moma-td3", "e2m2"])
+def test_learns_the_analytic_front(tmp_path, method):
+    cfg = build_config("smoke", method=method, seed=0, results_dir=str(tmp_path),
+                       **LEARNING_BUDGET)
+    result = train(cfg, progress=False)
+    prefs = evaluation_sweep(10)
+    optimal_hv = analytic.optimal_sweep_hypervolume(prefs)
+    optimal_eum = expected_utility(analytic.optimal_returns(prefs), prefs)
+    final = result.metrics.iloc[-1]
+    assert final.step == 3000
+    assert final.hypervolume >= 0.95 * optimal_hv, (final.hypervolume, optimal_hv)
+    # utility is the sharper test here: every agreed action lies on the front, but only the
+    # right angle for each w scores the optimal utility
+    assert final.eum >= 0.95 * optimal_eum, (final.eum, optimal_eum)
+    assert result.metrics.iloc[0].eum < final.eum  # it learned something from its start
+    sweep = _final_sweep(result.run_dir)
+    ret = sweep[["return_x", "return_y"]].to_numpy()
+    assert np.linalg.norm(ret, axis=1).min() >= 0.9 * 5.0  # the agents agree (g close to 1)
+
+
+def _small_ant(tmp_path, **kw):
+    base = dict(env="Ant-2x4", method="e2m2", seed=3, results_dir=str(tmp_path),
+                total_steps=600, start_steps=200, eval_every=300, n_eval_preferences=2,
+                checkpoint_every=250, log_every=100, batch_size=32, buffer_size=600,
+                hidden_sizes=(32, 32), critic_hidden_sizes=(32, 32))
+    base.update(kw)
+    return build_config("smoke", **base)
+
+
+def _policy_params(run_dir):
+    return torch.load(f"{run_dir}/policy.pt", weights_only=True)["actor"]
+
+
+def _metrics_no_wall(run_dir):
+    return pd.read_csv(f"{run_dir}/metrics.csv").drop(columns="wall_time_s")
+
+
+def test_same_seed_twice_is_identical_and_other_seed_differs(tmp_path):
+    a = train(_small_ant(tmp_path / "a"), progress=False)
+    b = train(_small_ant(tmp_path / "b"), progress=False)
+    c = train(_small_ant(tmp_path / "c", seed=4), progress=False)
+    pd.testing.assert_frame_equal(_metrics_no_wall(a.run_dir), _metrics_no_wall(b.run_dir))
+    pa, pb, pc = (_policy_params(r.run_dir) for r in (a, b, c))
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+    assert not all(torch.equal(pa[k], pc[k]) for k in pa)
+
+
+@pytest.mark.parametrize("stop", [250, 431])  # at a checkpoint step, and between two
+def test_resumed_run_equals_uninterrupted_bit_for_bit(tmp_path, stop):
+    full = train(_small_ant(tmp_path / "full"), progress=False)
+    cfg = _small_ant(tmp_path / "cut")
+    with pytest.raises(TrainingInterrupted, match=f"step {stop}"):
+        train(cfg, progress=False, stop_at_step=stop)
+    resumed = train(cfg, progress=False)
+    assert resumed.status == "resumed"
+    pd.testing.assert_frame_equal(_metrics_no_wall(full.run_dir),
+                                  _metrics_no_wall(resumed.run_dir))
+    pd.testing.assert_frame_equal(pd.read_csv(f"{full.run_dir}/evaluations.csv"),
+                                  pd.read_csv(f"{resumed.run_dir}/evaluations.csv"))
+    pd.testing.assert_frame_equal(pd.read_csv(f"{full.run_dir}/train_log.csv"),
+                                  pd.read_csv(f"{resumed.run_dir}/train_log.csv"))
+    pf, pr = _policy_params(full.run_dir), _policy_params(resumed.run_dir)
+    assert all(torch.equal(pf[k], pr[k]) for k in pf)
+
+
+def test_finished_run_is_left_alone(tmp_path):
+    cfg = _small_ant(tmp_path, total_steps=300, eval_every=300)
+    first = train(cfg, progress=False)
+    before = open(f"{first.run_dir}/metrics.csv").read()
+    again = train(cfg, progress=False)
+    assert again.status == "already complete"
+    assert open(f"{first.run_dir}/metrics.csv").read() == before
+    learner, loaded = load_policy(first.run_dir)
+    assert loaded == cfg
+    obs = np.zeros((1, 2, 19))
+    assert learner.act(obs, np.array([[0.5, 0.5]])).shape == (1, 2, 4)
+
+
+def test_refuses_a_run_folder_held_by_another_process(tmp_path):
+    cfg = _small_ant(tmp_path)
+    run_dir = tmp_path / "smoke" / "Ant-2x4" / "e2m2" / "seed3"
+    run_dir.mkdir(parents=True)
+    with open(run_dir / ".lock", "w") as holder:
+        holder.write("4242")
+        holder.flush()
+        fcntl.flock(holder, fcntl.LOCK_EX)
+        with pytest.raises(RunLockedError, match="another live process"):
+            train(cfg, progress=False)
+
+
+def test_non_finite_loss_stops_with_step_and_tensor_and_keeps_checkpoint(tmp_path, monkeypatch):
+    from e2m2.envs.analytic import BatchedAnalytic
+
+    original = BatchedAnalytic.step
+    calls = {"n": 0}
+
+    def poisoned(self, actions, active=None):
+        out = list(original(self, actions, active))
+        calls["n"] += 1
+        if calls["n"] == 700:  # a corrupted reward: env step 695 (5 calls went to the step-0 sweep)
+            out[1] = np.full_like(out[1], np.nan)
+        return tuple(out)
+
+    monkeypatch.setattr(BatchedAnalytic, "step", poisoned)
+    cfg = build_config("smoke", env="Analytic-2", results_dir=str(tmp_path), total_steps=3000,
+                       start_steps=600, batch_size=600, buffer_size=3000, eval_every=10_000,
+                       checkpoint_every=500, n_eval_preferences=2, reference_point=(0, 0),
+                       hidden_sizes=(16,), critic_hidden_sizes=(16,))
+    with pytest.raises(NonFiniteError, match=r"step (69[5-9]|7\d\d): critic_loss is not finite"):
+        train(cfg, progress=False)
+    ckpt = torch.load(f"{cfg.run_dir()}/checkpoint/latest.pt", weights_only=True)
+    assert int(ckpt["loop"]["step"]) == 500
