@@ -50,6 +50,15 @@ def pessimistic_target(q_next: Tensor, w: Tensor) -> Tensor:
     return q_next.gather(0, index).squeeze(0)
 
 
+def router_negative_entropy(alpha: Tensor, eps: float) -> Tensor:
+    """Per-agent ``E_batch[sum_m alpha_im log(alpha_im + eps)]`` (paper §4.2), shape ``[A]``.
+
+    ``alpha [B, A, M]`` is the router output. Minimising it maximises the routing entropy;
+    ``eps`` (``cfg.router_log_eps``, the paper's 1e-8) keeps the log finite as alpha -> 0.
+    """
+    return (alpha * torch.log(alpha + eps)).sum(dim=-1).mean(dim=0)
+
+
 def _adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
     """Adam with the fused CPU kernel when this torch has it, else the foreach one."""
     params = list(params)
@@ -143,15 +152,16 @@ class Learner:
                                        joint.reshape(n_agents, batch_size, -1))  # [A, B, d]
         loss = -(q1 * batch.weights).sum(dim=-1).mean(dim=1).sum()
         if alpha is not None and cfg.router_entropy_coef > 0:
-            neg_entropy = (alpha * torch.log(alpha + cfg.router_log_eps)).sum(dim=-1)  # [B, A]
-            loss = loss + cfg.router_entropy_coef * neg_entropy.mean(dim=0).sum()
+            neg_entropy = router_negative_entropy(alpha, cfg.router_log_eps)  # [A]
+            loss = loss + cfg.router_entropy_coef * neg_entropy.sum()
         return loss, alpha
 
     def update(self, batch: Batch) -> dict[str, float]:
         """One iteration: critic step, and every ``effective_policy_delay`` calls the actor
         step and the soft target update. Returns float logs.
 
-        Logs: ``critic_loss``, ``q_scalarised`` (batch mean of ``w . Q_1(s, a, w)`` before the
+        Logs: ``critic_loss`` (sum over critics of each one's mean squared error over batch
+        and objectives), ``q_scalarised`` (batch mean of ``w . Q_1(s, a, w)`` before the
         step), ``critic_grad_norm`` (before clipping); on actor steps also ``actor_loss``,
         ``actor_grad_norm`` and, for E2M2, ``router_entropy_agent{i}`` (batch-mean entropy of
         alpha_i) and ``expert_util_agent{i}_expert{m}`` (batch-mean alpha_im).
@@ -160,7 +170,10 @@ class Learner:
         names: list[str] = []
         values: list[Tensor] = []
 
-        # --- critic: sum over critics of mean over (batch, objectives) of the squared error
+        # --- critic: critic_loss = sum_j mean_{b, k} (Q_j(s, a, w)[b, k] - y[b, k])^2, i.e.
+        # each critic's F.mse_loss over batch and objectives, summed over the critics (as
+        # CleanRL's TD3 qf1_loss + qf2_loss); the sum keeps each critic's gradient that of its
+        # own MSE
         target = self.critic_target(batch)
         q = self.critics(batch.state, batch.actions, batch.weights)  # [n, B, d]
         critic_loss = (q - target).square().mean(dim=(1, 2)).sum()
@@ -187,7 +200,7 @@ class Learner:
             values += [actor_loss.detach(), actor_norm]
             if alpha is not None:
                 alpha = alpha.detach()
-                entropy = -(alpha * torch.log(alpha + cfg.router_log_eps)).sum(-1).mean(0)
+                entropy = -router_negative_entropy(alpha, cfg.router_log_eps)  # [A]
                 usage = alpha.mean(dim=0)  # [A, M]
                 n_agents, n_experts = usage.shape
                 names += [f"router_entropy_agent{i}" for i in range(n_agents)]

@@ -208,7 +208,7 @@ class RunConfig:
             self.reference_point, "a list of finite numbers, one per objective")
         n_obj = SCENARIOS[self.env].n_objectives
         _check(len(self.reference_point) == n_obj, "reference_point", list(self.reference_point),
-               f"{n_obj} numbers for {self.env}'s objectives {SCENARIOS[self.env].objectives}")
+               f"{n_obj} numbers for {self.env}'s objectives {SCENARIOS[self.env].objective_names}")
         _check(isinstance(self.algorithm, AlgorithmConfig), "algorithm", self.algorithm,
                "an AlgorithmConfig")
         batch = self.algorithm.batch_size
@@ -258,9 +258,10 @@ PROFILE_DEFAULTS: dict[str, dict[str, Any]] = {
                   n_eval_preferences=5, checkpoint_every=1_500, log_every=500,
                   buffer_size=10_000, batch_size=64, hidden_sizes=(64, 64),
                   critic_hidden_sizes=(64, 64)),
-    # A real, small reproduction on 2 cores in about an hour (see README for the budget).
-    "quick": dict(total_steps=60_000, start_steps=10_000, eval_every=10_000,
-                  n_eval_preferences=20, checkpoint_every=10_000, buffer_size=60_000),
+    # A real, small reproduction: 2 methods x 2 seeds in about an hour on 2 cores (one run
+    # per core, ~100 training steps/s each; see README).
+    "quick": dict(total_steps=100_000, start_steps=10_000, eval_every=10_000,
+                  n_eval_preferences=20, checkpoint_every=10_000, buffer_size=100_000),
     # The paper's protocol.
     "paper": dict(),
 }

@@ -98,7 +98,7 @@ class Trunk(nn.Module):
         layers: list[nn.Module] = []
         for width in hidden_sizes:
             # in place: Linear's backward does not need its output, ReLU's needs only its own
-            layers += [nn.Linear(in_dim, width), nn.ReLU()]
+            layers += [nn.Linear(in_dim, width), nn.ReLU(inplace=True)]
             in_dim = width
         self.net = nn.Sequential(*layers)
         self.out_dim = in_dim
@@ -255,7 +255,7 @@ class VectorCritics(nn.Module):
         for k, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = torch.baddbmm(bias.unsqueeze(1), x, weight)
             if k < last:
-                x = torch.relu(x)
+                x = x.relu_()
         return x
 
     def first_critic(self, state: Tensor, w: Tensor, actions: Tensor,
@@ -277,12 +277,12 @@ class VectorCritics(nn.Module):
         context = torch.addmm(biases[0], torch.cat((state, w), dim=-1), w0[:self.context_dim])
         x = (actions.reshape(k_variants * batch, -1) @ w0[self.context_dim:]).view(
             k_variants, batch, -1) + context
-        x = torch.relu(x).reshape(k_variants * batch, -1)
+        x = x.relu_().reshape(k_variants * batch, -1)
         last = len(weights) - 1
         for k in range(1, last + 1):
             x = torch.addmm(biases[k], x, weights[k])
             if k < last:
-                x = torch.relu(x)
+                x = x.relu_()
         return x.view(k_variants, batch, -1)
 
 

@@ -241,9 +241,13 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
                                                "threads": torch.get_num_threads()},
         "gpu": None, "resumed_from_step": step if status == "resumed" else None})
 
+    timing = {"eval_s": 0.0, "learning_s": 0.0, "learning_steps": 0}
+
     def evaluate_and_record(at_step: int) -> dict[str, Any]:
         learner.check_finite_parameters()
+        t_eval = time.perf_counter()
         sweep = evaluator.run(learner.act)
+        timing["eval_s"] += time.perf_counter() - t_eval
         row = {"env": cfg.env, "method": cfg.method, "seed": cfg.seed, "step": at_step,
                **sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point),
                "wall_time_s": time.time() - wall_start}
@@ -283,6 +287,7 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
         bar = tqdm(total=cfg.total_steps, initial=step, unit="step", dynamic_ncols=True,
                    desc=f"{cfg.method} seed{cfg.seed}", smoothing=0.05)
         bar.set_postfix(hv=f"{last_eval['hypervolume']:.4g}")
+    t_last = time.perf_counter()
     random_low = -np.ones((1, dims.n_agents, dims.action_dim))
 
     with _interrupt_flag() as interrupt:
@@ -326,6 +331,11 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
                         logs = learner.update(replay.sample(algo.batch_size))
                     except NonFiniteError as err:
                         raise NonFiniteError(f"step {step}: {err}") from None
+                    now = time.perf_counter()
+                    if timing["learning_steps"] > 0:  # time of act+step+store+update
+                        timing["learning_s"] += now - t_last
+                    timing["learning_steps"] += 1
+                    t_last = now
                     for k, v in logs.items():
                         interval_logs.setdefault(k, []).append(v)
                 if step % cfg.log_every == 0 and interval_logs:
@@ -336,10 +346,12 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
                 # --- evaluate, checkpoint, report ---
                 if step % cfg.eval_every == 0 or step == cfg.total_steps:
                     last_eval = evaluate_and_record(step)
+                    t_last = time.perf_counter()  # evaluation is not training time
                     if bar is not None:
                         bar.set_postfix(hv=f"{last_eval['hypervolume']:.4g}")
                 if step % cfg.checkpoint_every == 0 and step < cfg.total_steps:
                     save_checkpoint()
+                    t_last = time.perf_counter()
                 if bar is not None and (step % 100 == 0 or step == cfg.total_steps):
                     bar.update(step - bar.n)
                 if interrupt["signal"] is not None or step == stop_at_step:
@@ -361,6 +373,10 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
         "env": cfg.env, "method": cfg.method, "seed": cfg.seed, "total_steps": step,
         "final": {k: last_eval[k] for k in ("hypervolume", "eum", "cardinality", "sparsity")},
         "wall_time_s": time.time() - wall_start, "updates": learner.updates,
+        "timing": {"eval_s_this_session": timing["eval_s"],
+                   "learning_steps_per_s_this_session":
+                       (timing["learning_steps"] - 1) / timing["learning_s"]
+                       if timing["learning_s"] > 0 else None},
         "actor_parameters": learner.actor_info.get("actor_parameters")})
     torch.save({"config_json": json.dumps(cfg.flat_json()), "dims": learner._dims_list(),
                 "actor": learner.actor.state_dict()}, run_dir / POLICY_FILE)
@@ -394,3 +410,28 @@ def load_policy(run_dir: str | os.PathLike) -> tuple[Learner, RunConfig]:
     learner = Learner(cfg.algorithm, dims, seed=0)
     learner.actor.load_state_dict(saved["actor"])
     return learner, cfg
+
+
+SWEEP_FILE = "sweep.csv"
+
+
+def sweep_trained_run(run_dir: str | os.PathLike, n_preferences: int = 100,
+                      episodes_per_preference: int = 1, progress: bool = False):
+    """Sweep a complete run's final policy and write ``<run_dir>/sweep.csv`` atomically.
+
+    Returns ``(SweepResult, metrics row dict, path)``. Uses the run's own evaluation seed and
+    reference point, so the sweep is comparable with the run's ``metrics.csv``.
+    """
+    learner, cfg = load_policy(run_dir)
+    prefs = evaluation_sweep(n_preferences, learner.dims.n_objectives)
+    evaluator = SweepEvaluator(cfg.env, prefs, episodes_per_preference, cfg.eval_seed)
+    sweep = evaluator.run(learner.act, progress=progress)
+    row = {"env": cfg.env, "method": cfg.method, "seed": cfg.seed,
+           "n_preferences": n_preferences, "episodes_per_preference": episodes_per_preference,
+           **sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point)}
+    frame = sweep.to_frame()
+    for k, key in enumerate(("env", "method", "seed")):
+        frame.insert(k, key, row[key])
+    path = Path(run_dir) / SWEEP_FILE
+    results.atomic_write_text(path, frame.to_csv(index=False))
+    return sweep, row, str(path)

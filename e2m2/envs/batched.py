@@ -173,6 +173,7 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         self._x_before = np.zeros(n)
         self._x_after = np.zeros(n)
         self._state_pad = np.zeros((n, self.state_dim + 1))  # last column stays 0
+        self._obs = np.zeros((n, self.n_agents, self.obs_dim))
         self._init_generators()
         self._check_against_reference()
 
@@ -184,21 +185,20 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         self._cfrc[n] = d.cfrc_ext
         self._x_after[n] = d.xpos[self._main_body, 0]
 
-    def _build_state(self) -> np.ndarray:
-        """Gymnasium Ant-v5 ``_get_obs`` for every copy, into the padded state buffer."""
+    def _observe(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Gymnasium Ant-v5 ``_get_obs`` (the state) and every agent's observation, refreshed
+        for ``rows`` (all copies if None); returns copies of the full [N, ...] arrays."""
+        rows = slice(None) if rows is None else rows
         s = self._state_pad
         nq = self.model.nq - self._skip_qpos
         nv = self.model.nv
-        s[:, :nq] = self._qpos[:, self._skip_qpos:]
-        s[:, nq: nq + nv] = self._qvel
+        s[rows, :nq] = self._qpos[rows, self._skip_qpos:]
+        s[rows, nq: nq + nv] = self._qvel[rows]
         if self._include_cfrc:
-            forces = np.clip(self._cfrc[:, 1:], self._force_lo, self._force_hi)
-            s[:, nq + nv: self.state_dim] = forces.reshape(self.num_envs, -1)
-        return s
-
-    def _observe(self) -> tuple[np.ndarray, np.ndarray]:
-        s = self._build_state()
-        return s[:, self._obs_gather], s[:, : self.state_dim].copy()
+            forces = np.clip(self._cfrc[rows, 1:], self._force_lo, self._force_hi)
+            s[rows, nq + nv: self.state_dim] = forces.reshape(forces.shape[0], -1)
+        self._obs[rows] = s[rows][:, self._obs_gather]
+        return self._obs.copy(), s[:, : self.state_dim].copy()
 
     def _reset_copy(self, n: int) -> None:
         d = self.datas[n]
@@ -245,52 +245,54 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         # C order matters: numpy sums a strided row in another order (last-bit differences)
         ctrl = np.ascontiguousarray(actions.reshape(self.num_envs, -1)[:, self._ctrl_source])
         model, skip = self.model, self.frame_skip
-        indices = range(self.num_envs) if active is None else np.flatnonzero(active)
-        stepped = np.zeros(self.num_envs, dtype=bool)
-        # the torso's x before the step is the one read after the previous step (or reset)
-        np.copyto(self._x_before, self._x_after)
-        for n in indices:
+        # only the active copies are simulated and recomputed (finished evaluation episodes
+        # drop out at no cost)
+        rows = np.arange(self.num_envs) if active is None else np.flatnonzero(active)
+        for n in rows:
             d = self.datas[n]
+            self._x_before[n] = self._x_after[n]  # the torso's x read after the last step
             d.ctrl[:] = ctrl[n]
             mujoco.mj_step(model, d, nstep=skip)
             mujoco.mj_rnePostConstraint(model, d)
             self._read(n)
-            stepped[n] = True
-        self.elapsed[stepped] += 1
+        self.elapsed[rows] += 1
 
-        # rewards, exactly in Gymnasium Ant-v5's order of operations
-        x_velocity = (self._x_after - self._x_before) / self.dt
+        # rewards of the stepped rows, exactly in Gymnasium Ant-v5's order of operations
+        x_velocity = (self._x_after[rows] - self._x_before[rows]) / self.dt
         forward = x_velocity * self._forward_weight
-        z = self._qpos[:, 2]
-        healthy = (np.isfinite(self._qpos).all(axis=1) & np.isfinite(self._qvel).all(axis=1)
+        qpos, qvel = self._qpos[rows], self._qvel[rows]
+        z = qpos[:, 2]
+        healthy = (np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
                    & (self._z_lo <= z) & (z <= self._z_hi))
         survive = healthy * self._healthy_reward
-        ctrl_cost = self._ctrl_weight * np.sum(np.square(ctrl), axis=1)
-        forces = np.clip(self._cfrc, self._force_lo, self._force_hi)
+        ctrl_cost = self._ctrl_weight * np.sum(np.square(ctrl[rows]), axis=1)
+        forces = np.clip(self._cfrc[rows], self._force_lo, self._force_hi)
         contact_cost = self._contact_weight * np.sum(
-            np.square(forces).reshape(self.num_envs, -1), axis=1)
+            np.square(forces).reshape(len(rows), -1), axis=1)
         terms = {"reward_forward": forward, "reward_survive": survive,
                  "reward_contact": -contact_cost, "reward_ctrl": -ctrl_cost}
-        rewards = np.empty((self.num_envs, self.n_objectives))
+        rewards = np.zeros((self.num_envs, self.n_objectives))
         for k, objective in enumerate(self.scenario.objectives):
             total = terms[objective.terms[0]]
             for t in objective.terms[1:]:  # the same order as the ParallelEnv's sum
                 total = total + terms[t]
-            rewards[:, k] = total
-        rewards[~stepped] = 0.0
-        terminated = stepped & ~healthy & self._terminate_when_unhealthy
-        truncated = stepped & (self.elapsed >= self.max_episode_steps)
+            rewards[rows, k] = total
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        terminated[rows] = ~healthy & self._terminate_when_unhealthy
+        truncated[rows] = self.elapsed[rows] >= self.max_episode_steps
 
-        obs, state = self._observe()
+        obs, state = self._observe(rows)
         info: dict[str, Any] = {"state": state}
         done = terminated | truncated
         if self.autoreset:
-            info["final_obs"] = obs.copy()
-            info["final_state"] = state.copy()
+            info["final_obs"] = obs
+            info["final_state"] = state
             if done.any():
-                for n in np.flatnonzero(done):
+                ended = np.flatnonzero(done)
+                for n in ended:
                     self._reset_copy(n)
-                obs, state = self._observe()
+                obs, state = self._observe(ended)
                 info["state"] = state
         return obs, rewards, terminated, truncated, info
 

@@ -1,0 +1,265 @@
+"""``python -m e2m2 train|evaluate|figures|bench|info|plan``.
+
+Exit codes: 0 done; 2 bad input (one line naming the value and what is allowed); 130
+interrupted (after a checkpoint was written); 1 anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Any
+
+EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class BadInput(ValueError):
+    """A user-given value is not allowed (exit code 2)."""
+
+
+def _add_config_flags(parser: argparse.ArgumentParser) -> None:
+    """One ``--field-name`` flag per config field; values are coerced and validated later."""
+    from e2m2.config import METHODS, PROFILES, field_doc, flat_fields
+
+    parser.add_argument("--profile", default="paper", choices=PROFILES,
+                        help="profile whose defaults apply (default: paper)")
+    for name, f in flat_fields().items():
+        if name == "profile":
+            continue
+        flag = "--" + name.replace("_", "-")
+        kw: dict[str, Any] = {"dest": name, "default": None, "metavar": name.upper()}
+        if name == "method":
+            kw["choices"] = METHODS
+            kw.pop("metavar")
+        doc = field_doc(name)
+        default = f.default if f.default is not __import__("dataclasses").MISSING else None
+        parser.add_argument(flag, help=f"{doc} (default: {default!r}, or the profile's)", **kw)
+
+
+def _config_from_args(args: argparse.Namespace):
+    from e2m2.config import build_config, flat_fields
+
+    overrides = {k: getattr(args, k) for k in flat_fields() if k != "profile"}
+    return build_config(args.profile, **overrides)
+
+
+# --- commands --------------------------------------------------------------------------------
+def cmd_train(args: argparse.Namespace) -> int:
+    from e2m2.train import train
+
+    cfg = _config_from_args(args)
+    result = train(cfg, progress=not args.no_progress)
+    final = result.metrics.iloc[-1]
+    print(f"{result.status}: {result.run_dir} (step {int(final['step'])}, hypervolume "
+          f"{final['hypervolume']:.6g}, eum {final['eum']:.6g})")
+    return EXIT_OK
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from e2m2 import results
+    from e2m2.envs import get_scenario
+    from e2m2.evaluate import evaluate_sweep, random_policy, zero_policy
+    from e2m2.metrics import sweep_metrics
+    from e2m2.preferences import evaluation_sweep
+
+    if (args.policy is None) == (args.run_dir is None):
+        raise BadInput("give exactly one of --policy {random,zero} or --run-dir RUN")
+    if args.n_preferences < 2:
+        raise BadInput(f"--n-preferences={args.n_preferences} is not allowed: an integer >= 2")
+    if args.episodes_per_preference < 1:
+        raise BadInput(f"--episodes-per-preference={args.episodes_per_preference} is not "
+                       "allowed: an integer >= 1")
+    if args.run_dir is not None:
+        from e2m2.train import sweep_trained_run
+
+        if not os.path.isdir(args.run_dir):
+            raise BadInput(f"--run-dir={args.run_dir!r} is not a folder")
+        _, row, path = sweep_trained_run(args.run_dir, args.n_preferences,
+                                         args.episodes_per_preference, progress=True)
+        print(f"wrote {path}: hypervolume {row['hypervolume']:.6g}, eum {row['eum']:.6g}, "
+              f"cardinality {row['cardinality']}")
+        return EXIT_OK
+
+    try:
+        scenario = get_scenario(args.env)
+    except ValueError as err:
+        raise BadInput(str(err)) from None
+    ref = _reference_point(args.reference_point, scenario)
+    prefs = evaluation_sweep(args.n_preferences, scenario.n_objectives)
+    from e2m2.envs import make_batched
+
+    action_dim = make_batched(args.env, 1).action_dim
+    policy = (random_policy(action_dim, seed=args.eval_seed) if args.policy == "random"
+              else zero_policy(action_dim))
+    import time
+
+    t0 = time.time()
+    sweep = evaluate_sweep(args.env, policy, prefs, args.episodes_per_preference,
+                           eval_seed=args.eval_seed, progress=True)
+    wall = time.time() - t0
+    run_dir = os.path.join(args.results_dir, "reference", args.env, args.policy)
+    os.makedirs(run_dir, exist_ok=True)
+    method = f"{args.policy}-policy"
+    results.write_config(run_dir, {"env": args.env, "policy": args.policy,
+                                   "n_preferences": args.n_preferences,
+                                   "episodes_per_preference": args.episodes_per_preference,
+                                   "eval_seed": args.eval_seed, "reference_point": list(ref)})
+    row = {"env": args.env, "method": method, "seed": args.eval_seed, "step": 0,
+           **sweep_metrics(sweep.returns, sweep.preferences, ref), "wall_time_s": wall}
+    frame = results.evaluation_frame(
+        env=args.env, method=method, seed=args.eval_seed, step=0,
+        objectives=sweep.objective_names, preferences=sweep.preferences,
+        returns=sweep.returns, episode_lengths=sweep.episode_lengths.mean(axis=1),
+        terminated=sweep.terminated.mean(axis=1))
+    for stale in ("metrics.csv", "evaluations.csv"):  # a re-run replaces the reference sweep
+        if os.path.exists(os.path.join(run_dir, stale)):
+            os.remove(os.path.join(run_dir, stale))
+    results.append_evaluation(run_dir, row, frame)
+    results.write_run_json(run_dir, {"env": args.env, "policy": args.policy,
+                                     "env_steps": sweep.env_steps, "wall_time_s": wall})
+    mean = np.round(sweep.returns.mean(axis=0), 2)
+    print(f"{args.policy} policy on {args.env}, {args.n_preferences} preferences x "
+          f"{args.episodes_per_preference}: hypervolume {row['hypervolume']:.6g}, eum "
+          f"{row['eum']:.6g}, mean return {dict(zip(sweep.objective_names, mean, strict=True))}"
+          f", {sweep.env_steps} env steps in {wall:.1f} s -> {run_dir}")
+    return EXIT_OK
+
+
+def _reference_point(text: str | None, scenario) -> tuple[float, ...]:
+    from e2m2.config import RunConfig, build_config
+
+    if text is None:
+        return RunConfig.__dataclass_fields__["reference_point"].default
+    return build_config("paper", env=scenario.name, reference_point=text).reference_point
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    from e2m2.figures import make_figures
+
+    paths = make_figures(args.results_dir, args.profile)
+    for p in paths.values() if isinstance(paths, dict) else paths:
+        print(p)
+    return EXIT_OK
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from e2m2 import bench
+
+    pd.set_option("display.width", 160)
+    pd.set_option("display.max_columns", 20)
+    which = ["env", "eval", "train"] if args.what == "all" else [args.what]
+    for what in which:
+        df = getattr(bench, f"bench_{what}")()
+        print(f"\n== bench {what} (one core) -> results/bench/{what}.csv")
+        print(df.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    return EXIT_OK
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from e2m2.config import METHODS, PROFILE_DEFAULTS, PROFILE_SEEDS, build_config
+    from e2m2.envs import SCENARIOS, make_batched
+    from e2m2.networks import build_actor
+    from e2m2.train import env_dims
+
+    print("scenarios:")
+    for s in SCENARIOS.values():
+        objectives = ", ".join(f"{o.name} ({o.description})" for o in s.objectives)
+        note = "" if s.complete else "  [ParallelEnv only; batched stepper not written yet]"
+        print(f"  {s.name}: {objectives}{note}")
+    dims = env_dims(make_batched(args.env, 1))
+    print(f"\nactors on {args.env} ({dims}):")
+    for method in METHODS:
+        cfg = build_config(args.profile, env=args.env, method=method)
+        _, info = build_actor(cfg.algorithm, dims)
+        print(f"  {method:10s} {info}")
+    print("\nprofiles:")
+    for name in PROFILE_DEFAULTS:
+        cfg = build_config(name)
+        print(f"  {name:6s} seeds {list(PROFILE_SEEDS[name])}, {cfg.total_steps:,} steps, "
+              f"eval every {cfg.eval_every:,} on {cfg.n_eval_preferences} preferences")
+    return EXIT_OK
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from e2m2.reproduce import print_plan
+
+    seeds = [int(s) for s in args.seeds.split()]
+    print_plan(args.profile, args.env, args.methods.split(), seeds, args.results_dir)
+    return EXIT_OK
+
+
+# --- entry point -----------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    from e2m2.config import PROFILES
+
+    parser = argparse.ArgumentParser(prog="python -m e2m2", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("train", help="train or resume one (env, method, seed) run")
+    _add_config_flags(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="sweep a reference policy or a trained run")
+    p.add_argument("--env", default="Ant-2x4")
+    p.add_argument("--policy", choices=("random", "zero"))
+    p.add_argument("--run-dir", help="a trained run's folder: sweep its final policy")
+    p.add_argument("--n-preferences", type=int, default=100)
+    p.add_argument("--episodes-per-preference", type=int, default=1)
+    p.add_argument("--eval-seed", type=int, default=1_000_000)
+    p.add_argument("--reference-point", help="e.g. '[0, -3000]' (default: the paper's)")
+    p.add_argument("--results-dir", default="results")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("figures", help="Figures 1 and 2 and the summary from results alone")
+    p.add_argument("--results-dir", default="results")
+    p.add_argument("--profile", default="quick", choices=PROFILES)
+    p.set_defaults(func=cmd_figures)
+
+    p = sub.add_parser("bench", help="throughput benchmarks (one core)")
+    p.add_argument("what", choices=("env", "eval", "train", "all"))
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("info", help="scenarios, actor sizes (parameter matching), profiles")
+    p.add_argument("--env", default="Ant-2x4")
+    p.add_argument("--profile", default="paper", choices=PROFILES)
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("plan", help="what `make reproduce` will run, and how long")
+    p.add_argument("--profile", default="paper", choices=PROFILES)
+    p.add_argument("--env", default="Ant-2x4")
+    p.add_argument("--methods", default="e2m2 moma-td3")
+    p.add_argument("--seeds", default="0 1 2 3 4")
+    p.add_argument("--results-dir", default="results")
+    p.set_defaults(func=cmd_plan)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from e2m2.config import ConfigError
+    from e2m2.preferences import PreferenceError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (BadInput, ConfigError, PreferenceError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as err:  # noqa: BLE001 - one line for the user, the type names it
+        from e2m2.train import RunLockedError, TrainingInterrupted
+
+        if isinstance(err, TrainingInterrupted):
+            print(str(err), file=sys.stderr)
+            return EXIT_INTERRUPTED
+        if isinstance(err, RunLockedError):
+            print(f"error: {err}", file=sys.stderr)
+            return EXIT_ERROR
+        raise

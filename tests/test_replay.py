@@ -1,0 +1,120 @@
+"""Replay buffer: ring wrap-around, validation, seeded sampling, checkpoint round trip."""
+
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from e2m2.networks import Dims
+from e2m2.replay import Batch, ReplayBuffer
+
+torch.set_num_threads(1)
+
+DIMS = Dims(n_agents=2, obs_dim=3, state_dim=4, action_dim=2, n_objectives=2)
+
+
+def transitions(start: int, n: int) -> dict[str, np.ndarray]:
+    """n transitions whose every entry encodes its index k = start..start+n-1."""
+    k = np.arange(start, start + n, dtype=np.float64)
+    a, o, s, act, d = 2, 3, 4, 2, 2
+
+    def fill(*shape, offset=0.0):
+        return np.broadcast_to((k + offset).reshape(-1, *[1] * len(shape)), (n, *shape)).copy()
+
+    return dict(obs=fill(a, o), state=fill(s, offset=0.1), actions=fill(a, act, offset=0.2),
+                rewards=fill(d, offset=0.3), next_obs=fill(a, o, offset=0.4),
+                next_state=fill(s, offset=0.5), terminated=(k % 3 == 0).astype(np.float64),
+                weights=np.stack([k / 100, 1 - k / 100], axis=1))
+
+
+def test_add_len_and_ring_wrap_around():
+    buf = ReplayBuffer(5, DIMS, seed=0)
+    assert len(buf) == 0
+    buf.add(**transitions(0, 3))
+    assert len(buf) == 3
+    buf.add(**transitions(3, 4))  # 7 written into 5 rows: 5 and 6 overwrite rows 0 and 1
+    assert len(buf) == 5
+    state = buf.state_dict()
+    assert state["ptr"] == 2 and state["size"] == 5
+    assert state["data"]["state"][:, 0].tolist() == pytest.approx([5.1, 6.1, 2.1, 3.1, 4.1])
+    assert state["data"]["obs"].shape == (5, 2, 3)
+    assert state["data"]["terminated"].tolist() == [0.0, 1.0, 0.0, 1.0, 0.0]  # k % 3 == 0
+    # every field of a row belongs to the same transition
+    assert state["data"]["next_state"][:, 0].tolist() == pytest.approx([5.5, 6.5, 2.5, 3.5, 4.5])
+
+
+def test_add_more_than_capacity_keeps_the_newest():
+    buf = ReplayBuffer(4, DIMS, seed=0)
+    buf.add(**transitions(0, 2))
+    buf.add(**transitions(2, 10))  # 12 transitions in all, only 8..11 survive
+    data = buf.state_dict()["data"]
+    assert sorted(data["obs"][:, 0, 0].tolist()) == [8.0, 9.0, 10.0, 11.0]
+    assert len(buf) == 4
+
+
+def test_add_rejects_wrong_shapes_and_empty_sample():
+    buf = ReplayBuffer(4, DIMS, seed=0)
+    with pytest.raises(ValueError, match="empty"):
+        buf.sample(2)
+    bad = transitions(0, 2)
+    bad["state"] = bad["state"][:, :3]
+    with pytest.raises(ValueError, match="state has shape"):
+        buf.add(**bad)
+    bad = transitions(0, 2)
+    bad["terminated"] = bad["terminated"][:1]
+    with pytest.raises(ValueError, match="terminated"):
+        buf.add(**bad)
+
+
+def test_sample_is_a_batch_of_float32_rows():
+    buf = ReplayBuffer(50, DIMS, seed=1)
+    buf.add(**transitions(0, 20))
+    batch = buf.sample(8)
+    assert isinstance(batch, Batch)
+    assert batch.obs.shape == (8, 2, 3) and batch.actions.shape == (8, 2, 2)
+    assert batch.rewards.shape == (8, 2) and batch.terminated.shape == (8,)
+    assert all(t.dtype == torch.float32 for t in batch)
+    # rows stay whole: every field of sample j comes from the same transition
+    k = batch.obs[:, 0, 0]
+    torch.testing.assert_close(batch.next_state[:, 0], k + 0.5)
+    torch.testing.assert_close(batch.weights[:, 0], k / 100)
+    assert set(k.tolist()) <= set(range(20))
+
+
+def test_sampling_is_deterministic_per_seed():
+    def samples(seed):
+        buf = ReplayBuffer(50, DIMS, seed=seed)
+        buf.add(**transitions(0, 30))
+        return torch.cat([buf.sample(16).obs[:, 0, 0] for _ in range(3)])
+
+    assert torch.equal(samples(7), samples(7))
+    assert not torch.equal(samples(7), samples(8))
+
+
+def test_state_dict_round_trip_weights_only_gives_identical_next_samples():
+    buf = ReplayBuffer(1000, DIMS, seed=3)
+    buf.add(**transitions(0, 10))
+    buf.sample(4)  # advance the generator
+    raw = io.BytesIO()
+    torch.save(buf.state_dict(), raw)
+    # only the 10 filled rows are written, not the 1000 preallocated ones
+    assert raw.tell() < 20_000
+    raw.seek(0)
+    restored = ReplayBuffer(1000, DIMS, seed=99)
+    restored.load_state_dict(torch.load(raw, weights_only=True))
+    assert len(restored) == 10
+    for _ in range(3):
+        for a, b in zip(buf.sample(6), restored.sample(6), strict=True):
+            assert torch.equal(a, b)
+    # and the ring continues at the same place
+    buf.add(**transitions(10, 3))
+    restored.add(**transitions(10, 3))
+    assert torch.equal(buf.state_dict()["data"]["obs"], restored.state_dict()["data"]["obs"])
+
+
+def test_load_state_dict_rejects_other_dims():
+    buf = ReplayBuffer(10, DIMS, seed=0)
+    other = ReplayBuffer(10, Dims(2, 3, 4, 2, 3), seed=0)
+    with pytest.raises(ValueError, match="dims"):
+        other.load_state_dict(buf.state_dict())
