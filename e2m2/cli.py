@@ -62,7 +62,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from e2m2 import results
     from e2m2.envs import get_scenario
     from e2m2.evaluate import evaluate_sweep, random_policy, zero_policy
-    from e2m2.metrics import sweep_metrics
     from e2m2.preferences import evaluation_sweep
 
     if (args.policy is None) == (args.run_dir is None):
@@ -107,17 +106,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                                    "n_preferences": args.n_preferences,
                                    "episodes_per_preference": args.episodes_per_preference,
                                    "eval_seed": args.eval_seed, "reference_point": list(ref)})
-    row = {"env": args.env, "method": method, "seed": args.eval_seed, "step": 0,
-           **sweep_metrics(sweep.returns, sweep.preferences, ref), "wall_time_s": wall}
-    frame = results.evaluation_frame(
-        env=args.env, method=method, seed=args.eval_seed, step=0,
-        objectives=sweep.objective_names, preferences=sweep.preferences,
-        returns=sweep.returns, episode_lengths=sweep.episode_lengths.mean(axis=1),
-        terminated=sweep.terminated.mean(axis=1))
     for stale in ("metrics.csv", "evaluations.csv"):  # a re-run replaces the reference sweep
         if os.path.exists(os.path.join(run_dir, stale)):
             os.remove(os.path.join(run_dir, stale))
-    results.append_evaluation(run_dir, row, frame)
+    row = results.record_sweep(run_dir, sweep, env=args.env, method=method,
+                               seed=args.eval_seed, step=0, reference_point=ref,
+                               wall_time_s=wall)
     results.write_run_json(run_dir, {"env": args.env, "policy": args.policy,
                                      "env_steps": sweep.env_steps, "wall_time_s": wall})
     mean = np.round(sweep.returns.mean(axis=0), 2)

@@ -257,6 +257,28 @@ def evaluation_frame(*, env: str, method: str, seed: int, step: int,
     return pd.DataFrame(columns)
 
 
+def record_sweep(run_dir: str | os.PathLike, sweep: Any, *, env: str, method: str, seed: int,
+                 step: int, reference_point: Sequence[float], wall_time_s: float
+                 ) -> dict[str, Any]:
+    """Score one evaluation sweep and append it to the run's files; returns the metrics row.
+
+    ``sweep`` is an :class:`e2m2.evaluate.SweepResult` (returns, preferences, episode
+    lengths and terminations per preference; the episode means are recorded).
+    """
+    from e2m2.metrics import sweep_metrics
+
+    row = {"env": env, "method": method, "seed": seed, "step": step,
+           **sweep_metrics(sweep.returns, sweep.preferences, reference_point),
+           "wall_time_s": wall_time_s}
+    frame = evaluation_frame(
+        env=env, method=method, seed=seed, step=step, objectives=sweep.objective_names,
+        preferences=sweep.preferences, returns=sweep.returns,
+        episode_lengths=sweep.episode_lengths.mean(axis=1),
+        terminated=sweep.terminated.mean(axis=1))
+    append_evaluation(run_dir, row, frame)
+    return row
+
+
 def _objective_columns(frame: pd.DataFrame) -> tuple[list[str], list[str]]:
     weights = [c for c in frame.columns if c.startswith("w_")]
     returns = [c for c in frame.columns if c.startswith("return_")]

@@ -248,16 +248,10 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
         t_eval = time.perf_counter()
         sweep = evaluator.run(learner.act)
         timing["eval_s"] += time.perf_counter() - t_eval
-        row = {"env": cfg.env, "method": cfg.method, "seed": cfg.seed, "step": at_step,
-               **sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point),
-               "wall_time_s": time.time() - wall_start}
-        frame = results.evaluation_frame(
-            env=cfg.env, method=cfg.method, seed=cfg.seed, step=at_step,
-            objectives=sweep.objective_names, preferences=sweep.preferences,
-            returns=sweep.returns, episode_lengths=sweep.episode_lengths.mean(axis=1),
-            terminated=sweep.terminated.mean(axis=1))
-        results.append_evaluation(run_dir, row, frame)
-        return row
+        return results.record_sweep(run_dir, sweep, env=cfg.env, method=cfg.method,
+                                    seed=cfg.seed, step=at_step,
+                                    reference_point=cfg.reference_point,
+                                    wall_time_s=time.time() - wall_start)
 
     def save_checkpoint() -> None:
         learner.check_finite_parameters()  # never overwrite a good checkpoint with a bad one
