@@ -11,8 +11,18 @@ KERNEL      := $(VENV)/share/jupyter/kernels/e2m2/kernel.json
 PROFILE     ?= paper
 RESULTS     ?= results
 ENV_NAME    ?= Ant-2x4
+METHODS     ?= e2m2 moma-td3
+# The profile's seeds and final-sweep size come from the package (e2m2.config.PROFILE_SEEDS,
+# e2m2.reproduce.SWEEP_PREFERENCES), read with the venv's Python (python3 before it exists).
+PROFILE_PY  := $(firstword $(wildcard $(PY)) $(PYTHON_BASE))
+PROFILE_SEEDS := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILE_SEEDS as s; print(*s.get("$(PROFILE)", ()))' 2>/dev/null)
+PROFILE_SWEEP := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.reproduce import SWEEP_PREFERENCES as s; print(s.get("$(PROFILE)", 100))' 2>/dev/null)
+SEEDS       ?= $(PROFILE_SEEDS)
+SWEEP_PREFERENCES ?= $(PROFILE_SWEEP)
 
-.PHONY: help setup test lint lab bench lock clean-venv
+.PHONY: help setup test lint lab bench lock clean-venv reproduce plan figures
+# a recipe that fails removes the target it was making (never a half-made result)
+.DELETE_ON_ERROR:
 
 help: ## list the targets
 	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | sed -e 's/:.*## /\t/' | column -t -s $$'\t'
@@ -45,6 +55,64 @@ bench: setup ## benchmarks (one core): env, eval, train -> results/bench/*.csv
 	$(PY) -m e2m2 bench env
 	$(PY) -m e2m2 bench eval
 	$(PY) -m e2m2 bench train
+
+# --- reproduce ---------------------------------------------------------------------------
+# 01_train once per (method, seed) -> run.json; 02_preference_sweep per run -> sweep.csv;
+# 03_figures -> Figures 1, 2 and the summary. Each target is the file its notebook writes last,
+# never the executed notebook (papermill writes that even when a cell fails, into
+# $(RESULTS)/$(PROFILE)/executed/ as a log): a failed notebook removes its target and stops make
+# with a non-zero status. run.json has no file prerequisites, so results that are shipped (or
+# were made before) count as done whatever their timestamps; a run that is (re)trained drops its
+# old sweep.csv first, so the sweep only needs run.json to exist. Rules are per file, with no
+# shared temporary files, so `make -j2` trains two runs at once (one per core).
+RUN_ROOT      := $(RESULTS)/$(PROFILE)/$(ENV_NAME)
+EXECUTED      := $(RESULTS)/$(PROFILE)/executed
+RUN_DIRS      := $(foreach m,$(METHODS),$(foreach s,$(SEEDS),$(RUN_ROOT)/$(m)/seed$(s)))
+RUN_FILES     := $(addsuffix /run.json,$(RUN_DIRS))
+SWEEP_FILES   := $(addsuffix /sweep.csv,$(RUN_DIRS))
+FIGURE_FILES  := $(foreach f,figure1_hypervolume figure2_pareto_fronts,$(foreach x,png pdf,$(RESULTS)/$(PROFILE)/figures/$(f).$(x)))
+SUMMARY_FILES := $(RESULTS)/$(PROFILE)/summary.csv $(RESULTS)/$(PROFILE)/summary.md
+# progress bars of long runs: one line per 30 s in the log and the executed notebook
+PAPERMILL     := TQDM_MININTERVAL=30 $(VENV)/bin/papermill -k e2m2 --log-output --no-progress-bar
+# in a pattern rule with stem <method>/seed<k>
+run_method     = $(patsubst %/,%,$(dir $*))
+run_seed       = $(patsubst seed%,%,$(notdir $*))
+
+reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke [SEEDS= METHODS= RESULTS=]: train, sweep, draw
+	@echo "reproduce: done -> $(RESULTS)/$(PROFILE)/summary.md and $(RESULTS)/$(PROFILE)/figures/"
+
+plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
+	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
+	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS)
+
+$(RUN_ROOT)/%/run.json: | plan $(STAMP) $(KERNEL)
+	@mkdir -p $(EXECUTED)
+	@rm -f $(@D)/sweep.csv
+	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(run_method)_seed$(run_seed).ipynb -p method $(run_method) -p seed $(run_seed) -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) || { rm -f $@; exit 1; }
+	@test -f $@ || { echo "01_train finished without writing $@" >&2; exit 1; }
+
+$(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json
+	@mkdir -p $(EXECUTED)
+	$(PAPERMILL) notebooks/02_preference_sweep.ipynb $(EXECUTED)/02_preference_sweep_$(run_method)_seed$(run_seed).ipynb -p run_dir $(@D) -p n_preferences $(SWEEP_PREFERENCES) -p episodes_per_preference 1 || { rm -f $@; exit 1; }
+	@test -f $@ || { echo "02_preference_sweep finished without writing $@" >&2; exit 1; }
+
+define draw_figures
+@mkdir -p $(EXECUTED)
+$(PAPERMILL) notebooks/03_figures.ipynb $(EXECUTED)/03_figures.ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) || { rm -f $(FIGURE_FILES) $(SUMMARY_FILES); exit 1; }
+endef
+
+ifneq ($(filter grouped-target,$(.FEATURES)),)
+$(FIGURE_FILES) $(SUMMARY_FILES) &: $(RUN_FILES) $(SWEEP_FILES) | plan $(STAMP) $(KERNEL)
+	$(draw_figures)
+else
+# GNU make < 4.3 has no grouped targets: summary.md (written last) stands for the group
+$(filter-out %/summary.md,$(FIGURE_FILES) $(SUMMARY_FILES)): $(RESULTS)/$(PROFILE)/summary.md
+$(RESULTS)/$(PROFILE)/summary.md: $(RUN_FILES) $(SWEEP_FILES) | plan $(STAMP) $(KERNEL)
+	$(draw_figures)
+endif
+
+figures: | $(STAMP) $(KERNEL) ## redraw Figures 1, 2 and the summary of PROFILE from existing results (seconds)
+	$(draw_figures)
 
 lock: ## re-resolve requirements.in into environment.lock (in a throw-away venv)
 	rm -rf .lock-venv && $(PYTHON_BASE) -m venv .lock-venv

@@ -76,10 +76,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
         if not os.path.isdir(args.run_dir):
             raise BadInput(f"--run-dir={args.run_dir!r} is not a folder")
-        _, row, path = sweep_trained_run(args.run_dir, args.n_preferences,
-                                         args.episodes_per_preference, progress=True)
-        print(f"wrote {path}: hypervolume {row['hypervolume']:.6g}, eum {row['eum']:.6g}, "
-              f"cardinality {row['cardinality']}")
+        _, row = sweep_trained_run(args.run_dir, args.n_preferences,
+                                   args.episodes_per_preference, progress=True)
+        print(f"wrote {os.path.join(args.run_dir, 'sweep.csv')}: hypervolume "
+              f"{row['hypervolume']:.6g}, eum {row['eum']:.6g}, cardinality {row['cardinality']}")
         return EXIT_OK
 
     try:

@@ -81,8 +81,8 @@ EXPERT_COLOURS = (OKABE_ITO["orange"], OKABE_ITO["sky_blue"], OKABE_ITO["bluish_
 
 COLUMN_WIDTH_IN = 3.4
 """Width of one column of a two-column paper (ACM / IEEE), inches."""
-COLUMN_HEIGHT_IN = 2.6
-"""Height of Figures 1 and 2, inches."""
+COLUMN_HEIGHT_IN = 3.0
+"""Height of Figures 1 and 2 (axes, plus the legend below them), inches."""
 WIDE_WIDTH_IN = 7.0
 """Width of the analysis plots (a notebook or a full page width), inches."""
 PNG_DPI = 300
@@ -100,10 +100,11 @@ PAPER_RC: dict[str, Any] = {
 embedded in PDFs (editable, accepted by publishers)."""
 
 OBJECTIVE_AXIS_LABELS = {
-    "speed": "Speed return (forward + survival, per episode)",
-    "efficiency": "Efficiency return (−control cost, per episode)",
+    "speed": "Speed return (forward + survival)",
+    "efficiency": "Efficiency return (−control cost)",
 }
-"""Axis labels of the known objectives; others get ``"<name> return (per episode)"``."""
+"""Axis labels of the known objectives (undiscounted episode returns); others get
+``"<Name> return"``."""
 
 FIGURE1_STEM = "figure1_hypervolume"
 FIGURE2_STEM = "figure2_pareto_fronts"
@@ -130,7 +131,7 @@ def _method_order(methods: Sequence[str]) -> list[str]:
 
 def objective_axis_label(name: str) -> str:
     """The axis label of objective ``name`` (its return, with what it measures)."""
-    return OBJECTIVE_AXIS_LABELS.get(name, f"{name.capitalize()} return (per episode)")
+    return OBJECTIVE_AXIS_LABELS.get(name, f"{name.capitalize()} return")
 
 
 def format_steps(value: float, _position: Any = None) -> str:
@@ -161,6 +162,12 @@ def _sci_axis(ax) -> None:
     formatter = ScalarFormatter(useMathText=True)
     formatter.set_powerlimits((-3, 4))
     ax.yaxis.set_major_formatter(formatter)
+
+
+def _legend_below(fig: Figure, ax) -> None:
+    """The legend under the axes, one entry per line, where it never hides data."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=1)
 
 
 def _steps_axis(ax) -> None:
@@ -231,9 +238,10 @@ def figure1_hypervolume(metrics: pd.DataFrame, reference_point: Sequence[float],
         for method in order:
             rows = stats[stats["method"] == method]
             style = method_style(method)
-            n = int(rows["n_seeds"].max())
+            # seed counts go in the title; in the legend only when they differ by method
+            n = f", n={int(rows['n_seeds'].max())}" if len(seeds) > 1 else ""
             ax.plot(rows["step"], rows["mean"], color=style.colour, marker=style.marker,
-                    linestyle=style.linestyle, label=f"{style.label} (n={n})")
+                    linestyle=style.linestyle, label=style.label + n)
             band = rows["sem"].notna().to_numpy()
             if band.any():
                 ax.fill_between(rows["step"][band], rows["lower"][band], rows["upper"][band],
@@ -243,7 +251,7 @@ def figure1_hypervolume(metrics: pd.DataFrame, reference_point: Sequence[float],
         _sci_axis(ax)
         ax.set_title(f"{env_name}: evaluation hypervolume, mean ± SEM over {seed_text}\n"
                      f"(reference point {format_point(reference_point)})")
-        ax.legend(loc="best")
+        _legend_below(fig, ax)
     return fig, stats.reset_index(drop=True)
 
 
@@ -280,7 +288,9 @@ def _draw_front(ax, points: pd.DataFrame, objectives: Sequence[str], style: Meth
 
 
 def figure2_pareto_fronts(evaluations: pd.DataFrame, seed: int, step: int | None = None,
-                          env: str | None = None) -> tuple[Figure, pd.DataFrame]:
+                          env: str | None = None,
+                          reference_point: Sequence[float] | None = None
+                          ) -> tuple[Figure, pd.DataFrame]:
     """Paper Figure 2: the final Pareto fronts of one seed, every method on one axes.
 
     Every point of each method's evaluation sweep is drawn faint; its non-dominated points are
@@ -292,6 +302,8 @@ def figure2_pareto_fronts(evaluations: pd.DataFrame, seed: int, step: int | None
         seed: the seed whose fronts are compared (the same seed for every method).
         step: the evaluation to draw; None = the last step evaluated by every method.
         env: the scenario; None when the frame holds one only.
+        reference_point: if given, the hypervolume reference point is marked (only points
+            above and to the right of it add hypervolume).
 
     Returns:
         ``(fig, plotted)``; ``plotted`` holds the drawn rows: method, label, seed, step,
@@ -312,18 +324,23 @@ def figure2_pareto_fronts(evaluations: pd.DataFrame, seed: int, step: int | None
         for method in order:
             rows = frame[(frame["method"] == method) & (frame["step"] == step)]
             if rows.empty:
+                steps = sorted(set(frame.loc[frame["method"] == method, "step"].tolist()))
                 raise ValueError(f"{method} seed {seed} has no evaluation at step {step:,}; "
-                                 f"its steps: {sorted(set(frame[frame['method'] == method]['step']))}")
+                                 f"its steps: {steps}")
             points = front_points(rows, objectives)
             style = method_style(method)
             n_front = int(points["non_dominated"].sum())
-            _draw_front(ax, points, objectives, style, f"{style.label} ({n_front} on front)")
+            _draw_front(ax, points, objectives, style, f"{style.label}, {n_front} on front")
             drawn.append(points.assign(label=style.label))
+        if reference_point is not None:
+            ax.scatter([reference_point[0]], [reference_point[1]], marker="x", s=18,
+                       color=OKABE_ITO["black"], linewidths=0.8,
+                       label=f"HV reference {format_point(reference_point)}")
         ax.set_xlabel(objective_axis_label(objectives[0]))
         ax.set_ylabel(objective_axis_label(objectives[1]))
-        ax.set_title(f"{env_name}: final Pareto fronts, seed {seed}, "
-                     f"{format_steps(step)} steps")
-        ax.legend(loc="best")
+        ax.set_title(f"{env_name}: final Pareto fronts (episode returns),\n"
+                     f"seed {seed}, {format_steps(step)} steps")
+        _legend_below(fig, ax)
     columns = ["method", "label", "seed", "step", "pref_index",
                *(c for c in frame.columns if c.startswith("w_")),
                *(f"return_{o}" for o in objectives), "non_dominated"]
@@ -369,6 +386,8 @@ def plot_training_curves(metrics: pd.DataFrame,
             panels.append((title, ylabel, [(column, _long(train_log["step"], train_log[column],
                                                           column, column))]))
     entropy = sorted(c for c in train_log.columns if c.startswith("router_entropy_agent"))
+    n_experts = len({c.rsplit("expert", 1)[1] for c in train_log.columns
+                     if c.startswith("expert_util_agent")})
     if entropy:
         panels.append(("Router entropy", "Entropy of α (nats)",
                        [(f"agent {c.removeprefix('router_entropy_agent')}",
@@ -395,7 +414,10 @@ def plot_training_curves(metrics: pd.DataFrame,
                     k % len(EXPERT_COLOURS)]
                 ax.plot(data["step"], data["value"], color=colour, label=name,
                         marker=style.marker if title.startswith("Evaluation") else None)
-            if len(lines) > 1:
+            if title == "Router entropy" and n_experts > 1:
+                ax.axhline(math.log(n_experts), color=OKABE_ITO["black"], linestyle=":",
+                           linewidth=0.8, label=f"uniform (log {n_experts})")
+            if len(lines) > 1 or title == "Router entropy":
                 ax.legend(loc="best", ncol=2)
             if title == "Critic loss" and (lines[0][1]["value"] > 0).all():
                 ax.set_yscale("log")
@@ -616,7 +638,7 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
     fig1, _ = figure1_hypervolume(metrics, reference_point)
     for fmt, path in save_figure(fig1, figures_dir / FIGURE1_STEM).items():
         written[f"figure1_{fmt}"] = path
-    fig2, _ = figure2_pareto_fronts(evaluations, seed=seed)
+    fig2, _ = figure2_pareto_fronts(evaluations, seed=seed, reference_point=reference_point)
     for fmt, path in save_figure(fig2, figures_dir / FIGURE2_STEM).items():
         written[f"figure2_{fmt}"] = path
 

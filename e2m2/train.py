@@ -410,22 +410,25 @@ SWEEP_FILE = "sweep.csv"
 
 
 def sweep_trained_run(run_dir: str | os.PathLike, n_preferences: int = 100,
-                      episodes_per_preference: int = 1, progress: bool = False):
+                      episodes_per_preference: int = 1, progress: bool = False
+                      ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Sweep a complete run's final policy and write ``<run_dir>/sweep.csv`` atomically.
 
-    Returns ``(SweepResult, metrics row dict, path)``. Uses the run's own evaluation seed and
-    reference point, so the sweep is comparable with the run's ``metrics.csv``.
+    The preferences are the paper's linear sweep (``n_preferences`` points from [0.01, 0.99]
+    to [0.99, 0.01]); each is rolled out ``episodes_per_preference`` times deterministically
+    from the run's own evaluation seeds, so with the run's ``n_eval_preferences`` the rows
+    equal its final evaluation. Returns the written frame (env, method, seed, step, then
+    :meth:`e2m2.evaluate.SweepResult.to_frame`'s columns) and the sweep's metrics.
     """
     learner, cfg = load_policy(run_dir)
+    final_step = int(results.read_run(run_dir)[1]["step"].max())
     prefs = evaluation_sweep(n_preferences, learner.dims.n_objectives)
     evaluator = SweepEvaluator(cfg.env, prefs, episodes_per_preference, cfg.eval_seed)
     sweep = evaluator.run(learner.act, progress=progress)
-    row = {"env": cfg.env, "method": cfg.method, "seed": cfg.seed,
-           "n_preferences": n_preferences, "episodes_per_preference": episodes_per_preference,
-           **sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point)}
     frame = sweep.to_frame()
-    for k, key in enumerate(("env", "method", "seed")):
-        frame.insert(k, key, row[key])
-    path = Path(run_dir) / SWEEP_FILE
-    results.atomic_write_text(path, frame.to_csv(index=False))
-    return sweep, row, str(path)
+    for position, (name, value) in enumerate((("env", cfg.env), ("method", cfg.method),
+                                              ("seed", cfg.seed), ("step", final_step))):
+        frame.insert(position, name, value)
+    results.atomic_write_text(Path(run_dir) / SWEEP_FILE,
+                              frame.to_csv(index=False, lineterminator="\n"))
+    return frame, sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point)

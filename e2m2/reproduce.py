@@ -1,0 +1,353 @@
+"""``make reproduce``'s plan: what is done, what is left, and about how long it will take.
+
+``print_plan`` lists every (method, seed) run of a reproduction as complete (``run.json``),
+partial (it resumes) or to do, and whether its preference sweep (``sweep.csv``) and the figures
+exist; then it estimates the remaining time from a short calibration on this machine:
+
+- per method, at the profile's network sizes: ~300 environment steps (half random warm-up,
+  half acting with the untrained actor, each stored in a replay buffer) and ~60 learner
+  updates at the profile's batch size, one torch thread (as training runs);
+- one batched evaluation step over the profile's evaluation sweep, scaled to a full sweep on
+  the assumption that every episode runs to the time limit (an upper bound: a policy that
+  falls ends its episodes early);
+- a fixed start-up cost per notebook (kernel start and imports).
+
+Nothing is written. The calibration takes a few seconds and is skipped when nothing is left
+to train or sweep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from e2m2.config import METHODS, PROFILE_SEEDS, PROFILES, ConfigError, RunConfig, build_config
+
+SWEEP_PREFERENCES = {"smoke": 10, "quick": 100, "paper": 100}
+"""Preferences of the final-policy sweep (``02``) that ``make reproduce`` runs per profile:
+the paper's 100, fewer for the smoke test (a 100-preference Ant sweep takes ~40 s)."""
+NOTEBOOK_START_S = 5.0
+"""Assumed start-up cost of one papermill notebook: kernel start and package imports."""
+CALIBRATION_ENV_STEPS = 300
+"""Environment steps timed per method (half random actions, half the untrained actor)."""
+CALIBRATION_UPDATES = 60
+"""Learner updates timed per method (after 3 untimed ones)."""
+CALIBRATION_EVAL_STEPS = 10
+"""Batched evaluation steps timed per method (all sweep copies at once)."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Seconds per unit of work for one method on this machine, now."""
+
+    random_step_s: float
+    """One warm-up environment step (random action) and its replay insertion."""
+    policy_step_s: float
+    """One environment step acting with the actor (plus exploration) and its insertion."""
+    update_s: float
+    """One learner update (critic step; actor step every policy_delay)."""
+    eval_copy_step_s: float
+    """One evaluation step of one (preference, episode) copy in the batched sweep."""
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """One (method, seed) of the reproduction and what is left of it."""
+
+    method: str
+    seed: int
+    config: RunConfig
+    complete: bool
+    """``run.json`` exists: training is done (shipped results count)."""
+    resume_step: int
+    """Steps already trained (0 unless a checkpoint exists; then its last evaluation)."""
+    swept: bool
+    """``sweep.csv`` exists."""
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.config.run_dir())
+
+
+def parse_words(text: str | Sequence[str]) -> list[str]:
+    """``"e2m2 moma-td3"`` or ``"e2m2,moma-td3"`` (or a list) -> ``["e2m2", "moma-td3"]``."""
+    if isinstance(text, str):
+        return text.replace(",", " ").split()
+    return [word for item in text for word in parse_words(str(item))]
+
+
+def parse_seeds(text: str | Sequence[int | str]) -> list[int]:
+    """Seeds from ``"0 1 2"``, ``"0,1"`` or a list; a ConfigError names a bad one."""
+    seeds = []
+    for word in parse_words([str(s) for s in text] if not isinstance(text, str) else text):
+        if not word.isdigit():
+            raise ConfigError(f"seed {word!r} is not allowed: a non-negative integer")
+        seeds.append(int(word))
+    return seeds
+
+
+def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[int],
+              results_dir: str) -> list[RunPlan]:
+    """The state of every (method, seed) run; validates the names (ConfigError)."""
+    if not methods:
+        raise ConfigError(f"methods={list(methods)!r} is not allowed: at least one of "
+                          f"{', '.join(METHODS)}")
+    if not seeds:
+        raise ConfigError(f"seeds={list(seeds)!r} is not allowed: at least one seed")
+    from e2m2 import results
+
+    plans = []
+    for method in methods:
+        for seed in seeds:
+            cfg = build_config(profile, env=env, method=method, seed=seed,
+                               results_dir=results_dir)
+            run_dir = Path(cfg.run_dir())
+            complete = results.is_complete(run_dir)
+            resume = 0
+            checkpoint = run_dir / "checkpoint" / "latest.pt"
+            metrics_path = run_dir / results.METRICS_FILE
+            if not complete and checkpoint.is_file() and metrics_path.is_file():
+                import pandas as pd
+
+                steps = pd.read_csv(metrics_path)["step"]
+                resume = int(steps.max()) if len(steps) else 0
+            plans.append(RunPlan(method, int(seed), cfg, complete, resume,
+                                 (run_dir / "sweep.csv").is_file()))
+    return plans
+
+
+def calibrate(cfg: RunConfig) -> Calibration:
+    """Time the units of :class:`Calibration` for ``cfg``'s method and network sizes."""
+    import numpy as np
+    import torch
+
+    from e2m2.algorithm import Learner
+    from e2m2.envs import make_batched
+    from e2m2.preferences import sample_simplex
+    from e2m2.replay import ReplayBuffer
+    from e2m2.train import env_dims
+
+    torch.set_num_threads(cfg.torch_threads)
+    algo = cfg.algorithm
+    rng = np.random.default_rng(0)
+    env = make_batched(cfg.env, 1)
+    dims = env_dims(env)
+    learner = Learner(algo, dims, seed=0)
+    n_steps = max(CALIBRATION_ENV_STEPS, 2 * algo.batch_size)
+    replay = ReplayBuffer(n_steps, dims, seed=0)
+    obs, info = env.reset(seed=0)
+    w = sample_simplex(rng, 1, dims.n_objectives)
+    durations = {"random": 0.0, "policy": 0.0}
+    counts = {"random": 0, "policy": 0}
+    for step in range(n_steps):
+        kind = "random" if step < n_steps // 2 else "policy"
+        start = time.perf_counter()
+        if kind == "random":
+            actions = rng.uniform(-1.0, 1.0, (1, dims.n_agents, dims.action_dim))
+        else:
+            actions = learner.act(obs, w).astype(np.float64)
+            actions = np.clip(actions + rng.normal(0.0, cfg.exploration_noise, actions.shape),
+                              -1.0, 1.0)
+        next_obs, rewards, terminated, truncated, info_next = env.step(actions)
+        done = bool(terminated[0] or truncated[0])
+        replay.add(obs, info["state"], actions, rewards,
+                   info_next["final_obs"] if done else next_obs,
+                   info_next["final_state"] if done else info_next["state"],
+                   terminated.astype(np.float32), w)
+        obs, info = next_obs, info_next
+        durations[kind] += time.perf_counter() - start
+        counts[kind] += 1
+    for _ in range(3):  # untimed: first calls allocate
+        learner.update(replay.sample(algo.batch_size))
+    start = time.perf_counter()
+    for _ in range(CALIBRATION_UPDATES):
+        learner.update(replay.sample(algo.batch_size))
+    update_s = (time.perf_counter() - start) / CALIBRATION_UPDATES
+
+    copies = cfg.n_eval_preferences * cfg.episodes_per_preference
+    sweep_env = make_batched(cfg.env, copies, autoreset=False)
+    sweep_obs, _ = sweep_env.reset(seed=list(range(copies)))
+    weights = sample_simplex(rng, copies, dims.n_objectives)
+    start = time.perf_counter()
+    for _ in range(CALIBRATION_EVAL_STEPS):
+        sweep_obs, *_ = sweep_env.step(learner.act(sweep_obs, weights))
+    eval_copy_step_s = (time.perf_counter() - start) / (CALIBRATION_EVAL_STEPS * copies)
+    return Calibration(durations["random"] / counts["random"],
+                       durations["policy"] / counts["policy"], update_s, eval_copy_step_s)
+
+
+def evaluation_steps(cfg: RunConfig, after_step: int) -> int:
+    """How many evaluations a run still does after ``after_step`` (0, every eval_every, the
+    end; a resumed run does not repeat the evaluation of its checkpoint step)."""
+    grid = set(range(0, cfg.total_steps + 1, cfg.eval_every)) | {0, cfg.total_steps}
+    return sum(1 for s in grid if s > after_step or (s == 0 and after_step == 0))
+
+
+def estimate_run_s(plan: RunPlan, calibration: Calibration, sweep_preferences: int) -> float:
+    """Seconds left for one run: training from its resume step, then its sweep."""
+    cfg = plan.config
+    horizon = _episode_limit(cfg.env)
+    seconds = 0.0
+    if not plan.complete:
+        start = plan.resume_step
+        random_steps = max(0, min(cfg.start_steps, cfg.total_steps) - start)
+        policy_steps = cfg.total_steps - start - random_steps
+        updates = max(0, cfg.total_steps - max(start, cfg.start_steps - 1))
+        sweep_copies = cfg.n_eval_preferences * cfg.episodes_per_preference
+        seconds += (random_steps * calibration.random_step_s
+                    + policy_steps * calibration.policy_step_s
+                    + updates * calibration.update_s
+                    + evaluation_steps(cfg, start) * horizon * sweep_copies
+                    * calibration.eval_copy_step_s
+                    + NOTEBOOK_START_S)
+    if not plan.swept:
+        seconds += (sweep_preferences * horizon * calibration.eval_copy_step_s
+                    + NOTEBOOK_START_S)
+    return seconds
+
+
+def _episode_limit(env: str) -> int:
+    from e2m2.envs import get_scenario
+
+    return get_scenario(env).max_episode_steps
+
+
+def format_duration(seconds: float) -> str:
+    """``45 s``, ``12 min``, ``3.4 h``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _figures_state(results_dir: str, profile: str, plans: Sequence[RunPlan]) -> str:
+    from e2m2.figures import FIGURE1_STEM, FIGURE2_STEM, FIGURES_DIR, SUMMARY_CSV, SUMMARY_MD
+
+    root = Path(results_dir) / profile
+    files = [root / FIGURES_DIR / f"{stem}.{fmt}" for stem in (FIGURE1_STEM, FIGURE2_STEM)
+             for fmt in ("png", "pdf")] + [root / SUMMARY_CSV, root / SUMMARY_MD]
+    if not all(f.is_file() for f in files):
+        return "to do"
+    inputs = [p.run_dir / name for p in plans for name in ("run.json", "sweep.csv")]
+    if all(p.complete and p.swept for p in plans) and max(
+            f.stat().st_mtime for f in inputs) <= min(f.stat().st_mtime for f in files):
+        return "done"
+    return "to redraw (a run or sweep is newer)"
+
+
+def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], results_dir: str,
+               sweep_preferences: int | None = None, jobs: int = 2) -> None:
+    """Print what ``make reproduce`` will run and an estimate of how long it will take.
+
+    Args:
+        profile, env, methods, seeds, results_dir: the reproduction (``make``'s PROFILE,
+            ENV_NAME, METHODS, SEEDS, RESULTS).
+        sweep_preferences: preferences of each final sweep; None = :data:`SWEEP_PREFERENCES`.
+        jobs: also estimate the wall time of ``make -j<jobs>`` (runs are single-threaded).
+
+    Raises:
+        ConfigError: an unknown profile, env, method or a bad seed (nothing is printed).
+    """
+    if profile not in PROFILES:
+        raise ConfigError(f"profile={profile!r} is not allowed: one of {', '.join(PROFILES)}")
+    sweep_n = SWEEP_PREFERENCES[profile] if sweep_preferences is None else sweep_preferences
+    plans = plan_runs(profile, env, methods, seeds, results_dir)
+    print(f"make reproduce: profile {profile}, env {env}, methods {' '.join(methods)}, "
+          f"seeds {' '.join(str(s) for s in seeds)} -> {Path(results_dir) / profile}")
+
+    todo = [p for p in plans if not (p.complete and p.swept)
+            and (not p.complete or (p.run_dir / "policy.pt").is_file())]
+    calibrations: dict[str, Calibration] = {}
+    started = time.perf_counter()
+    for plan in todo:
+        if plan.method not in calibrations:
+            calibrations[plan.method] = calibrate(plan.config)
+    calibration_s = time.perf_counter() - started
+
+    estimates = []
+    width = max(len(p.method) for p in plans)
+    for plan in plans:
+        name = f"  {plan.method:<{width}}  seed {plan.seed:<3}"
+        if plan.complete and plan.swept:
+            print(f"{name} done (run.json, sweep.csv)")
+            continue
+        if plan.complete and not (plan.run_dir / "policy.pt").is_file():
+            print(f"{name} trained elsewhere (run.json, no policy.pt): its sweep cannot run "
+                  "here; ship sweep.csv with the run, or retrain it in another RESULTS folder")
+            continue
+        if plan.complete:
+            work = f"trained; sweep {sweep_n} preferences"
+        else:
+            cfg = plan.config
+            origin = (f"resume from step {plan.resume_step:,}" if plan.resume_step else
+                      "from scratch")
+            work = (f"train {cfg.total_steps:,} steps ({origin}, {cfg.n_eval_preferences} "
+                    f"preferences every {cfg.eval_every:,}), then sweep {sweep_n} preferences")
+        seconds = estimate_run_s(plan, calibrations[plan.method], sweep_n)
+        estimates.append(seconds)
+        print(f"{name} to do: {work}  ~{format_duration(seconds)}")
+    print(f"  figures + summary        {_figures_state(results_dir, profile, plans)} "
+          f"({Path(results_dir) / profile / 'figures'}, summary.csv, summary.md)")
+
+    figures_s = NOTEBOOK_START_S + 5.0
+    if not estimates:
+        print(f"Nothing to train or sweep; figures take ~{format_duration(figures_s)}.")
+        return
+    serial = sum(estimates) + figures_s
+    parallel = max(sum(estimates) / jobs, max(estimates)) + figures_s
+    print(f"Estimated time: ~{format_duration(serial)} one at a time; "
+          f"~{format_duration(parallel)} with make -j{jobs} ({len(estimates)} run(s) left).")
+    print(f"Assumptions: calibrated just now on this machine in {calibration_s:.1f} s "
+          f"({CALIBRATION_ENV_STEPS} env steps and {CALIBRATION_UPDATES} updates per method at "
+          f"the profile's network sizes, one torch thread per run); every evaluation episode "
+          f"lasts the full {_episode_limit(env)} steps (an upper bound); "
+          f"{NOTEBOOK_START_S:.0f} s per notebook start; other load on the machine makes it "
+          "slower.")
+
+
+def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The ``plan`` options (for ``python -m e2m2 plan`` and ``python -m e2m2.reproduce``)."""
+    parser.add_argument("--profile", default="paper", choices=PROFILES,
+                        help="profile of the reproduction (default: paper)")
+    parser.add_argument("--env", default="Ant-2x4", help="scenario (default: Ant-2x4)")
+    parser.add_argument("--methods", default="e2m2 moma-td3",
+                        help='methods, space- or comma-separated (default: "e2m2 moma-td3")')
+    parser.add_argument("--seeds", default=None,
+                        help="seeds, space- or comma-separated (default: the profile's)")
+    parser.add_argument("--results-dir", default="results",
+                        help="results root (default: results)")
+    parser.add_argument("--sweep-preferences", type=int, default=None,
+                        help="preferences of each final sweep (default: the profile's)")
+    parser.add_argument("--jobs", type=int, default=2,
+                        help="also estimate make -jJOBS (default: 2)")
+    return parser
+
+
+def run_plan(args: argparse.Namespace) -> int:
+    """Print the plan of parsed :func:`add_plan_arguments` options; 0, or 2 on bad input."""
+    try:
+        seeds = (list(PROFILE_SEEDS[args.profile]) if args.seeds in (None, "")
+                 else parse_seeds(args.seeds))
+        print_plan(args.profile, args.env, parse_words(args.methods), seeds, args.results_dir,
+                   sweep_preferences=args.sweep_preferences, jobs=max(1, args.jobs))
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m e2m2.reproduce [--profile ...]``: print the plan."""
+    parser = add_plan_arguments(argparse.ArgumentParser(
+        prog="python -m e2m2.reproduce", description=print_plan.__doc__.splitlines()[0]))
+    return run_plan(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+

@@ -1,0 +1,190 @@
+"""The notebooks: committed without outputs, one `parameters` cell of scalars that matches the
+package's list, no code of their own (no def/class), bad parameters stopped in the first cell
+with a clear message, and the three of them run end to end under papermill on the analytic
+task with tiny budgets."""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import nbformat
+import pandas as pd
+import pytest
+
+from e2m2 import notebook_support
+
+REPO = Path(__file__).resolve().parent.parent
+NOTEBOOKS = REPO / "notebooks"
+PAPERMILL = REPO / ".venv" / "bin" / "papermill"
+EXPECTED_PARAMETERS = {
+    "01_train.ipynb": notebook_support.TRAIN_PARAMETERS,
+    "02_preference_sweep.ipynb": notebook_support.SWEEP_PARAMETERS,
+    "03_figures.ipynb": notebook_support.FIGURES_PARAMETERS,
+}
+# a run of the analytic task that takes a few seconds (tiny networks, 300 steps)
+TINY_RUN = ["-p", "env", "Analytic-2", "-p", "method", "e2m2", "-p", "seed", "0",
+            "-p", "profile", "smoke", "-p", "total_steps", "300", "-p", "start_steps", "100",
+            "-p", "eval_every", "150", "-p", "n_eval_preferences", "3", "-p", "batch_size", "32",
+            "-p", "buffer_size", "300", "-p", "hidden_sizes", "[16, 16]",
+            "-p", "critic_hidden_sizes", "[16, 16]", "-p", "checkpoint_every", "1000",
+            "-p", "log_every", "50", "-p", "reference_point", "[0, 0]",
+            "-p", "actor_lr", "1e-3"]
+
+
+def _code(cell) -> str:
+    """A code cell's source without IPython magics (``%matplotlib inline``)."""
+    return "\n".join(line for line in cell.source.splitlines()
+                     if not line.lstrip().startswith(("%", "!")))
+
+
+def _parameters_cell(notebook):
+    tagged = [c for c in notebook.cells if "parameters" in c.metadata.get("tags", [])]
+    assert len(tagged) == 1, "exactly one cell tagged `parameters`"
+    return tagged[0]
+
+
+@pytest.fixture(params=sorted(EXPECTED_PARAMETERS), scope="module")
+def notebook(request):
+    return request.param, nbformat.read(NOTEBOOKS / request.param, as_version=4)
+
+
+def test_every_notebook_is_listed():
+    assert sorted(p.name for p in NOTEBOOKS.glob("*.ipynb")) == sorted(EXPECTED_PARAMETERS)
+
+
+def test_committed_without_outputs(notebook):
+    name, nb = notebook
+    nbformat.validate(nb)
+    assert nb.metadata["kernelspec"]["name"] == "e2m2"
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            assert cell.outputs == [] and cell.execution_count is None, name
+        assert "papermill" not in cell.metadata and "execution" not in cell.metadata, name
+    assert "papermill" not in nb.metadata, name
+
+
+def test_parameters_cell_holds_scalars_matching_the_package(notebook):
+    name, nb = notebook
+    cell = _parameters_cell(nb)
+    names = []
+    for node in ast.parse(cell.source).body:
+        assert isinstance(node, ast.Assign) and len(node.targets) == 1, ast.dump(node)
+        value = node.value
+        if isinstance(value, ast.UnaryOp):  # -1, -3.5
+            value = value.operand
+        assert isinstance(value, ast.Constant), f"{name}: {ast.unparse(node)} is not a scalar"
+        names.append(node.targets[0].id)
+    assert tuple(names) == tuple(EXPECTED_PARAMETERS[name])
+    # the parameters come first (after markdown), then the cell that validates them
+    position = nb.cells.index(cell)
+    assert all(c.cell_type == "markdown" for c in nb.cells[:position])
+    following = nb.cells[position + 1]
+    assert following.cell_type == "code" and "support." in following.source
+
+
+def test_no_definitions_in_notebooks(notebook):
+    name, nb = notebook
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        for node in ast.walk(ast.parse(_code(cell))):
+            assert not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef
+                                  | ast.Lambda), f"{name}: {ast.unparse(node)[:60]}"
+
+
+def _papermill(notebook: str, output: Path, *parameters: str, timeout: int = 240):
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MAKE", "MFLAGS"))}
+    return subprocess.run(
+        [str(PAPERMILL), str(NOTEBOOKS / notebook), str(output), "-k", "e2m2",
+         "--no-progress-bar", *parameters],
+        cwd=REPO, capture_output=True, text=True, timeout=timeout, check=False, env=env)
+
+
+def _failing_cell_id(output: Path) -> str:
+    nb = json.loads(output.read_text())
+    for cell in nb["cells"]:
+        if any(o.get("output_type") == "error" for o in cell.get("outputs", [])):
+            return cell["id"]
+    raise AssertionError("no cell failed")
+
+
+@pytest.mark.parametrize("notebook_name, parameters, message", [
+    ("01_train.ipynb", ["-p", "total_steps", "-5"], "total_steps=-5 is not allowed"),
+    ("01_train.ipynb", ["-p", "method", "moma"], "method='moma' is not allowed: one of e2m2"),
+    ("02_preference_sweep.ipynb", ["-p", "run_dir", "no/such/run"], "is not a run folder"),
+    ("02_preference_sweep.ipynb", ["-p", "n_preferences", "1"],
+     "n_preferences=1 is not allowed"),
+    ("03_figures.ipynb", ["-p", "profile", "nope"], "profile='nope' is not allowed"),
+])
+def test_bad_parameter_fails_in_the_first_cell(tmp_path, notebook_name, parameters, message):
+    output = tmp_path / "out.ipynb"
+    done = _papermill(notebook_name, output, "-p", "results_dir", str(tmp_path), *parameters)
+    assert done.returncode != 0
+    assert "ConfigError" in done.stderr and message in done.stderr, done.stderr[-2000:]
+    nb = nbformat.read(NOTEBOOKS / notebook_name, as_version=4)
+    first_code = nb.cells[nb.cells.index(_parameters_cell(nb)) + 1]
+    assert _failing_cell_id(output) == first_code.id  # nothing ran past the checks
+
+
+def test_notebooks_run_end_to_end_on_the_analytic_task(tmp_path):
+    results_dir = tmp_path / "results"
+    executed = tmp_path / "executed"
+    executed.mkdir()
+
+    train = _papermill("01_train.ipynb", executed / "01.ipynb", *TINY_RUN,
+                       "-p", "results_dir", str(results_dir))
+    assert train.returncode == 0, train.stderr[-3000:]
+    assert "Passed unknown parameter" not in train.stderr
+    run_dir = results_dir / "smoke" / "Analytic-2" / "e2m2" / "seed0"
+    assert (run_dir / "run.json").is_file()
+    config = json.loads((run_dir / "config.json").read_text())["config"]
+    assert config["total_steps"] == 300 and config["algorithm"]["hidden_sizes"] == [16, 16]
+    assert config["algorithm"]["actor_lr"] == 1e-3
+    images = [o for c in json.loads((executed / "01.ipynb").read_text())["cells"]
+              for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
+    assert len(images) == 2  # learning curves and router weights
+
+    again = _papermill("01_train.ipynb", executed / "01b.ipynb", *TINY_RUN,
+                       "-p", "results_dir", str(results_dir))
+    assert again.returncode == 0 and "already complete" in (executed / "01b.ipynb").read_text()
+
+    sweep = _papermill("02_preference_sweep.ipynb", executed / "02.ipynb",
+                       "-p", "run_dir", str(run_dir), "-p", "n_preferences", "4")
+    assert sweep.returncode == 0, sweep.stderr[-3000:]
+    frame = pd.read_csv(run_dir / "sweep.csv")
+    assert list(frame.columns) == ["env", "method", "seed", "step", "pref_index", "w_x", "w_y",
+                                   "return_x", "return_y", "episode_length", "terminated"]
+    assert len(frame) == 4 and set(frame["step"]) == {300} and set(frame["method"]) == {"e2m2"}
+
+    drawn = _papermill("03_figures.ipynb", executed / "03.ipynb",
+                       "-p", "results_dir", str(results_dir), "-p", "profile", "smoke")
+    assert drawn.returncode == 0, drawn.stderr[-3000:]
+    for stem in ("figure1_hypervolume", "figure2_pareto_fronts"):
+        for fmt in ("png", "pdf"):
+            assert (results_dir / "smoke" / "figures" / f"{stem}.{fmt}").stat().st_size > 1000
+    summary = pd.read_csv(results_dir / "smoke" / "summary.csv")
+    assert summary["method"].tolist() == ["e2m2"]
+
+
+def test_parameter_helpers(tmp_path, monkeypatch):
+    assert notebook_support.integer_parameter("n", "1e2", 2) == 100  # papermill strings
+    assert notebook_support.integer_parameter("n", 7.0, 2) == 7
+    for bad in (1, "many", 2.5, True):
+        with pytest.raises(notebook_support.ConfigError, match="n=.* is not allowed"):
+            notebook_support.integer_parameter("n", bad, 2)
+    # JupyterLab runs kernels in notebooks/: relative paths still mean the repository root
+    monkeypatch.chdir(NOTEBOOKS)
+    assert notebook_support.project_path("results") == REPO / "results"
+    monkeypatch.chdir(tmp_path)
+    assert notebook_support.project_path("results") == Path("results")
+    assert notebook_support.project_path(tmp_path) == tmp_path
+    cfg = notebook_support.train_config(env="Analytic-2", profile="smoke", seed="3",
+                                        results_dir=str(tmp_path), total_steps="2e3",
+                                        hidden_sizes="[8, 8]", reference_point="[0, 0]")
+    assert (cfg.seed, cfg.total_steps, cfg.algorithm.hidden_sizes) == (3, 2000, (8, 8))
+    with pytest.raises(notebook_support.ConfigError, match="unknown parameter"):
+        notebook_support.train_config(total_step=5)

@@ -1,0 +1,166 @@
+"""`make reproduce`: the whole smoke pipeline (two Ant-2x4 trainings, their sweeps, the figures)
+through papermill into a temporary results folder, its files and their schemas; a second
+`make reproduce` trains nothing; a failed notebook leaves no target; and the plan.
+
+The pipeline takes about 1-2 minutes on two cores (``make -j2``)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from e2m2 import reproduce, results
+from e2m2.config import PROFILE_SEEDS, build_config
+
+REPO = Path(__file__).resolve().parent.parent
+METHODS = ("e2m2", "moma-td3")
+FIGURE_FILES = [f"figures/{stem}.{fmt}" for stem in ("figure1_hypervolume",
+                                                      "figure2_pareto_fronts")
+                for fmt in ("png", "pdf")]
+# the venv is what the tests already run in: never let make rebuild it from here
+KEEP_VENV = ["-o", ".venv/.installed", "-o", ".venv/share/jupyter/kernels/e2m2/kernel.json"]
+
+
+def _make(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
+    # a parent make's jobserver (make test -j2) is not ours to use
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MAKE", "MFLAGS"))}
+    return subprocess.run(["make", "--no-print-directory", "-C", str(REPO), *KEEP_VENV, *args],
+                          capture_output=True, text=True, timeout=timeout, check=False, env=env)
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    """``make -j2 reproduce PROFILE=smoke RESULTS=<tmp>``, run once for the module."""
+    results_dir = tmp_path_factory.mktemp("reproduce")
+    started = time.perf_counter()
+    done = _make("-j2", "reproduce", "PROFILE=smoke", f"RESULTS={results_dir}")
+    seconds = time.perf_counter() - started
+    assert done.returncode == 0, (done.stdout[-4000:], done.stderr[-4000:])
+    print(f"make -j2 reproduce PROFILE=smoke: {seconds:.0f} s")
+    return results_dir, done
+
+
+def _run_dir(results_dir: Path, method: str, seed: int = 0) -> Path:
+    return results_dir / "smoke" / "Ant-2x4" / method / f"seed{seed}"
+
+
+def _targets(results_dir: Path) -> list[Path]:
+    runs = [_run_dir(results_dir, m) for m in METHODS]
+    return ([r / "run.json" for r in runs] + [r / "sweep.csv" for r in runs]
+            + [results_dir / "smoke" / f for f in (*FIGURE_FILES, "summary.csv", "summary.md")])
+
+
+def test_pipeline_writes_every_file_with_its_schema(pipeline):
+    results_dir, done = pipeline
+    assert PROFILE_SEEDS["smoke"] == (0,)
+    for method in METHODS:
+        run_dir = _run_dir(results_dir, method)
+        assert results.is_complete(run_dir)
+        cfg = build_config("smoke")
+        document, metrics, evaluations = results.read_run(run_dir)
+        assert document["config"]["algorithm"]["method"] == method
+        assert list(metrics.columns[:len(results.METRICS_COLUMNS)]) == list(
+            results.METRICS_COLUMNS)
+        assert metrics["step"].tolist() == [0, cfg.eval_every, cfg.total_steps]
+        assert list(evaluations.columns) == [
+            "env", "method", "seed", "step", "pref_index", "w_speed", "w_efficiency",
+            "return_speed", "return_efficiency", "episode_length", "terminated"]
+        sweep = pd.read_csv(run_dir / "sweep.csv")
+        assert list(sweep.columns) == list(evaluations.columns)
+        assert len(sweep) == reproduce.SWEEP_PREFERENCES["smoke"]
+        assert set(sweep["method"]) == {method} and set(sweep["step"]) == {cfg.total_steps}
+        executed = results_dir / "smoke" / "executed"
+        assert (executed / f"01_train_{method}_seed0.ipynb").is_file()
+        assert (executed / f"02_preference_sweep_{method}_seed0.ipynb").is_file()
+    for name in FIGURE_FILES:
+        data = (results_dir / "smoke" / name).read_bytes()
+        assert data.startswith(b"\x89PNG" if name.endswith("png") else b"%PDF")
+        assert len(data) > 10_000
+    summary = pd.read_csv(results_dir / "smoke" / "summary.csv")
+    assert summary["method"].tolist() == ["e2m2", "moma-td3"]
+    assert summary["final_step"].tolist() == [cfg.total_steps] * 2
+    assert pd.notna(summary.loc[0, "hv_improvement"])
+    text = (results_dir / "smoke" / "summary.md").read_text()
+    assert "| e2m2 |" in text and "| moma-td3 |" in text
+
+    # the plan came first, with its estimate, then the notebooks
+    out = done.stdout
+    assert "to do: train 3,000 steps" in out and "Estimated time" in out
+    assert out.index("Estimated time") < out.index("notebooks/01_train.ipynb")
+
+
+def test_second_reproduce_trains_nothing(pipeline):
+    results_dir, _ = pipeline
+    dry = _make("-n", "reproduce", "PROFILE=smoke", f"RESULTS={results_dir}")
+    assert dry.returncode == 0, dry.stderr
+    assert "papermill" not in dry.stdout, dry.stdout  # only the plan would run
+    before = {p: p.stat().st_mtime_ns for p in _targets(results_dir)}
+    again = _make("reproduce", "PROFILE=smoke", f"RESULTS={results_dir}")
+    assert again.returncode == 0, again.stderr
+    assert "papermill" not in again.stdout
+    assert again.stdout.count("done (run.json, sweep.csv)") == 2
+    assert "Nothing to train or sweep" in again.stdout
+    assert {p: p.stat().st_mtime_ns for p in _targets(results_dir)} == before
+
+
+def test_make_figures_redraws_from_results_in_seconds(pipeline):
+    results_dir, _ = pipeline
+    figure = results_dir / "smoke" / "figures" / "figure1_hypervolume.png"
+    before = figure.stat().st_mtime_ns
+    started = time.perf_counter()
+    done = _make("figures", "PROFILE=smoke", f"RESULTS={results_dir}")
+    seconds = time.perf_counter() - started
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert figure.stat().st_mtime_ns > before
+    assert seconds < 60, seconds  # a notebook start and two figures, no training
+
+
+def test_a_failed_notebook_leaves_no_target(pipeline):
+    results_dir, _ = pipeline
+    target = results_dir / "smoke" / "Ant-2x4" / "no-such-method" / "seed0" / "run.json"
+    done = _make(str(target), "PROFILE=smoke", f"RESULTS={results_dir}")
+    assert done.returncode != 0
+    assert "method='no-such-method' is not allowed" in done.stderr + done.stdout
+    assert not target.exists()
+    # the executed notebook is only a log of the failure
+    assert (results_dir / "smoke" / "executed" / "01_train_no-such-method_seed0.ipynb").is_file()
+
+
+def test_seeds_default_to_the_profile_and_bad_input_stops_before_training(tmp_path):
+    dry = _make("-n", "plan", "PROFILE=quick", f"RESULTS={tmp_path}")
+    assert '--seeds "0 1"' in dry.stdout, dry.stdout
+    dry = _make("-n", "plan", "PROFILE=paper", "SEEDS=5 6", f"RESULTS={tmp_path}")
+    assert '--seeds "5 6"' in dry.stdout
+    bad = _make("reproduce", "PROFILE=smoke", "METHODS=e2m2 nope", f"RESULTS={tmp_path}")
+    assert bad.returncode != 0 and "method='nope' is not allowed" in bad.stderr
+    assert not any(tmp_path.rglob("run.json"))
+
+
+def test_plan_lists_done_and_partial_runs(tmp_path, capsys):
+    done_dir = Path(build_config("smoke", method="e2m2", seed=0,
+                                 results_dir=str(tmp_path)).run_dir())
+    results.write_run_json(done_dir, {"method": "e2m2"})
+    (done_dir / "sweep.csv").write_text("x\n")
+    reproduce.print_plan("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
+    out = capsys.readouterr().out
+    assert "e2m2  seed 0   done (run.json, sweep.csv)" in out
+    assert "Nothing to train or sweep" in out
+    assert reproduce.parse_seeds("0, 1 2") == [0, 1, 2]
+    assert reproduce.parse_words("e2m2,moma-td3") == ["e2m2", "moma-td3"]
+    cfg = build_config("smoke")
+    assert reproduce.evaluation_steps(cfg, 0) == 3  # 0, 1500, 3000
+    assert reproduce.evaluation_steps(cfg, 1500) == 1
+
+
+def test_plan_flags_a_shipped_run_without_its_sweep(tmp_path, capsys):
+    run_dir = Path(build_config("smoke", method="moma-td3", seed=0,
+                                results_dir=str(tmp_path)).run_dir())
+    results.write_run_json(run_dir, {"method": "moma-td3"})  # no policy.pt, no sweep.csv
+    reproduce.print_plan("smoke", "Ant-2x4", ["moma-td3"], [0], str(tmp_path))
+    out = capsys.readouterr().out
+    assert "trained elsewhere (run.json, no policy.pt): its sweep cannot run here" in out
