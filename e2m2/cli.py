@@ -180,11 +180,9 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from e2m2.reproduce import print_plan
+    from e2m2.reproduce import run_plan
 
-    seeds = [int(s) for s in args.seeds.split()]
-    print_plan(args.profile, args.env, args.methods.split(), seeds, args.results_dir)
-    return EXIT_OK
+    return run_plan(args)
 
 
 # --- entry point -----------------------------------------------------------------------------
@@ -224,12 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="paper", choices=PROFILES)
     p.set_defaults(func=cmd_info)
 
+    from e2m2.reproduce import add_plan_arguments
+
     p = sub.add_parser("plan", help="what `make reproduce` will run, and how long")
-    p.add_argument("--profile", default="paper", choices=PROFILES)
-    p.add_argument("--env", default="Ant-2x4")
-    p.add_argument("--methods", default="e2m2 moma-td3")
-    p.add_argument("--seeds", default="0 1 2 3 4")
-    p.add_argument("--results-dir", default="results")
+    add_plan_arguments(p)
     p.set_defaults(func=cmd_plan)
     return parser
 
