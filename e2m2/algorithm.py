@@ -112,7 +112,7 @@ class Learner:
         if obs_t.ndim != 3 or w_t.ndim != 2:
             raise ValueError(f"act expects obs [N, A, O] and w [N, d], got {tuple(obs_t.shape)}"
                              f" and {tuple(w_t.shape)}")
-        with torch.no_grad():
+        with torch.inference_mode():  # cheaper than no_grad: no version counters
             return self.actor(obs_t, w_t).contiguous().numpy()
 
     # --- one update iteration -----------------------------------------------------------------

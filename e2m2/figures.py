@@ -330,7 +330,8 @@ def figure2_pareto_fronts(evaluations: pd.DataFrame, seed: int, step: int | None
             points = front_points(rows, objectives)
             style = method_style(method)
             n_front = int(points["non_dominated"].sum())
-            _draw_front(ax, points, objectives, style, f"{style.label}, {n_front} on front")
+            _draw_front(ax, points, objectives, style,
+                        f"{style.label}, {n_front} of {len(points)} on front")
             drawn.append(points.assign(label=style.label))
         if reference_point is not None:
             ax.scatter([reference_point[0]], [reference_point[1]], marker="x", s=18,
@@ -595,7 +596,8 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
 
     - ``figures/figure1_hypervolume.{png,pdf}`` (:func:`figure1_hypervolume`),
     - ``figures/figure2_pareto_fronts.{png,pdf}`` (:func:`figure2_pareto_fronts`, the smallest
-      seed that every method has unless ``seed`` is given),
+      seed that every method has unless ``seed`` is given), from the final policies' sweeps
+      (``sweep.csv``) when every run has one, else from their last training evaluation,
     - ``summary.csv`` and ``summary.md`` (:func:`e2m2.results.summarize` and
       :func:`e2m2.results.summary_markdown`: final metrics per method, E2M2's relative
       hypervolume improvement over MOMA-TD3 with its bootstrap interval over seeds).
@@ -638,6 +640,11 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
     fig1, _ = figure1_hypervolume(metrics, reference_point)
     for fmt, path in save_figure(fig1, figures_dir / FIGURE1_STEM).items():
         written[f"figure1_{fmt}"] = path
+    # Figure 2 shows the final policies' own sweeps (sweep.csv, the paper's 100 preferences)
+    # when every run has one; otherwise the last training evaluation
+    sweep_files = [Path(d) / "sweep.csv" for d in sorted(metrics["run_dir"].unique())]
+    if all(f.exists() for f in sweep_files):
+        evaluations = pd.concat([pd.read_csv(f) for f in sweep_files], ignore_index=True)
     fig2, _ = figure2_pareto_fronts(evaluations, seed=seed, reference_point=reference_point)
     for fmt, path in save_figure(fig2, figures_dir / FIGURE2_STEM).items():
         written[f"figure2_{fmt}"] = path

@@ -376,6 +376,8 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
                 "actor": learner.actor.state_dict()}, run_dir / POLICY_FILE)
     if ckpt_path.exists():  # the run is complete: resuming needs nothing more
         ckpt_path.unlink()
+    with contextlib.suppress(OSError):  # only if empty
+        ckpt_path.parent.rmdir()
     return TrainResult(str(run_dir), status, metrics)
 
 

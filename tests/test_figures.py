@@ -160,7 +160,7 @@ def test_figure2_marks_and_connects_the_non_dominated_points(loaded):
     assert e2m2["non_dominated"].sum() == 2  # the repeated point counts once
     ax = fig.axes[0]
     fronts = {line.get_label(): line for line in ax.get_lines()}
-    moma_line = fronts["MOMA-AC (TD3, parameter-matched), 2 on front"]
+    moma_line = fronts["MOMA-AC (TD3, parameter-matched), 2 of 3 on front"]
     np.testing.assert_allclose(moma_line.get_xdata(), [50.0, 90.0])  # sorted by speed
     np.testing.assert_allclose(moma_line.get_ydata(), [-100.0, -800.0])
     # every point drawn faint: one scatter per method (+ the reference point)
