@@ -296,3 +296,28 @@ def test_figures_never_import_torch(results_root):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120, check=False)
     assert done.returncode == 0, done.stderr
+
+
+def test_make_figures_draws_figure2_from_the_final_sweeps_when_every_run_has_one(
+        tmp_path, monkeypatch):
+    import e2m2.figures as figures_module
+
+    run_dirs = [_write_run(tmp_path, m, s) for m in HYPERVOLUMES for s in (0, 1)]
+    seen = []
+    original = figures_module.figure2_pareto_fronts
+
+    def spy(evaluations, **kw):
+        seen.append(evaluations)
+        return original(evaluations, **kw)
+
+    monkeypatch.setattr(figures_module, "figure2_pareto_fronts", spy)
+    make_figures(tmp_path, PROFILE)
+    assert len(seen[-1]) == 4 * len(STEPS) * len(PREFERENCES)  # the training evaluations
+    for run_dir in run_dirs:  # now a 5-preference final sweep per run
+        ev = pd.read_csv(run_dir / "evaluations.csv")
+        sweep = pd.concat([ev[ev.step == 200]] * 2, ignore_index=True).head(5)
+        sweep["pref_index"] = range(5)
+        sweep.to_csv(run_dir / "sweep.csv", index=False)
+    make_figures(tmp_path, PROFILE)
+    assert len(seen[-1]) == 4 * 5
+    assert set(seen[-1]["pref_index"]) == set(range(5))
