@@ -178,7 +178,10 @@ def bench_train(env_name: str = "Ant-2x4", methods=TRAIN_BENCH_METHODS,
                 timing = json.load(handle)["timing"]
         e2e = timing["learning_steps_per_s_this_session"]
         ms = upd["ms_per_update"]
-        bound = 1.0 / (1.0 / env_rate + ms / 1000.0)
+        # the bound uses the update time measured inside the same loop: separately timed
+        # updates (on a fixed batch, another moment) differ by up to 10% on this machine
+        loop_ms = timing["ms_per_update_this_session"]
+        bound = 1.0 / (1.0 / env_rate + loop_ms / 1000.0)
         # paper run: warm-up steps at the env rate, the rest at the end-to-end rate, plus 41
         # sweeps of 100 episodes (upper bound: 1000 steps each at the env rate)
         sweeps = (paper.total_steps // paper.eval_every + 1) * paper.n_eval_preferences * 1000
@@ -189,6 +192,7 @@ def bench_train(env_name: str = "Ant-2x4", methods=TRAIN_BENCH_METHODS,
                      "gflop_per_iteration": upd["flops_per_update"] / 1e9,
                      "achieved_gflops": upd["gflops"], "matmul_peak_gflops": peak,
                      "fraction_of_peak": upd["gflops"] / peak,
+                     "ms_per_update_in_training_loop": loop_ms,
                      "train_env_steps_per_s": e2e, "bound_env_steps_per_s": bound,
                      "fraction_of_bound": e2e / bound, "paper_run_hours_est": hours})
     df = pd.DataFrame(rows)

@@ -165,7 +165,8 @@ def env_dims(env) -> Dims:
 def _comparable(cfg_dict: dict[str, Any]) -> dict[str, Any]:
     """Config fields that must not change between an interrupted run and its resumption."""
     out = dict(cfg_dict)
-    for volatile in ("results_dir", "total_steps", "checkpoint_every", "log_every"):
+    # total_steps stays: it sizes the replay (min(buffer_size, total_steps))
+    for volatile in ("results_dir", "checkpoint_every", "log_every"):
         out.pop(volatile, None)
     return out
 
@@ -241,7 +242,7 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
                                                "threads": torch.get_num_threads()},
         "gpu": None, "resumed_from_step": step if status == "resumed" else None})
 
-    timing = {"eval_s": 0.0, "learning_s": 0.0, "learning_steps": 0}
+    timing = {"eval_s": 0.0, "learning_s": 0.0, "learning_steps": 0, "update_s": 0.0}
 
     def evaluate_and_record(at_step: int) -> dict[str, Any]:
         learner.check_finite_parameters()
@@ -321,11 +322,14 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
 
                 # --- learn: one update per environment step after the warm-up ---
                 if step >= cfg.start_steps and len(replay) >= algo.batch_size:
+                    batch = replay.sample(algo.batch_size)
+                    t_update = time.perf_counter()
                     try:
-                        logs = learner.update(replay.sample(algo.batch_size))
+                        logs = learner.update(batch)
                     except NonFiniteError as err:
                         raise NonFiniteError(f"step {step}: {err}") from None
                     now = time.perf_counter()
+                    timing["update_s"] += now - t_update
                     if timing["learning_steps"] > 0:  # time of act+step+store+update
                         timing["learning_s"] += now - t_last
                     timing["learning_steps"] += 1
@@ -370,7 +374,9 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
         "timing": {"eval_s_this_session": timing["eval_s"],
                    "learning_steps_per_s_this_session":
                        (timing["learning_steps"] - 1) / timing["learning_s"]
-                       if timing["learning_s"] > 0 else None},
+                       if timing["learning_s"] > 0 else None,
+                   "ms_per_update_this_session":
+                       1e3 * timing["update_s"] / max(timing["learning_steps"], 1)},
         "actor_parameters": learner.actor_info.get("actor_parameters")})
     torch.save({"config_json": json.dumps(cfg.flat_json()), "dims": learner._dims_list(),
                 "actor": learner.actor.state_dict()}, run_dir / POLICY_FILE)

@@ -143,3 +143,14 @@ def test_non_finite_loss_stops_with_step_and_tensor_and_keeps_checkpoint(tmp_pat
         train(cfg, progress=False)
     ckpt = torch.load(f"{cfg.run_dir()}/checkpoint/latest.pt", weights_only=True)
     assert int(ckpt["loop"]["step"]) == 500
+
+
+def test_resuming_with_other_settings_is_refused_naming_them(tmp_path):
+    cfg = _small_ant(tmp_path)
+    with pytest.raises(TrainingInterrupted):
+        train(cfg, progress=False, stop_at_step=250)
+    other = _small_ant(tmp_path, actor_lr=1e-3, total_steps=900)
+    with pytest.raises(ValueError, match=r"other settings \(actor_lr, total_steps\)"):
+        train(other, progress=False)
+    # a different checkpoint cadence is fine: the run resumes and completes
+    assert train(_small_ant(tmp_path, checkpoint_every=100), progress=False).status == "resumed"
