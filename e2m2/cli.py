@@ -60,7 +60,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from e2m2 import results
-    from e2m2.envs import get_scenario
     from e2m2.evaluate import evaluate_sweep, random_policy, zero_policy
     from e2m2.preferences import evaluation_sweep
 
@@ -71,21 +70,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.episodes_per_preference < 1:
         raise BadInput(f"--episodes-per-preference={args.episodes_per_preference} is not "
                        "allowed: an integer >= 1")
+    if args.eval_seed < 0:
+        raise BadInput(f"--eval-seed={args.eval_seed} is not allowed: an integer >= 0")
     if args.run_dir is not None:
-        from e2m2.train import sweep_trained_run
+        from e2m2 import results
+        from e2m2.train import POLICY_FILE, sweep_trained_run
 
-        if not os.path.isdir(args.run_dir):
-            raise BadInput(f"--run-dir={args.run_dir!r} is not a folder")
+        if not results.is_complete(args.run_dir) or not os.path.exists(
+                os.path.join(args.run_dir, POLICY_FILE)):
+            raise BadInput(f"--run-dir={args.run_dir!r} is not a complete, locally trained run "
+                           f"(it needs run.json and {POLICY_FILE})")
         _, row = sweep_trained_run(args.run_dir, args.n_preferences,
                                    args.episodes_per_preference, progress=True)
         print(f"wrote {os.path.join(args.run_dir, 'sweep.csv')}: hypervolume "
               f"{row['hypervolume']:.6g}, eum {row['eum']:.6g}, cardinality {row['cardinality']}")
         return EXIT_OK
 
-    try:
-        scenario = get_scenario(args.env)
-    except ValueError as err:
-        raise BadInput(str(err)) from None
+    scenario = _batched_scenario(args.env)
     ref = _reference_point(args.reference_point, scenario)
     prefs = evaluation_sweep(args.n_preferences, scenario.n_objectives)
     from e2m2.envs import make_batched
@@ -120,6 +121,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
           f"{row['eum']:.6g}, mean return {dict(zip(sweep.objective_names, mean, strict=True))}"
           f", {sweep.env_steps} env steps in {wall:.1f} s -> {run_dir}")
     return EXIT_OK
+
+
+def _batched_scenario(name: str):
+    """The scenario ``name``, which must have a batched stepper (exit 2 otherwise)."""
+    from e2m2.envs import SCENARIOS, get_scenario
+
+    try:
+        scenario = get_scenario(name)
+    except ValueError as err:
+        raise BadInput(str(err)) from None
+    if not scenario.complete:
+        done = ", ".join(n for n, s in SCENARIOS.items() if s.complete)
+        raise BadInput(f"--env={name!r} is not allowed here: its batched stepper is not written"
+                       f" yet; use one of {done}")
+    return scenario
 
 
 def _reference_point(text: str | None, scenario) -> tuple[float, ...]:
@@ -165,6 +181,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         objectives = ", ".join(f"{o.name} ({o.description})" for o in s.objectives)
         note = "" if s.complete else "  [ParallelEnv only; batched stepper not written yet]"
         print(f"  {s.name}: {objectives}{note}")
+    _batched_scenario(args.env)
     dims = env_dims(make_batched(args.env, 1))
     print(f"\nactors on {args.env} ({dims}):")
     for method in METHODS:

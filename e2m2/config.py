@@ -37,7 +37,12 @@ def _check(ok: bool, name: str, value: Any, allowed: str) -> None:
 
 
 def _is_number(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    if not isinstance(x, int | float) or isinstance(x, bool):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # an int too large for a float
+        return False
 
 
 def _positive_int(name: str, value: Any, minimum: int = 1) -> None:
@@ -186,6 +191,10 @@ class RunConfig:
 
         _check(isinstance(self.env, str) and self.env in SCENARIOS, "env", self.env,
                f"one of {', '.join(SCENARIOS)}")
+        trainable = [name for name, sc in SCENARIOS.items() if sc.complete]
+        _check(SCENARIOS[self.env].complete, "env", self.env,
+               f"a scenario whose batched stepper is written: {', '.join(trainable)} (the "
+               "others are ParallelEnvs only so far)")
         _check(isinstance(self.seed, int) and not isinstance(self.seed, bool) and
                0 <= self.seed < 2**31, "seed", self.seed, "an integer in [0, 2**31)")
         _check(self.profile in PROFILES, "profile", self.profile,

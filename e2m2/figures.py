@@ -577,14 +577,38 @@ def _reference_point(run_dirs: Sequence[str]) -> tuple[float, ...]:
     return distinct[0]
 
 
-def summary_document(summary: pd.DataFrame, profile: str, reference_point: Sequence[float]
-                     ) -> str:
-    """``summary.md``: a heading, :func:`e2m2.results.summary_markdown`'s table and notes."""
-    return (f"# Summary: profile `{profile}`\n\n"
+def summary_document(summary: pd.DataFrame, profile: str, reference_point: Sequence[float],
+                     n_preferences: int | None = None,
+                     sweep_summary: pd.DataFrame | None = None,
+                     sweep_preferences: int | None = None) -> str:
+    """``summary.md``: a heading, :func:`e2m2.results.summary_markdown`'s table of the runs'
+    last training evaluation and, when every run has one, a second table of the final
+    policies' own sweeps (``sweep.csv``, the data of Figure 2)."""
+    prefs = f", {n_preferences} preferences" if n_preferences else ""
+    text = (f"# Summary: profile `{profile}`\n\n"
             f"Hypervolume reference point {format_point(reference_point)}; "
             f"improvement of {method_style(CANDIDATE).label} over "
             f"{method_style(BASELINE).label}.\n\n"
+            f"## Last training evaluation (Figure 1's last point{prefs})\n\n"
             + results.summary_markdown(summary))
+    if sweep_summary is not None:
+        text += (f"\n## Final policies' sweeps (`sweep.csv`, {sweep_preferences} preferences; "
+                 "Figure 2)\n\n" + results.summary_markdown(sweep_summary))
+    return text
+
+
+def sweep_metrics_frame(sweeps: pd.DataFrame, reference_point: Sequence[float]) -> pd.DataFrame:
+    """``metrics.csv``-like rows (one per run) scored from the runs' ``sweep.csv`` rows."""
+    from e2m2.metrics import sweep_metrics
+
+    rows = []
+    for (env_name, method, seed, step), run in sweeps.groupby(["env", "method", "seed", "step"]):
+        objectives = _objectives(run)
+        scores = sweep_metrics(run[[f"return_{o}" for o in objectives]].to_numpy(),
+                               run[[f"w_{o}" for o in objectives]].to_numpy(), reference_point)
+        rows.append({"env": env_name, "method": method, "seed": seed, "step": step, **scores,
+                     "wall_time_s": float("nan")})
+    return pd.DataFrame(rows)
 
 
 def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None = None,
@@ -624,7 +648,8 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
                           f"PROFILE={profile}`)")
     metrics, evaluations = results.load_results(root, complete_only=True)
     if metrics.empty:
-        raise ValueError(f"{root} holds no complete run (no run folder with run.json)")
+        raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} "
+                          "holds no complete run (no run folder with run.json)")
     metrics = _only(metrics, "env", env, f"runs under {root}")
     evaluations = evaluations[evaluations["env"].isin(metrics["env"].unique())]
     reference_point = _reference_point(sorted(metrics["run_dir"].unique()))
@@ -642,9 +667,13 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
         written[f"figure1_{fmt}"] = path
     # Figure 2 shows the final policies' own sweeps (sweep.csv, the paper's 100 preferences)
     # when every run has one; otherwise the last training evaluation
+    final = evaluations[evaluations["step"] == evaluations["step"].max()]
+    n_preferences = int(final.groupby(["method", "seed"])["pref_index"].nunique().max())
     sweep_files = [Path(d) / "sweep.csv" for d in sorted(metrics["run_dir"].unique())]
+    sweeps = None
     if all(f.exists() for f in sweep_files):
-        evaluations = pd.concat([pd.read_csv(f) for f in sweep_files], ignore_index=True)
+        sweeps = pd.concat([pd.read_csv(f) for f in sweep_files], ignore_index=True)
+        evaluations = sweeps
     fig2, _ = figure2_pareto_fronts(evaluations, seed=seed, reference_point=reference_point)
     for fmt, path in save_figure(fig2, figures_dir / FIGURE2_STEM).items():
         written[f"figure2_{fmt}"] = path
@@ -655,8 +684,14 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
     results.atomic_write_text(written["summary_csv"],
                               summary.to_csv(index=False, lineterminator="\n"))
     written["summary_md"] = root / SUMMARY_MD
+    sweep_summary, sweep_preferences = None, None
+    if sweeps is not None:
+        sweep_summary = results.summarize(sweep_metrics_frame(sweeps, reference_point),
+                                          baseline=BASELINE, candidate=CANDIDATE)
+        sweep_preferences = int(sweeps.groupby(["method", "seed"])["pref_index"].nunique().max())
     results.atomic_write_text(written["summary_md"],
-                              summary_document(summary, profile, reference_point))
+                              summary_document(summary, profile, reference_point,
+                                               n_preferences, sweep_summary, sweep_preferences))
     return written
 
 

@@ -19,41 +19,15 @@ gives), so the batched heads, experts and critics are distributed exactly like s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor, nn
 
+from e2m2.envs.dims import Dims  # noqa: F401 - re-exported: networks see the task's sizes
+
 if TYPE_CHECKING:
     from e2m2.config import AlgorithmConfig
-
-
-@dataclass(frozen=True)
-class Dims:
-    """Sizes of one multi-objective multi-agent task, as the networks see them."""
-
-    n_agents: int
-    """Agents in the team (A)."""
-    obs_dim: int
-    """Per-agent observation length after zero padding to a common length (O)."""
-    state_dim: int
-    """Global state length, the centralised critic's input (S)."""
-    action_dim: int
-    """Per-agent action length, padded to the longest agent's (act); actions in [-1, 1]."""
-    n_objectives: int
-    """Objectives, i.e. length of the reward vector and of the preference w (d)."""
-
-    def __post_init__(self) -> None:
-        for name in ("n_agents", "obs_dim", "state_dim", "action_dim", "n_objectives"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"Dims.{name}={value!r} is not allowed: an integer >= 1")
-
-    @property
-    def joint_action_dim(self) -> int:
-        """Length of the flattened joint action ``A * act``."""
-        return self.n_agents * self.action_dim
 
 
 # --- initialisation and batched linear layers -------------------------------------------------

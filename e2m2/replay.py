@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from e2m2.networks import Dims
+from e2m2.envs.dims import Dims
 
 
 class Batch(NamedTuple):

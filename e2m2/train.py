@@ -35,7 +35,7 @@ import torch
 
 from e2m2 import results
 from e2m2.algorithm import Learner, NonFiniteError
-from e2m2.config import RunConfig
+from e2m2.config import ConfigError, RunConfig
 from e2m2.envs import make_batched
 from e2m2.evaluate import SweepEvaluator
 from e2m2.metrics import sweep_metrics
@@ -47,6 +47,8 @@ CHECKPOINT_DIR = "checkpoint"
 CHECKPOINT_FILE = "latest.pt"
 TRAIN_LOG_FILE = "train_log.csv"
 POLICY_FILE = "policy.pt"
+EPISODES_FILE = "episodes.csv"
+SWEEP_FILE = "sweep.csv"
 LOCK_FILE = ".lock"
 
 
@@ -181,14 +183,21 @@ def train(cfg: RunConfig, progress: bool = True, stop_at_step: int | None = None
     """
     run_dir = Path(cfg.run_dir())
     if results.is_complete(run_dir):
-        _, metrics, _ = results.read_run(run_dir)
-        return TrainResult(str(run_dir), "already complete", metrics)
-    with _run_lock(run_dir):
-        return _train_locked(cfg, run_dir, progress, stop_at_step, env_options or {})
+        return _already_complete(run_dir)
+    with _interrupt_flag() as interrupt, _run_lock(run_dir):
+        if results.is_complete(run_dir):  # another process finished it while we waited
+            return _already_complete(run_dir)
+        return _train_locked(cfg, run_dir, progress, stop_at_step, env_options or {},
+                             interrupt)
+
+
+def _already_complete(run_dir: Path) -> TrainResult:
+    _, metrics, _ = results.read_run(run_dir)
+    return TrainResult(str(run_dir), "already complete", metrics)
 
 
 def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: int | None,
-                  env_options: dict) -> TrainResult:
+                  env_options: dict, interrupt: dict) -> TrainResult:
     torch.set_num_threads(cfg.torch_threads)
     algo = cfg.algorithm
     ckpt_path = run_dir / CHECKPOINT_DIR / CHECKPOINT_FILE
@@ -223,7 +232,7 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
         if _comparable(saved) != _comparable(cfg.flat_json()):
             diff = sorted(k for k in _comparable(saved)
                           if _comparable(saved)[k] != _comparable(cfg.flat_json()).get(k))
-            raise ValueError(f"{run_dir} holds a checkpoint made with other settings "
+            raise ConfigError(f"{run_dir} holds a checkpoint made with other settings "
                              f"({', '.join(diff)}); use another results_dir or delete it")
         learner.load_state_dict(ckpt["learner"])
         replay.load_state_dict(ckpt["replay"])
@@ -237,6 +246,10 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
         interval_logs = {k: list(v) for k, v in ckpt["interval_logs"].items()}
         wall_start -= float(loop["wall_time_s"])
         status = "resumed"
+    else:  # a fresh start: rows of an earlier, abandoned attempt must not survive in this run
+        for stale in (results.METRICS_FILE, results.EVALUATIONS_FILE, TRAIN_LOG_FILE,
+                      EPISODES_FILE, SWEEP_FILE, POLICY_FILE):
+            (run_dir / stale).unlink(missing_ok=True)
     results.write_config(run_dir, cfg.to_dict(), extra={
         "actor": learner.actor_info, "torch": {"version": torch.__version__,
                                                "threads": torch.get_num_threads()},
@@ -285,84 +298,83 @@ def _train_locked(cfg: RunConfig, run_dir: Path, progress: bool, stop_at_step: i
     t_last = time.perf_counter()
     random_low = -np.ones((1, dims.n_agents, dims.action_dim))
 
-    with _interrupt_flag() as interrupt:
-        try:
-            while step < cfg.total_steps:
-                # --- act: random warm-up, then the actor plus Gaussian exploration noise ---
-                if step < cfg.start_steps:
-                    actions = rng.uniform(random_low, 1.0)
-                else:
-                    actions = learner.act(obs, w).astype(np.float64)
-                    if not np.isfinite(actions).all():
-                        raise NonFiniteError("actor output (action) is not finite")
-                    noise = rng.normal(0.0, cfg.exploration_noise, actions.shape)
-                    actions = np.clip(actions + noise, -1.0, 1.0)
+    try:
+        while step < cfg.total_steps:
+            # --- act: random warm-up, then the actor plus Gaussian exploration noise ---
+            if step < cfg.start_steps:
+                actions = rng.uniform(random_low, 1.0)
+            else:
+                actions = learner.act(obs, w).astype(np.float64)
+                if not np.isfinite(actions).all():
+                    raise NonFiniteError("actor output (action) is not finite")
+                noise = rng.normal(0.0, cfg.exploration_noise, actions.shape)
+                actions = np.clip(actions + noise, -1.0, 1.0)
 
-                # --- environment step; store the transition with w ---
-                next_obs, rewards, terminated, truncated, info = env.step(actions)
-                done = bool(terminated[0] or truncated[0])
-                real_next_obs = info["final_obs"] if done else next_obs
-                real_next_state = info["final_state"] if done else info["state"]
-                replay.add(obs, state, actions, rewards, real_next_obs, real_next_state,
-                           terminated.astype(np.float32), w)
-                step += 1
-                episode_return = episode_return + rewards[0]
-                episode_length += 1
-                obs, state = next_obs, info["state"]
-                if done:  # a new preference for every episode (MOMA-AC)
-                    episodes.append({"step": step, "length": episode_length,
-                                     "terminated": bool(terminated[0]),
-                                     **{f"w_{n}": float(x) for n, x in
-                                        zip(env.objective_names, w[0], strict=True)},
-                                     **{f"return_{n}": float(x) for n, x in
-                                        zip(env.objective_names, episode_return, strict=True)}})
-                    episode_return = np.zeros(dims.n_objectives)
-                    episode_length = 0
-                    w = sample_simplex(rng, 1, dims.n_objectives)
+            # --- environment step; store the transition with w ---
+            next_obs, rewards, terminated, truncated, info = env.step(actions)
+            done = bool(terminated[0] or truncated[0])
+            real_next_obs = info["final_obs"] if done else next_obs
+            real_next_state = info["final_state"] if done else info["state"]
+            replay.add(obs, state, actions, rewards, real_next_obs, real_next_state,
+                       terminated.astype(np.float32), w)
+            step += 1
+            episode_return = episode_return + rewards[0]
+            episode_length += 1
+            obs, state = next_obs, info["state"]
+            if done:  # a new preference for every episode (MOMA-AC)
+                episodes.append({"step": step, "length": episode_length,
+                                 "terminated": bool(terminated[0]),
+                                 **{f"w_{n}": float(x) for n, x in
+                                    zip(env.objective_names, w[0], strict=True)},
+                                 **{f"return_{n}": float(x) for n, x in
+                                    zip(env.objective_names, episode_return, strict=True)}})
+                episode_return = np.zeros(dims.n_objectives)
+                episode_length = 0
+                w = sample_simplex(rng, 1, dims.n_objectives)
 
-                # --- learn: one update per environment step after the warm-up ---
-                if step >= cfg.start_steps and len(replay) >= algo.batch_size:
-                    batch = replay.sample(algo.batch_size)
-                    t_update = time.perf_counter()
-                    try:
-                        logs = learner.update(batch)
-                    except NonFiniteError as err:
-                        raise NonFiniteError(f"step {step}: {err}") from None
-                    now = time.perf_counter()
-                    timing["update_s"] += now - t_update
-                    if timing["learning_steps"] > 0:  # time of act+step+store+update
-                        timing["learning_s"] += now - t_last
-                    timing["learning_steps"] += 1
-                    t_last = now
-                    for k, v in logs.items():
-                        interval_logs.setdefault(k, []).append(v)
-                if step % cfg.log_every == 0 and interval_logs:
-                    train_log.append({"step": step, **{k: float(np.mean(v))
-                                                       for k, v in interval_logs.items()}})
-                    interval_logs = {}
+            # --- learn: one update per environment step after the warm-up ---
+            if step >= cfg.start_steps and len(replay) >= algo.batch_size:
+                batch = replay.sample(algo.batch_size)
+                t_update = time.perf_counter()
+                try:
+                    logs = learner.update(batch)
+                except NonFiniteError as err:
+                    raise NonFiniteError(f"step {step}: {err}") from None
+                now = time.perf_counter()
+                timing["update_s"] += now - t_update
+                if timing["learning_steps"] > 0:  # time of act+step+store+update
+                    timing["learning_s"] += now - t_last
+                timing["learning_steps"] += 1
+                t_last = now
+                for k, v in logs.items():
+                    interval_logs.setdefault(k, []).append(v)
+            if step % cfg.log_every == 0 and interval_logs:
+                train_log.append({"step": step, **{k: float(np.mean(v))
+                                                   for k, v in interval_logs.items()}})
+                interval_logs = {}
 
-                # --- evaluate, checkpoint, report ---
-                if step % cfg.eval_every == 0 or step == cfg.total_steps:
-                    last_eval = evaluate_and_record(step)
-                    t_last = time.perf_counter()  # evaluation is not training time
-                    if bar is not None:
-                        bar.set_postfix(hv=f"{last_eval['hypervolume']:.4g}")
-                if step % cfg.checkpoint_every == 0 and step < cfg.total_steps:
-                    save_checkpoint()
-                    t_last = time.perf_counter()
-                if bar is not None and (step % 100 == 0 or step == cfg.total_steps):
-                    bar.update(step - bar.n)
-                if interrupt["signal"] is not None or step == stop_at_step:
-                    save_checkpoint()
-                    raise TrainingInterrupted(
-                        f"interrupted at step {step}; checkpoint written to {ckpt_path}; "
-                        "rerun the same command to resume")
-        except NonFiniteError as err:
-            raise NonFiniteError(f"{err}. Training stopped; the last good checkpoint (if any) "
-                                 f"is kept at {ckpt_path}") from None
-        finally:
-            if bar is not None:
-                bar.close()
+            # --- evaluate, checkpoint, report ---
+            if step % cfg.eval_every == 0 or step == cfg.total_steps:
+                last_eval = evaluate_and_record(step)
+                t_last = time.perf_counter()  # evaluation is not training time
+                if bar is not None:
+                    bar.set_postfix(hv=f"{last_eval['hypervolume']:.4g}")
+            if step % cfg.checkpoint_every == 0 and step < cfg.total_steps:
+                save_checkpoint()
+                t_last = time.perf_counter()
+            if bar is not None and (step % 100 == 0 or step == cfg.total_steps):
+                bar.update(step - bar.n)
+            if interrupt["signal"] is not None or step == stop_at_step:
+                save_checkpoint()
+                raise TrainingInterrupted(
+                    f"interrupted at step {step}; checkpoint written to {ckpt_path}; "
+                    "rerun the same command to resume")
+    except NonFiniteError as err:
+        raise NonFiniteError(f"{err}. Training stopped; the last good checkpoint (if any) "
+                             f"is kept at {ckpt_path}") from None
+    finally:
+        if bar is not None:
+            bar.close()
 
     # --- done: logs, then run.json last (the Make target) ---
     _write_logs(run_dir, train_log, episodes)
@@ -392,7 +404,7 @@ def _write_logs(run_dir: Path, train_log: list[dict], episodes: list[dict]) -> N
         results.atomic_write_text(run_dir / TRAIN_LOG_FILE,
                                   pd.DataFrame(train_log).to_csv(index=False))
     if episodes:
-        results.atomic_write_text(run_dir / "episodes.csv",
+        results.atomic_write_text(run_dir / EPISODES_FILE,
                                   pd.DataFrame(episodes).to_csv(index=False))
 
 
@@ -413,8 +425,6 @@ def load_policy(run_dir: str | os.PathLike) -> tuple[Learner, RunConfig]:
     learner.actor.load_state_dict(saved["actor"])
     return learner, cfg
 
-
-SWEEP_FILE = "sweep.csv"
 
 
 def sweep_trained_run(run_dir: str | os.PathLike, n_preferences: int = 100,

@@ -85,6 +85,19 @@ def test_cli_bad_input_exits_2_with_one_clear_line(tmp_path):
     assert out.returncode == 2 and "unknown scenario 'Nope-1'" in out.stderr
     out = _cli("evaluate", "--policy", "zero", "--n-preferences", "1")
     assert out.returncode == 2 and "--n-preferences=1" in out.stderr
+    for args, message in [
+        (("info", "--env", "HalfCheetah-2x3"), "batched stepper is not written"),
+        (("evaluate", "--env", "HalfCheetah-2x3", "--policy", "zero"), "not written yet"),
+        (("evaluate", "--policy", "zero", "--eval-seed", "-5"), "--eval-seed=-5"),
+        (("evaluate", "--run-dir", str(tmp_path)), "not a complete, locally trained run"),
+        (("figures", "--results-dir", str(tmp_path), "--profile", "quick"), "does not exist"),
+        (("train", "--env", "Walker2d-2x3", "--results-dir", str(tmp_path)), "env='Walker2d"),
+        (("train", "--reference-point", "[1" + "0" * 400 + ", 0]"), "reference_point"),
+    ]:
+        out = _cli(*args)
+        assert out.returncode == 2, (args, out.stderr[-500:])
+        assert message in out.stderr, (args, out.stderr[-500:])
+    assert not any(tmp_path.iterdir())
 
 
 def test_cli_evaluate_reference_policy_writes_the_result_files(tmp_path):

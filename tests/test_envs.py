@@ -252,3 +252,25 @@ def test_analytic_parallel_env_api():
     np.testing.assert_allclose(rew["agent_0"], [np.cos(np.pi / 4), np.sin(np.pi / 4)])
     with pytest.raises(ValueError, match="n_agents=1"):
         envs.make("Analytic-2", n_agents=1)
+
+
+def test_batched_ant_4x2_equals_mamujoco():
+    batched = envs.make_batched("Ant-4x2", 2)
+    refs = [envs.make("Ant-4x2") for _ in range(2)]
+    agents = refs[0].possible_agents
+    assert batched.n_agents == 4 and batched.action_dim == 2
+    obs, _ = batched.reset(seed=5)
+    for n, ref in enumerate(refs):
+        ref.reset(seed=5 + n)
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        actions = rng.uniform(-1, 1, (2, 4, 2))
+        obs, rew, term, trunc, info = batched.step(actions)
+        for n, ref in enumerate(refs):
+            r_obs, r_rew, r_term, r_trunc, _ = ref.step(
+                {a: actions[n, i] for i, a in enumerate(agents)})
+            np.testing.assert_array_equal(rew[n], r_rew[agents[0]])
+            if r_term[agents[0]] or r_trunc[agents[0]]:
+                r_obs, _ = ref.reset()
+            for i, a in enumerate(agents):
+                np.testing.assert_array_equal(obs[n, i, : len(r_obs[a])], r_obs[a])

@@ -313,6 +313,7 @@ def test_make_figures_draws_figure2_from_the_final_sweeps_when_every_run_has_one
     monkeypatch.setattr(figures_module, "figure2_pareto_fronts", spy)
     make_figures(tmp_path, PROFILE)
     assert len(seen[-1]) == 4 * len(STEPS) * len(PREFERENCES)  # the training evaluations
+    assert "Final policies' sweeps" not in (tmp_path / PROFILE / "summary.md").read_text()
     for run_dir in run_dirs:  # now a 5-preference final sweep per run
         ev = pd.read_csv(run_dir / "evaluations.csv")
         sweep = pd.concat([ev[ev.step == 200]] * 2, ignore_index=True).head(5)
@@ -321,3 +322,6 @@ def test_make_figures_draws_figure2_from_the_final_sweeps_when_every_run_has_one
     make_figures(tmp_path, PROFILE)
     assert len(seen[-1]) == 4 * 5
     assert set(seen[-1]["pref_index"]) == set(range(5))
+    text = (tmp_path / PROFILE / "summary.md").read_text()
+    assert "Final policies' sweeps (`sweep.csv`, 5 preferences; Figure 2)" in text
+    assert "3 preferences)" in text  # the training evaluations' table says its size too

@@ -154,3 +154,16 @@ def test_resuming_with_other_settings_is_refused_naming_them(tmp_path):
         train(other, progress=False)
     # a different checkpoint cadence is fine: the run resumes and completes
     assert train(_small_ant(tmp_path, checkpoint_every=100), progress=False).status == "resumed"
+
+
+def test_a_fresh_start_drops_the_rows_of_an_abandoned_attempt(tmp_path):
+    cfg = _small_ant(tmp_path, eval_every=100, total_steps=300, checkpoint_every=10_000)
+    with pytest.raises(TrainingInterrupted):
+        train(cfg, progress=False, stop_at_step=250)
+    import shutil
+
+    shutil.rmtree(f"{cfg.run_dir()}/checkpoint")  # as the resume error suggests
+    fresh = train(_small_ant(tmp_path, eval_every=150, total_steps=300,
+                             checkpoint_every=10_000), progress=False)
+    assert fresh.metrics.step.tolist() == [0, 150, 300]  # no step-100 row of the old attempt
+    assert set(pd.read_csv(f"{fresh.run_dir}/evaluations.csv").step) == {0, 150, 300}
