@@ -86,8 +86,8 @@ def test_cli_bad_input_exits_2_with_one_clear_line(tmp_path):
     out = _cli("evaluate", "--policy", "zero", "--n-preferences", "1")
     assert out.returncode == 2 and "--n-preferences=1" in out.stderr
     for args, message in [
-        (("info", "--env", "HalfCheetah-2x3"), "batched stepper is not written"),
-        (("evaluate", "--env", "HalfCheetah-2x3", "--policy", "zero"), "not written yet"),
+        (("info", "--env", "Hopper-3x1"), "batched stepper is not written"),
+        (("evaluate", "--env", "Walker2d-2x3", "--policy", "zero"), "not written yet"),
         (("evaluate", "--policy", "zero", "--eval-seed", "-5"), "--eval-seed=-5"),
         (("evaluate", "--run-dir", str(tmp_path)), "not a complete, locally trained run"),
         (("figures", "--results-dir", str(tmp_path), "--profile", "quick"), "does not exist"),

@@ -178,8 +178,8 @@ def test_bad_names_and_options_are_rejected_with_clear_messages():
     bad[0, 1, 2] = np.nan
     with pytest.raises(ValueError, match=r"non-finite action"):
         envs.make_batched("Ant-2x4", 1).step(bad)
-    with pytest.raises(ValueError, match=r"does not support HalfCheetah-2x3"):
-        envs.make_batched("HalfCheetah-2x3", 1)
+    with pytest.raises(ValueError, match=r"does not support Walker2d-2x3"):
+        envs.make_batched("Walker2d-2x3", 1)
 
 
 def test_other_observation_options_stay_selectable():
@@ -254,22 +254,28 @@ def test_analytic_parallel_env_api():
         envs.make("Analytic-2", n_agents=1)
 
 
-def test_batched_ant_4x2_equals_mamujoco():
-    batched = envs.make_batched("Ant-4x2", 2)
-    refs = [envs.make("Ant-4x2") for _ in range(2)]
+@pytest.mark.parametrize("name, n_agents, action_dim", [("Ant-4x2", 4, 2),
+                                                         ("HalfCheetah-2x3", 2, 3)])
+def test_batched_stepper_equals_mamujoco_on_other_robots(name, n_agents, action_dim):
+    batched = envs.make_batched(name, 2)
+    refs = [envs.make(name) for _ in range(2)]
     agents = refs[0].possible_agents
-    assert batched.n_agents == 4 and batched.action_dim == 2
+    assert batched.n_agents == n_agents and batched.action_dim == action_dim
     obs, _ = batched.reset(seed=5)
     for n, ref in enumerate(refs):
         ref.reset(seed=5 + n)
     rng = np.random.default_rng(2)
-    for _ in range(200):
-        actions = rng.uniform(-1, 1, (2, 4, 2))
+    for _ in range(300):
+        actions = rng.uniform(-1, 1, (2, n_agents, action_dim))
         obs, rew, term, trunc, info = batched.step(actions)
         for n, ref in enumerate(refs):
-            r_obs, r_rew, r_term, r_trunc, _ = ref.step(
+            r_obs, r_rew, r_term, r_trunc, r_info = ref.step(
                 {a: actions[n, i] for i, a in enumerate(agents)})
             np.testing.assert_array_equal(rew[n], r_rew[agents[0]])
+            assert rew[n].sum() == pytest.approx(r_info[agents[0]]["scalar_reward"], abs=1e-12)
+            assert term[n] == r_term[agents[0]] and trunc[n] == r_trunc[agents[0]]
+            np.testing.assert_array_equal(info["state"][n] if not (term[n] or trunc[n])
+                                          else info["final_state"][n], ref.state())
             if r_term[agents[0]] or r_trunc[agents[0]]:
                 r_obs, _ = ref.reset()
             for i, a in enumerate(agents):

@@ -121,18 +121,27 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         self.agents = list(mamujoco.possible_agents)
         self.n_agents = len(self.agents)
 
-        # --- robot constants (Gymnasium Ant-v5's attribute names) ---
+        # --- robot constants (Gymnasium <robot>-v5's attribute names) ---
+        # Ant: forward velocity of the main body's xpos, a healthy-z range that pays a survival
+        # bonus and terminates, contact costs and cfrc_ext in the state. HalfCheetah: forward
+        # velocity of qpos[0], none of the others. Robots beyond these two are marked
+        # incomplete in the registry.
         self._forward_weight = float(base._forward_reward_weight)
         self._ctrl_weight = float(base._ctrl_cost_weight)
-        self._contact_weight = float(base._contact_cost_weight)
-        self._healthy_reward = float(base._healthy_reward)
-        self._terminate_when_unhealthy = bool(base._terminate_when_unhealthy)
-        self._z_lo, self._z_hi = (float(z) for z in base._healthy_z_range)
-        self._force_lo, self._force_hi = (float(f) for f in base._contact_force_range)
         self._noise = float(base._reset_noise_scale)
-        self._main_body = self.model.body(base._main_body).id
-        self._skip_qpos = 2 if base._exclude_current_positions_from_observation else 0
-        self._include_cfrc = bool(base._include_cfrc_ext_in_observation)
+        self._has_health = hasattr(base, "_healthy_reward")
+        self._has_contact = hasattr(base, "_contact_cost_weight")
+        self._x_from_qpos = not hasattr(base, "_main_body")
+        self._main_body = 0 if self._x_from_qpos else self.model.body(base._main_body).id
+        if self._has_health:
+            self._healthy_reward = float(base._healthy_reward)
+            self._terminate_when_unhealthy = bool(base._terminate_when_unhealthy)
+            self._z_lo, self._z_hi = (float(z) for z in base._healthy_z_range)
+        if self._has_contact:
+            self._contact_weight = float(base._contact_cost_weight)
+            self._force_lo, self._force_hi = (float(f) for f in base._contact_force_range)
+        self._skip_qpos = int(base.observation_structure["skipped_qpos"])
+        self._include_cfrc = bool(getattr(base, "_include_cfrc_ext_in_observation", False))
         self._init_qpos = np.array(base.init_qpos)
         self._init_qvel = np.array(base.init_qvel)
 
@@ -183,7 +192,7 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         self._qpos[n] = d.qpos
         self._qvel[n] = d.qvel
         self._cfrc[n] = d.cfrc_ext
-        self._x_after[n] = d.xpos[self._main_body, 0]
+        self._x_after[n] = d.qpos[0] if self._x_from_qpos else d.xpos[self._main_body, 0]
 
     def _observe(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Gymnasium Ant-v5 ``_get_obs`` (the state) and every agent's observation, refreshed
@@ -257,20 +266,22 @@ class BatchedMaMuJoCo(BatchedEnvBase):
             self._read(n)
         self.elapsed[rows] += 1
 
-        # rewards of the stepped rows, exactly in Gymnasium Ant-v5's order of operations
+        # rewards of the stepped rows, exactly in Gymnasium's order of operations
         x_velocity = (self._x_after[rows] - self._x_before[rows]) / self.dt
         forward = x_velocity * self._forward_weight
-        qpos, qvel = self._qpos[rows], self._qvel[rows]
-        z = qpos[:, 2]
-        healthy = (np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
-                   & (self._z_lo <= z) & (z <= self._z_hi))
-        survive = healthy * self._healthy_reward
         ctrl_cost = self._ctrl_weight * np.sum(np.square(ctrl[rows]), axis=1)
-        forces = np.clip(self._cfrc[rows], self._force_lo, self._force_hi)
-        contact_cost = self._contact_weight * np.sum(
-            np.square(forces).reshape(len(rows), -1), axis=1)
-        terms = {"reward_forward": forward, "reward_survive": survive,
-                 "reward_contact": -contact_cost, "reward_ctrl": -ctrl_cost}
+        terms = {"reward_forward": forward, "reward_ctrl": -ctrl_cost}
+        healthy = np.ones(len(rows), dtype=bool)
+        if self._has_health:
+            qpos, qvel = self._qpos[rows], self._qvel[rows]
+            z = qpos[:, 2]
+            healthy = (np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
+                       & (self._z_lo <= z) & (z <= self._z_hi))
+            terms["reward_survive"] = healthy * self._healthy_reward
+        if self._has_contact:
+            forces = np.clip(self._cfrc[rows], self._force_lo, self._force_hi)
+            terms["reward_contact"] = -(self._contact_weight * np.sum(
+                np.square(forces).reshape(len(rows), -1), axis=1))
         rewards = np.zeros((self.num_envs, self.n_objectives))
         for k, objective in enumerate(self.scenario.objectives):
             total = terms[objective.terms[0]]
@@ -279,7 +290,8 @@ class BatchedMaMuJoCo(BatchedEnvBase):
             rewards[rows, k] = total
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
-        terminated[rows] = ~healthy & self._terminate_when_unhealthy
+        if self._has_health:
+            terminated[rows] = ~healthy & self._terminate_when_unhealthy
         truncated[rows] = self.elapsed[rows] >= self.max_episode_steps
 
         obs, state = self._observe(rows)

@@ -40,8 +40,9 @@ class Scenario:
     """MaMuJoCo keyword arguments used unless the caller overrides them."""
     complete: bool = True
     """False for entries whose batched-stepper physics are not written yet (the batched
-    stepper implements Gymnasium's Ant-v5 reward and observation; other robots differ, e.g.
-    HalfCheetah measures velocity on ``qpos[0]``). Their ParallelEnv works already."""
+    stepper implements Gymnasium's Ant-v5 and HalfCheetah-v5 rewards and observations; Walker2d
+    and Hopper add angle-based health checks and clipped velocities). Their ParallelEnv works
+    already."""
     max_episode_steps: int = 1000
     """Truncation limit (Gymnasium's TimeLimit for MuJoCo robots)."""
 
@@ -62,6 +63,8 @@ _EFFICIENCY = Objective(
     "efficiency", ("reward_ctrl",),
     "negative control cost -0.5 * sum(a^2) over all torques (<= 0)")
 _FORWARD = Objective("speed", ("reward_forward",), "forward velocity of the torso (x)")
+_EFFICIENCY_CHEETAH = Objective("efficiency", ("reward_ctrl",),
+                                "negative control cost -0.1 * sum(a^2) over all torques (<= 0)")
 _FORWARD_SURVIVE = Objective("speed", ("reward_forward", "reward_survive"),
                              "forward velocity of the torso (x) + 1 per healthy step")
 
@@ -76,7 +79,7 @@ SCENARIOS: dict[str, Scenario] = {
     "Ant-4x2": Scenario("Ant-4x2", "mamujoco", "Ant", "4x2", (_SPEED, _EFFICIENCY),
                         _LOCAL_QPOS_QVEL),
     "HalfCheetah-2x3": Scenario("HalfCheetah-2x3", "mamujoco", "HalfCheetah", "2x3",
-                                (_FORWARD, _EFFICIENCY), _LOCAL_QPOS_QVEL, complete=False),
+                                (_FORWARD, _EFFICIENCY_CHEETAH), _LOCAL_QPOS_QVEL),
     "Walker2d-2x3": Scenario("Walker2d-2x3", "mamujoco", "Walker2d", "2x3",
                              (_FORWARD_SURVIVE, _EFFICIENCY), _LOCAL_QPOS_QVEL,
                              complete=False),
