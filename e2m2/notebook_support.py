@@ -153,6 +153,18 @@ def sweep_policy(run_dir: Any, n_preferences: Any = 100, episodes_per_preference
     Raises:
         ConfigError: see :func:`check_sweep_parameters` (raised before anything is loaded).
     """
+    folder = project_path(run_dir)
+    shipped = folder / "sweep.csv"
+    if (results.is_complete(folder) and not (folder / "policy.pt").is_file()
+            and shipped.is_file()):
+        # results shipped with the repository carry their sweep but not their policy: show it
+        n = integer_parameter("n_preferences", n_preferences, 2)
+        episodes = integer_parameter("episodes_per_preference", episodes_per_preference, 1)
+        frame = pd.read_csv(shipped)
+        if frame["pref_index"].nunique() == n and episodes == 1:
+            print(f"{folder} holds its sweep but not its policy (policies are not shipped): "
+                  f"showing the stored {shipped.name}; retrain the run locally to sweep again")
+            return frame
     folder, n, episodes = check_sweep_parameters(run_dir, n_preferences, episodes_per_preference)
     from e2m2.train import sweep_trained_run
 
