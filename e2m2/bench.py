@@ -111,14 +111,14 @@ def bench_env(env_name: str = "Ant-2x4", steps: int = 3000, repeats: int = 3,
 
 
 def bench_eval(env_name: str = "Ant-2x4", n_preferences: int = 100, repeats: int = 1,
-               out_dir: str = BENCH_DIR) -> pd.DataFrame:
+               out_dir: str = BENCH_DIR, floor_steps: int = 3000) -> pd.DataFrame:
     """Wall time of a sweep of the random and zero policies beside raw MuJoCo's time for
     the same number of env steps (the target: at most 1.2x)."""
     from e2m2.envs import get_scenario
     from e2m2.evaluate import SweepEvaluator, random_policy, zero_policy
     from e2m2.preferences import evaluation_sweep
 
-    floor = raw_mujoco_rate(env_name)
+    floor = raw_mujoco_rate(env_name, steps=floor_steps)
     prefs = evaluation_sweep(n_preferences, get_scenario(env_name).n_objectives)
     evaluator = SweepEvaluator(env_name, prefs)
     rows = []
@@ -144,7 +144,8 @@ TRAIN_BENCH_METHODS = ("e2m2", "moma-td3", "moma-ddpg", "e2m2-ddpg")
 
 
 def bench_train(env_name: str = "Ant-2x4", methods=TRAIN_BENCH_METHODS,
-                learning_steps: int = 1500, out_dir: str = BENCH_DIR) -> pd.DataFrame:
+                learning_steps: int = 1500, update_iterations: int = 200,
+                out_dir: str = BENCH_DIR) -> pd.DataFrame:
     """Per method, one thread: update-iteration time at batch 256 and its GFLOP/s against the
     single-core matmul peak measured in the same run; end-to-end training env steps/s with
     evaluation excluded against the bound 1 / (env step time + update time); and the
@@ -159,12 +160,13 @@ def bench_train(env_name: str = "Ant-2x4", methods=TRAIN_BENCH_METHODS,
 
     torch.set_num_threads(1)
     peak = matmul_peak_gflops()
-    env_rate = raw_batched_rate(env_name)
+    env_rate = raw_batched_rate(env_name, steps=max(learning_steps, 100))
     paper = build_config("paper", env=env_name)
     rows = []
     for method in methods:
         cfg = build_config("paper", env=env_name, method=method)
-        upd = measure_update(cfg.algorithm, batch_size=cfg.algorithm.batch_size)
+        upd = measure_update(cfg.algorithm, batch_size=cfg.algorithm.batch_size,
+                             iterations=update_iterations)
         with tempfile.TemporaryDirectory() as tmp:
             short = build_config("paper", env=env_name, method=method, results_dir=tmp,
                                  start_steps=cfg.algorithm.batch_size,

@@ -1,0 +1,37 @@
+"""`make bench` keeps working: every benchmark runs on a tiny budget and writes its table.
+
+Only the shape and sanity of the numbers are checked here; the timings themselves are what
+`make bench` is for (never asserted in a test)."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from e2m2 import bench
+
+
+def test_env_benchmark_table(tmp_path):
+    df = bench.bench_env(steps=60, repeats=1, out_dir=str(tmp_path))
+    assert df["stepper"].str.contains("batched stepper N=100").any()
+    assert df.loc[0, "ratio_to_raw"] == 1.0  # the floor is the first row
+    assert (df["env_steps_per_s"] > 0).all()
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "env.csv"), df, check_dtype=False)
+
+
+def test_eval_benchmark_table(tmp_path):
+    df = bench.bench_eval(n_preferences=3, out_dir=str(tmp_path), floor_steps=60)
+    assert df["policy"].tolist() == ["random", "zero"]
+    assert df.loc[df.policy == "zero", "env_steps"].item() == 3 * 1000  # full episodes
+    assert (df["ratio_to_raw"] > 0).all() and (tmp_path / "eval.csv").exists()
+
+
+def test_train_benchmark_table(tmp_path):
+    df = bench.bench_train(methods=("e2m2",), learning_steps=20, update_iterations=10,
+                           out_dir=str(tmp_path))
+    row = df.iloc[0]
+    assert row["method"] == "e2m2" and row["actor_parameters"] == 79672
+    # the FLOP count of one iteration is a property of the networks, not of the machine
+    assert row["gflop_per_iteration"] == pytest.approx(0.627, abs=0.001)
+    assert 0 < row["fraction_of_peak"] and 0 < row["fraction_of_bound"]
+    assert row["paper_run_hours_est"] > 0 and (tmp_path / "train.csv").exists()
