@@ -86,12 +86,11 @@ def test_cli_bad_input_exits_2_with_one_clear_line(tmp_path):
     out = _cli("evaluate", "--policy", "zero", "--n-preferences", "1")
     assert out.returncode == 2 and "--n-preferences=1" in out.stderr
     for args, message in [
-        (("info", "--env", "Hopper-3x1"), "batched stepper is not written"),
-        (("evaluate", "--env", "Walker2d-2x3", "--policy", "zero"), "not written yet"),
+        (("info", "--env", "Hopper-9x9"), "unknown scenario 'Hopper-9x9'"),
         (("evaluate", "--policy", "zero", "--eval-seed", "-5"), "--eval-seed=-5"),
         (("evaluate", "--run-dir", str(tmp_path)), "not a complete, locally trained run"),
         (("figures", "--results-dir", str(tmp_path), "--profile", "quick"), "does not exist"),
-        (("train", "--env", "Walker2d-2x3", "--results-dir", str(tmp_path)), "env='Walker2d"),
+        (("train", "--env", "Walker2d-9x9", "--results-dir", str(tmp_path)), "env='Walker2d"),
         (("train", "--reference-point", "[1" + "0" * 400 + ", 0]"), "reference_point"),
     ]:
         out = _cli(*args)
@@ -113,3 +112,15 @@ def test_cli_evaluate_reference_policy_writes_the_result_files(tmp_path):
     # zero torques: theta = pi/4 at every step, 5 steps -> return 5 (cos, sin)(pi/4) each
     assert ev.return_x.tolist() == pytest.approx([5 * 0.5**0.5] * 4)
     assert metrics.hypervolume[0] == pytest.approx(12.5)
+
+
+def test_scenarios_without_batched_physics_are_refused(monkeypatch):
+    import dataclasses
+
+    from e2m2.envs import registry
+
+    monkeypatch.setitem(registry.SCENARIOS, "Ant-9x9", dataclasses.replace(
+        registry.SCENARIOS["Ant-2x4"], name="Ant-9x9", complete=False))
+    with pytest.raises(ConfigError, match="env='Ant-9x9' is not allowed: a scenario whose "
+                                          "batched stepper is written"):
+        build_config("smoke", env="Ant-9x9")

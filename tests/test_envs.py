@@ -178,8 +178,13 @@ def test_bad_names_and_options_are_rejected_with_clear_messages():
     bad[0, 1, 2] = np.nan
     with pytest.raises(ValueError, match=r"non-finite action"):
         envs.make_batched("Ant-2x4", 1).step(bad)
-    with pytest.raises(ValueError, match=r"does not support Walker2d-2x3"):
-        envs.make_batched("Walker2d-2x3", 1)
+    import dataclasses
+
+    from e2m2.envs.batched import BatchedMaMuJoCo
+
+    unwritten = dataclasses.replace(envs.SCENARIOS["Ant-2x4"], name="Ant-9x9", complete=False)
+    with pytest.raises(ValueError, match=r"does not support Ant-9x9"):
+        BatchedMaMuJoCo(unwritten, 1)
 
 
 def test_other_observation_options_stay_selectable():
@@ -254,11 +259,19 @@ def test_analytic_parallel_env_api():
         envs.make("Analytic-2", n_agents=1)
 
 
-@pytest.mark.parametrize("name, n_agents, action_dim", [("Ant-4x2", 4, 2),
-                                                         ("HalfCheetah-2x3", 2, 3)])
-def test_batched_stepper_equals_mamujoco_on_other_robots(name, n_agents, action_dim):
-    batched = envs.make_batched(name, 2)
-    refs = [envs.make(name) for _ in range(2)]
+MAMUJOCO_DEFAULT_OBS = dict(agent_obsk=1, local_categories=None, global_categories=None)
+
+
+@pytest.mark.parametrize("name, n_agents, action_dim, options", [
+    ("Ant-4x2", 4, 2, {}),
+    ("Ant-2x4", 2, 4, MAMUJOCO_DEFAULT_OBS),  # neighbours' joints and contact forces
+    ("HalfCheetah-2x3", 2, 3, {}),
+    ("Walker2d-2x3", 2, 3, {}),
+    ("Hopper-3x1", 3, 1, {})])
+def test_batched_stepper_equals_mamujoco_on_other_robots_and_options(name, n_agents, action_dim,
+                                                                     options):
+    batched = envs.make_batched(name, 2, **options)
+    refs = [envs.make(name, **options) for _ in range(2)]
     agents = refs[0].possible_agents
     assert batched.n_agents == n_agents and batched.action_dim == action_dim
     obs, _ = batched.reset(seed=5)

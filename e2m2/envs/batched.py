@@ -133,10 +133,18 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         self._has_contact = hasattr(base, "_contact_cost_weight")
         self._x_from_qpos = not hasattr(base, "_main_body")
         self._main_body = 0 if self._x_from_qpos else self.model.body(base._main_body).id
+        # planar walkers (Walker2d, Hopper): health from the torso's height qpos[1] and angle
+        # qpos[2] on open intervals (Hopper also bounds the whole state), velocities clipped to
+        # [-10, 10] in the observation, uniform reset noise on the velocities too
+        self._planar = hasattr(base, "_healthy_angle_range")
         if self._has_health:
             self._healthy_reward = float(base._healthy_reward)
             self._terminate_when_unhealthy = bool(base._terminate_when_unhealthy)
             self._z_lo, self._z_hi = (float(z) for z in base._healthy_z_range)
+        if self._planar:
+            self._angle_lo, self._angle_hi = (float(a) for a in base._healthy_angle_range)
+            self._state_range = (tuple(float(r) for r in base._healthy_state_range)
+                                 if hasattr(base, "_healthy_state_range") else None)
         if self._has_contact:
             self._contact_weight = float(base._contact_cost_weight)
             self._force_lo, self._force_hi = (float(f) for f in base._contact_force_range)
@@ -195,8 +203,13 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         self._x_after[n] = d.qpos[0] if self._x_from_qpos else d.xpos[self._main_body, 0]
 
     def _observe(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Gymnasium Ant-v5 ``_get_obs`` (the state) and every agent's observation, refreshed
-        for ``rows`` (all copies if None); returns copies of the full [N, ...] arrays."""
+        """Every agent's observation and the global state (Gymnasium's ``_get_obs``),
+        refreshed for ``rows`` (all copies if None); returns copies of the full arrays.
+
+        Both clip cfrc_ext to the contact-force range (MaMuJoCo's Ant ``body_fn`` does it
+        too); only the state clips Walker2d's and Hopper's velocities to [-10, 10], as the
+        Gymnasium robot does, while MaMuJoCo's observations read them unclipped.
+        """
         rows = slice(None) if rows is None else rows
         s = self._state_pad
         nq = self.model.nq - self._skip_qpos
@@ -207,7 +220,10 @@ class BatchedMaMuJoCo(BatchedEnvBase):
             forces = np.clip(self._cfrc[rows, 1:], self._force_lo, self._force_hi)
             s[rows, nq + nv: self.state_dim] = forces.reshape(forces.shape[0], -1)
         self._obs[rows] = s[rows][:, self._obs_gather]
-        return self._obs.copy(), s[:, : self.state_dim].copy()
+        state = s[:, : self.state_dim].copy()
+        if self._planar:
+            np.clip(state[:, nq: nq + nv], -10, 10, out=state[:, nq: nq + nv])
+        return self._obs.copy(), state
 
     def _reset_copy(self, n: int) -> None:
         d = self.datas[n]
@@ -215,7 +231,11 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         mujoco.mj_resetData(self.model, d)
         d.qpos[:] = self._init_qpos + rng.uniform(low=-self._noise, high=self._noise,
                                                   size=self.model.nq)
-        d.qvel[:] = self._init_qvel + self._noise * rng.standard_normal(self.model.nv)
+        if self._planar:
+            d.qvel[:] = self._init_qvel + rng.uniform(low=-self._noise, high=self._noise,
+                                                      size=self.model.nv)
+        else:
+            d.qvel[:] = self._init_qvel + self._noise * rng.standard_normal(self.model.nv)
         mujoco.mj_forward(self.model, d)
         self.elapsed[n] = 0
         self._read(n)
@@ -274,9 +294,18 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         healthy = np.ones(len(rows), dtype=bool)
         if self._has_health:
             qpos, qvel = self._qpos[rows], self._qvel[rows]
-            z = qpos[:, 2]
-            healthy = (np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
-                       & (self._z_lo <= z) & (z <= self._z_hi))
+            if self._planar:
+                z, angle = qpos[:, 1], qpos[:, 2]
+                healthy = ((self._z_lo < z) & (z < self._z_hi)
+                           & (self._angle_lo < angle) & (angle < self._angle_hi))
+                if self._state_range is not None:
+                    state = np.concatenate([qpos, qvel], axis=1)[:, 2:]
+                    lo, hi = self._state_range
+                    healthy &= ((lo < state) & (state < hi)).all(axis=1)
+            else:
+                z = qpos[:, 2]
+                healthy = (np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
+                           & (self._z_lo <= z) & (z <= self._z_hi))
             terms["reward_survive"] = healthy * self._healthy_reward
         if self._has_contact:
             forces = np.clip(self._cfrc[rows], self._force_lo, self._force_hi)

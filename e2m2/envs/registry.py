@@ -40,9 +40,8 @@ class Scenario:
     """MaMuJoCo keyword arguments used unless the caller overrides them."""
     complete: bool = True
     """False for entries whose batched-stepper physics are not written yet (the batched
-    stepper implements Gymnasium's Ant-v5 and HalfCheetah-v5 rewards and observations; Walker2d
-    and Hopper add angle-based health checks and clipped velocities). Their ParallelEnv works
-    already."""
+    stepper implements Gymnasium's v5 Ant, HalfCheetah, Walker2d and Hopper; another robot, e.g.
+    Humanoid, needs its reward terms there first). Their ParallelEnv works already."""
     max_episode_steps: int = 1000
     """Truncation limit (Gymnasium's TimeLimit for MuJoCo robots)."""
 
@@ -63,6 +62,8 @@ _EFFICIENCY = Objective(
     "efficiency", ("reward_ctrl",),
     "negative control cost -0.5 * sum(a^2) over all torques (<= 0)")
 _FORWARD = Objective("speed", ("reward_forward",), "forward velocity of the torso (x)")
+_EFFICIENCY_1E3 = Objective("efficiency", ("reward_ctrl",),
+                            "negative control cost -1e-3 * sum(a^2) over all torques (<= 0)")
 _EFFICIENCY_CHEETAH = Objective("efficiency", ("reward_ctrl",),
                                 "negative control cost -0.1 * sum(a^2) over all torques (<= 0)")
 _FORWARD_SURVIVE = Objective("speed", ("reward_forward", "reward_survive"),
@@ -81,10 +82,9 @@ SCENARIOS: dict[str, Scenario] = {
     "HalfCheetah-2x3": Scenario("HalfCheetah-2x3", "mamujoco", "HalfCheetah", "2x3",
                                 (_FORWARD, _EFFICIENCY_CHEETAH), _LOCAL_QPOS_QVEL),
     "Walker2d-2x3": Scenario("Walker2d-2x3", "mamujoco", "Walker2d", "2x3",
-                             (_FORWARD_SURVIVE, _EFFICIENCY), _LOCAL_QPOS_QVEL,
-                             complete=False),
+                             (_FORWARD_SURVIVE, _EFFICIENCY_1E3), _LOCAL_QPOS_QVEL),
     "Hopper-3x1": Scenario("Hopper-3x1", "mamujoco", "Hopper", "3x1",
-                           (_FORWARD_SURVIVE, _EFFICIENCY), _LOCAL_QPOS_QVEL, complete=False),
+                           (_FORWARD_SURVIVE, _EFFICIENCY_1E3), _LOCAL_QPOS_QVEL),
     "Analytic-2": Scenario(
         "Analytic-2", "analytic",
         objectives=(Objective("x", (), "cos(theta) per step"),
