@@ -117,7 +117,8 @@ figures: | $(STAMP) $(KERNEL) ## redraw Figures 1, 2 and the summary of PROFILE 
 lock: ## re-resolve requirements.in into environment.lock (in a throw-away venv)
 	rm -rf .lock-venv && $(PYTHON_BASE) -m venv .lock-venv
 	.lock-venv/bin/pip install --quiet -r requirements.in
-	.lock-venv/bin/pip freeze --all --exclude-editable | grep -v "^pip==" | sed -e 's/^torch==\(.*\)+cpu$$/torch==\1/' > environment.lock
+	{ echo '# Every package of the resolved set, pinned exactly. Regenerate with `make lock`.'; \
+	  .lock-venv/bin/pip freeze --all --exclude-editable | grep -v "^pip==" | sed -e 's/^torch==\(.*\)+cpu$$/torch==\1/'; } > environment.lock
 	rm -rf .lock-venv
 	@echo "environment.lock: $$(grep -c '==' environment.lock) packages pinned"
 
