@@ -60,7 +60,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from e2m2 import results
-    from e2m2.evaluate import evaluate_sweep, random_policy, zero_policy
+    from e2m2.evaluate import SweepEvaluator, random_policy, zero_policy
     from e2m2.preferences import evaluation_sweep
 
     if (args.policy is None) == (args.run_dir is None):
@@ -73,32 +73,29 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.eval_seed < 0:
         raise BadInput(f"--eval-seed={args.eval_seed} is not allowed: an integer >= 0")
     if args.run_dir is not None:
-        from e2m2 import results
-        from e2m2.train import POLICY_FILE, sweep_trained_run
+        from e2m2.train import sweep_trained_run
 
         if not results.is_complete(args.run_dir) or not os.path.exists(
-                os.path.join(args.run_dir, POLICY_FILE)):
+                os.path.join(args.run_dir, results.POLICY_FILE)):
             raise BadInput(f"--run-dir={args.run_dir!r} is not a complete, locally trained run "
-                           f"(it needs run.json and {POLICY_FILE})")
+                           f"(it needs {results.RUN_FILE} and {results.POLICY_FILE})")
         _, row = sweep_trained_run(args.run_dir, args.n_preferences,
                                    args.episodes_per_preference, progress=True)
-        print(f"wrote {os.path.join(args.run_dir, 'sweep.csv')}: hypervolume "
+        print(f"wrote {os.path.join(args.run_dir, results.SWEEP_FILE)}: hypervolume "
               f"{row['hypervolume']:.6g}, eum {row['eum']:.6g}, cardinality {row['cardinality']}")
         return EXIT_OK
 
     scenario = _batched_scenario(args.env)
     ref = _reference_point(args.reference_point, scenario)
     prefs = evaluation_sweep(args.n_preferences, scenario.n_objectives)
-    from e2m2.envs import make_batched
-
-    action_dim = make_batched(args.env, 1).action_dim
+    evaluator = SweepEvaluator(args.env, prefs, args.episodes_per_preference, args.eval_seed)
+    action_dim = evaluator.env.action_dim
     policy = (random_policy(action_dim, seed=args.eval_seed) if args.policy == "random"
               else zero_policy(action_dim))
     import time
 
     t0 = time.time()
-    sweep = evaluate_sweep(args.env, policy, prefs, args.episodes_per_preference,
-                           eval_seed=args.eval_seed, progress=True)
+    sweep = evaluator.run(policy, progress=True)
     wall = time.time() - t0
     run_dir = os.path.join(args.results_dir, "reference", args.env, args.policy)
     os.makedirs(run_dir, exist_ok=True)
@@ -107,7 +104,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                                    "n_preferences": args.n_preferences,
                                    "episodes_per_preference": args.episodes_per_preference,
                                    "eval_seed": args.eval_seed, "reference_point": list(ref)})
-    for stale in ("metrics.csv", "evaluations.csv"):  # a re-run replaces the reference sweep
+    for stale in (results.METRICS_FILE, results.EVALUATIONS_FILE):  # a re-run replaces them
         if os.path.exists(os.path.join(run_dir, stale)):
             os.remove(os.path.join(run_dir, stale))
     row = results.record_sweep(run_dir, sweep, env=args.env, method=method,

@@ -669,7 +669,7 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
     # when every run has one; otherwise the last training evaluation
     final = evaluations[evaluations["step"] == evaluations["step"].max()]
     n_preferences = int(final.groupby(["method", "seed"])["pref_index"].nunique().max())
-    sweep_files = [Path(d) / "sweep.csv" for d in sorted(metrics["run_dir"].unique())]
+    sweep_files = [Path(d) / results.SWEEP_FILE for d in sorted(metrics["run_dir"].unique())]
     sweeps = None
     if all(f.exists() for f in sweep_files):
         sweeps = pd.concat([pd.read_csv(f) for f in sweep_files], ignore_index=True)

@@ -130,7 +130,7 @@ def check_sweep_parameters(run_dir: Any, n_preferences: Any,
     if not results.is_complete(folder):
         raise ConfigError(f"run_dir={os.fspath(run_dir)!r} is not allowed: the run is not "
                           "complete (no run.json); finish it with 01_train first")
-    if not (folder / "policy.pt").is_file():
+    if not (folder / results.POLICY_FILE).is_file():
         raise ConfigError(f"run_dir={os.fspath(run_dir)!r} is not allowed: it has no policy.pt "
                           "(policies are not shipped with results; retrain the run locally)")
     return folder, n, episodes
@@ -154,8 +154,8 @@ def sweep_policy(run_dir: Any, n_preferences: Any = 100, episodes_per_preference
         ConfigError: see :func:`check_sweep_parameters` (raised before anything is loaded).
     """
     folder = project_path(run_dir)
-    shipped = folder / "sweep.csv"
-    if (results.is_complete(folder) and not (folder / "policy.pt").is_file()
+    shipped = folder / results.SWEEP_FILE
+    if (results.is_complete(folder) and not (folder / results.POLICY_FILE).is_file()
             and shipped.is_file()):
         # results shipped with the repository carry their sweep but not their policy: show it
         n = integer_parameter("n_preferences", n_preferences, 2)

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from e2m2 import results
 from e2m2.config import METHODS, PROFILE_SEEDS, PROFILES, ConfigError, RunConfig, build_config
 
 SWEEP_PREFERENCES = {"smoke": 10, "quick": 100, "paper": 100}
@@ -98,8 +99,6 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
                           f"{', '.join(METHODS)}")
     if not seeds:
         raise ConfigError(f"seeds={list(seeds)!r} is not allowed: at least one seed")
-    from e2m2 import results
-
     plans = []
     for method in methods:
         for seed in seeds:
@@ -116,7 +115,7 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
                 steps = pd.read_csv(metrics_path)["step"]
                 resume = int(steps.max()) if len(steps) else 0
             plans.append(RunPlan(method, int(seed), cfg, complete, resume,
-                                 (run_dir / "sweep.csv").is_file()))
+                                 (run_dir / results.SWEEP_FILE).is_file()))
     return plans
 
 
@@ -233,7 +232,8 @@ def _figures_state(results_dir: str, profile: str, plans: Sequence[RunPlan]) -> 
              for fmt in ("png", "pdf")] + [root / SUMMARY_CSV, root / SUMMARY_MD]
     if not all(f.is_file() for f in files):
         return "to do"
-    inputs = [p.run_dir / name for p in plans for name in ("run.json", "sweep.csv")]
+    inputs = [p.run_dir / name for p in plans
+              for name in (results.RUN_FILE, results.SWEEP_FILE)]
     if all(p.complete and p.swept for p in plans) and max(
             f.stat().st_mtime for f in inputs) <= min(f.stat().st_mtime for f in files):
         return "done"
@@ -261,7 +261,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
           f"seeds {' '.join(str(s) for s in seeds)} -> {Path(results_dir) / profile}")
 
     todo = [p for p in plans if not (p.complete and p.swept)
-            and (not p.complete or (p.run_dir / "policy.pt").is_file())]
+            and (not p.complete or (p.run_dir / results.POLICY_FILE).is_file())]
     calibrations: dict[str, Calibration] = {}
     started = time.perf_counter()
     for plan in todo:
@@ -276,7 +276,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         if plan.complete and plan.swept:
             print(f"{name} done (run.json, sweep.csv)")
             continue
-        if plan.complete and not (plan.run_dir / "policy.pt").is_file():
+        if plan.complete and not (plan.run_dir / results.POLICY_FILE).is_file():
             print(f"{name} trained elsewhere (run.json, no policy.pt): its sweep cannot run "
                   "here; ship sweep.csv with the run, or retrain it in another RESULTS folder")
             continue

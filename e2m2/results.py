@@ -47,6 +47,10 @@ CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
 EVALUATIONS_FILE = "evaluations.csv"
 RUN_FILE = "run.json"
+SWEEP_FILE = "sweep.csv"
+"""The final policy's preference sweep (same columns as evaluations.csv)."""
+POLICY_FILE = "policy.pt"
+"""The final actor of a run trained here (never shipped with results)."""
 
 RUN_KEY = ("env", "method", "seed")
 """Columns that identify a run (one run folder holds one value of each)."""

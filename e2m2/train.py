@@ -46,9 +46,9 @@ from e2m2.replay import ReplayBuffer
 CHECKPOINT_DIR = "checkpoint"
 CHECKPOINT_FILE = "latest.pt"
 TRAIN_LOG_FILE = "train_log.csv"
-POLICY_FILE = "policy.pt"
+POLICY_FILE = results.POLICY_FILE
 EPISODES_FILE = "episodes.csv"
-SWEEP_FILE = "sweep.csv"
+SWEEP_FILE = results.SWEEP_FILE
 LOCK_FILE = ".lock"
 
 
