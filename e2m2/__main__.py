@@ -1,7 +1,7 @@
-"""``python -m e2m2``: see :mod:`e2m2.cli`."""
+"""``python -m e2m2``: see :mod:`e2m2.launch.cli`."""
 
 import sys
 
-from e2m2.cli import main
+from e2m2.launch.cli import main
 
 sys.exit(main())

@@ -7,7 +7,8 @@
 Field names are a contract shared by the command line (``--total-steps``), the notebooks'
 papermill parameters (``total_steps``) and ``config.json``; they are unique across both classes
 so that one flat namespace addresses every field (:func:`flat_fields`, :func:`build_config`).
-Defaults are the MOMA-AC / TD3 values of ``shared/reference/moma-ac.md``.
+Defaults are the TD3 hyperparameters of MOMA-AC (Callaghan, Mason and Mannion, arXiv 2511.18181),
+which the E2M2 paper keeps.
 
 Every field is validated when the object is built (``__post_init__``), so a bad value is
 rejected, with a message naming it and what is allowed, before any work starts.
@@ -21,8 +22,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-METHODS = ("e2m2", "e2m2-ddpg", "moma-td3", "moma-ddpg")
-"""Learners: E2M2 on the TD3 backbone (``e2m2``) or DDPG (``e2m2-ddpg``), and MOMA-AC's two."""
+from e2m2.methods import METHODS, MethodSpec, get_method
 
 PROFILES = ("smoke", "quick", "paper")
 
@@ -105,19 +105,14 @@ class AlgorithmConfig:
     """Max global gradient norm of the actor and of the critics; 0 disables clipping."""
 
     @property
-    def is_td3(self) -> bool:
-        """True for the TD3 backbone (twin critics, target noise, delayed actor)."""
-        return self.method in ("e2m2", "moma-td3")
-
-    @property
-    def is_e2m2(self) -> bool:
-        """True when the actor is E2M2's mixture of experts."""
-        return self.method.startswith("e2m2")
+    def spec(self) -> MethodSpec:
+        """The method's registry entry (:mod:`e2m2.methods`): backbone, actor kind, style."""
+        return get_method(self.method)
 
     @property
     def effective_policy_delay(self) -> int:
         """Policy delay actually used: DDPG updates the actor every step."""
-        return self.policy_delay if self.is_td3 else 1
+        return self.policy_delay if self.spec.is_td3 else 1
 
     def __post_init__(self) -> None:
         _check(self.method in METHODS, "method", self.method, f"one of {', '.join(METHODS)}")

@@ -4,11 +4,10 @@ sparsity.
 Pure functions on numpy arrays. A set of points (or returns) has shape ``(n, d)``: one row per
 point, one column per objective, and **larger is better in every objective** (the returns of
 our scenarios). moocore minimises by default, so every call below passes ``maximise=True``;
-without it, maximisation data silently gives a hypervolume of 0
-(``shared/reference/pitfalls.md``).
+without it, maximisation data silently gives a hypervolume of 0.
 
 Definitions follow MOMA-AC's evaluation protocol (Callaghan, Mason and Mannion, arXiv
-2511.18181; restated in ``shared/reference/moma-ac.md``), which E2M2 (paper §5.2) reports:
+2511.18181), which E2M2 (paper §5.2) reports:
 
 - front: the distinct non-dominated points of the set (:func:`pareto_front`);
 - hypervolume: Lebesgue measure of the region dominated by the front and bounded by a reference

@@ -2,7 +2,7 @@
 
 A preference ``w`` has one non-negative weight per objective and its weights sum to 1; the
 utility of a vector return ``V`` under it is linear, ``u = w . V`` (MOMA-AC, Callaghan et al.,
-arXiv 2511.18181; ``shared/reference/moma-ac.md``).
+arXiv 2511.18181).
 
 - :func:`sample_simplex` draws training preferences uniformly on the simplex; MOMA-AC samples
   one at the start of every training episode and holds it for the episode.

@@ -8,10 +8,10 @@ import pytest
 import torch
 from torch import nn
 
-from e2m2.algorithm import Learner, NonFiniteError, pessimistic_target, router_negative_entropy
+from e2m2.learn.learner import Learner, NonFiniteError, pessimistic_target, router_negative_entropy
 from e2m2.config import AlgorithmConfig
-from e2m2.networks import Dims, ExpertActor
-from e2m2.replay import Batch
+from e2m2.learn.networks import Dims, ExpertActor
+from e2m2.learn.replay import Batch
 
 torch.set_num_threads(1)
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from e2m2 import bench
+from e2m2.bench import env as bench
 
 
 def test_env_benchmark_table(tmp_path):

@@ -14,9 +14,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from e2m2 import figures, results
+from e2m2 import runs as results
+from e2m2.analysis import plots as figures
 from e2m2.config import ConfigError
-from e2m2.figures import (
+from e2m2.analysis.plots import (
     METHOD_STYLE,
     OKABE_ITO,
     figure1_hypervolume,
@@ -286,7 +287,7 @@ def test_make_figures_clear_errors(tmp_path):
 def test_figures_never_import_torch(results_root):
     code = (
         "import sys\n"
-        "from e2m2 import figures, notebook_support\n"
+        "from e2m2.analysis import plots as figures\nfrom e2m2.launch import notebook_support\n"
         f"figures.make_figures({str(results_root)!r}, {PROFILE!r})\n"
         "support = notebook_support.check_figures_parameters("
         f"{str(results_root)!r}, {PROFILE!r})\n"
@@ -300,7 +301,7 @@ def test_figures_never_import_torch(results_root):
 
 def test_make_figures_draws_figure2_from_the_final_sweeps_when_every_run_has_one(
         tmp_path, monkeypatch):
-    import e2m2.figures as figures_module
+    import e2m2.analysis.plots as figures_module
 
     run_dirs = [_write_run(tmp_path, m, s) for m in HYPERVOLUMES for s in (0, 1)]
     seen = []

@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from e2m2.config import AlgorithmConfig
-from e2m2.networks import (
+from e2m2.learn.networks import (
     Dims,
     ExpertActor,
     MultiHeadActor,

@@ -15,7 +15,7 @@ import nbformat
 import pandas as pd
 import pytest
 
-from e2m2 import notebook_support
+from e2m2.launch import notebook_support
 
 REPO = Path(__file__).resolve().parent.parent
 NOTEBOOKS = REPO / "notebooks"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from e2m2.networks import Dims
-from e2m2.replay import Batch, ReplayBuffer
+from e2m2.learn.networks import Dims
+from e2m2.learn.replay import Batch, ReplayBuffer
 
 torch.set_num_threads(1)
 

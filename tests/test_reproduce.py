@@ -14,7 +14,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from e2m2 import reproduce, results
+from e2m2 import runs as results
+from e2m2.launch import plan as reproduce
 from e2m2.config import PROFILE_SEEDS, build_config
 
 REPO = Path(__file__).resolve().parent.parent

@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from e2m2 import results
-from e2m2.results import (
+from e2m2 import runs as results
+from e2m2.runs import (
     aggregate,
     append_evaluation,
     atomic_write_json,

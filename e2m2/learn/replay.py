@@ -1,7 +1,7 @@
 """Preallocated ring replay buffer of multi-objective multi-agent transitions.
 
-One row is ``(o, s, a, r, o', s', terminated, w)`` (``shared/reference/moma-ac.md``, "Data
-collection"): per-agent observations, the global state for the centralised critic, the joint
+One row is ``(o, s, a, r, o', s', terminated, w)`` (MOMA-AC's data
+collection): per-agent observations, the global state for the centralised critic, the joint
 action, the reward VECTOR, the next observations / state, the termination flag and the
 episode's preference ``w``. ``terminated`` is 1 only for a true termination; a time-limit
 truncation is stored as 0 so that the TD target keeps bootstrapping through it.

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from e2m2 import results
+from e2m2 import runs as results
 from e2m2.config import METHODS, PROFILE_SEEDS, PROFILES, ConfigError, RunConfig, build_config
 
 SWEEP_PREFERENCES = {"smoke": 10, "quick": 100, "paper": 100}
@@ -124,11 +124,11 @@ def calibrate(cfg: RunConfig) -> Calibration:
     import numpy as np
     import torch
 
-    from e2m2.algorithm import Learner
+    from e2m2.learn.learner import Learner
     from e2m2.envs import make_batched
     from e2m2.preferences import sample_simplex
-    from e2m2.replay import ReplayBuffer
-    from e2m2.train import env_dims
+    from e2m2.learn.replay import ReplayBuffer
+    from e2m2.learn.loop import env_dims
 
     torch.set_num_threads(cfg.torch_threads)
     algo = cfg.algorithm
@@ -225,7 +225,7 @@ def format_duration(seconds: float) -> str:
 
 
 def _figures_state(results_dir: str, profile: str, plans: Sequence[RunPlan]) -> str:
-    from e2m2.figures import FIGURE1_STEM, FIGURE2_STEM, FIGURES_DIR, SUMMARY_CSV, SUMMARY_MD
+    from e2m2.analysis.plots import FIGURE1_STEM, FIGURE2_STEM, FIGURES_DIR, SUMMARY_CSV, SUMMARY_MD
 
     root = Path(results_dir) / profile
     files = [root / FIGURES_DIR / f"{stem}.{fmt}" for stem in (FIGURE1_STEM, FIGURE2_STEM)
@@ -311,7 +311,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
 
 
 def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The ``plan`` options (for ``python -m e2m2 plan`` and ``python -m e2m2.reproduce``)."""
+    """The ``plan`` options (for ``python -m e2m2 plan`` and ``python -m e2m2.launch.plan``)."""
     parser.add_argument("--profile", default="paper", choices=PROFILES,
                         help="profile of the reproduction (default: paper)")
     parser.add_argument("--env", default="Ant-2x4", help="scenario (default: Ant-2x4)")
@@ -342,9 +342,9 @@ def run_plan(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m e2m2.reproduce [--profile ...]``: print the plan."""
+    """``python -m e2m2.launch.plan [--profile ...]``: print the plan."""
     parser = add_plan_arguments(argparse.ArgumentParser(
-        prog="python -m e2m2.reproduce", description=print_plan.__doc__.splitlines()[0]))
+        prog="python -m e2m2.launch.plan", description=print_plan.__doc__.splitlines()[0]))
     return run_plan(parser.parse_args(argv))
 
 

@@ -33,15 +33,14 @@ import numpy as np
 import pandas as pd
 import torch
 
-from e2m2 import results
-from e2m2.algorithm import Learner, NonFiniteError
+from e2m2 import runs as results
 from e2m2.config import ConfigError, RunConfig
 from e2m2.envs import make_batched
-from e2m2.evaluate import SweepEvaluator
-from e2m2.metrics import sweep_metrics
-from e2m2.networks import Dims
+from e2m2.eval.sweep import SweepEvaluator
+from e2m2.learn.learner import Learner, NonFiniteError
+from e2m2.learn.networks import Dims
+from e2m2.learn.replay import ReplayBuffer
 from e2m2.preferences import evaluation_sweep, sample_simplex
-from e2m2.replay import ReplayBuffer
 
 CHECKPOINT_DIR = "checkpoint"
 CHECKPOINT_FILE = "latest.pt"
@@ -408,45 +407,4 @@ def _write_logs(run_dir: Path, train_log: list[dict], episodes: list[dict]) -> N
                                   pd.DataFrame(episodes).to_csv(index=False))
 
 
-def load_policy(run_dir: str | os.PathLike) -> tuple[Learner, RunConfig]:
-    """The final actor of a complete run (``policy.pt``) inside a :class:`Learner`, and its
-    config; ``learner.act`` is the deterministic policy for :mod:`e2m2.evaluate`."""
-    path = Path(run_dir) / POLICY_FILE
-    if not path.exists():
-        raise FileNotFoundError(f"{path} does not exist: {run_dir} is not a complete, locally "
-                                "trained run (policies are not shipped in results/)")
-    saved = torch.load(path, weights_only=True)
-    from e2m2.config import build_config
-
-    flat = json.loads(saved["config_json"])
-    cfg = build_config(flat.pop("profile"), **flat)
-    dims = Dims(*saved["dims"])
-    learner = Learner(cfg.algorithm, dims, seed=0)
-    learner.actor.load_state_dict(saved["actor"])
-    return learner, cfg
-
-
-
-def sweep_trained_run(run_dir: str | os.PathLike, n_preferences: int = 100,
-                      episodes_per_preference: int = 1, progress: bool = False
-                      ) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Sweep a complete run's final policy and write ``<run_dir>/sweep.csv`` atomically.
-
-    The preferences are the paper's linear sweep (``n_preferences`` points from [0.01, 0.99]
-    to [0.99, 0.01]); each is rolled out ``episodes_per_preference`` times deterministically
-    from the run's own evaluation seeds, so with the run's ``n_eval_preferences`` the rows
-    equal its final evaluation. Returns the written frame (env, method, seed, step, then
-    :meth:`e2m2.evaluate.SweepResult.to_frame`'s columns) and the sweep's metrics.
-    """
-    learner, cfg = load_policy(run_dir)
-    final_step = int(results.read_run(run_dir)[1]["step"].max())
-    prefs = evaluation_sweep(n_preferences, learner.dims.n_objectives)
-    evaluator = SweepEvaluator(cfg.env, prefs, episodes_per_preference, cfg.eval_seed)
-    sweep = evaluator.run(learner.act, progress=progress)
-    frame = sweep.to_frame()
-    for position, (name, value) in enumerate((("env", cfg.env), ("method", cfg.method),
-                                              ("seed", cfg.seed), ("step", final_step))):
-        frame.insert(position, name, value)
-    results.atomic_write_text(Path(run_dir) / SWEEP_FILE,
-                              frame.to_csv(index=False, lineterminator="\n"))
-    return frame, sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point)
+from e2m2.learn.policy import load_policy, sweep_trained_run  # noqa: E402,F401 - moved

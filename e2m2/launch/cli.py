@@ -46,7 +46,7 @@ def _config_from_args(args: argparse.Namespace):
 
 # --- commands --------------------------------------------------------------------------------
 def cmd_train(args: argparse.Namespace) -> int:
-    from e2m2.train import train
+    from e2m2.learn.loop import train
 
     cfg = _config_from_args(args)
     result = train(cfg, progress=not args.no_progress)
@@ -59,8 +59,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from e2m2 import results
-    from e2m2.evaluate import SweepEvaluator, random_policy, zero_policy
+    from e2m2 import runs as results
+    from e2m2.eval.sweep import SweepEvaluator, random_policy, zero_policy
     from e2m2.preferences import evaluation_sweep
 
     if (args.policy is None) == (args.run_dir is None):
@@ -73,7 +73,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.eval_seed < 0:
         raise BadInput(f"--eval-seed={args.eval_seed} is not allowed: an integer >= 0")
     if args.run_dir is not None:
-        from e2m2.train import sweep_trained_run
+        from e2m2.learn.loop import sweep_trained_run
 
         if not results.is_complete(args.run_dir) or not os.path.exists(
                 os.path.join(args.run_dir, results.POLICY_FILE)):
@@ -144,7 +144,7 @@ def _reference_point(text: str | None, scenario) -> tuple[float, ...]:
 
 
 def cmd_figures(args: argparse.Namespace) -> int:
-    from e2m2.figures import make_figures
+    from e2m2.analysis.plots import make_figures
 
     paths = make_figures(args.results_dir, args.profile)
     for p in paths.values() if isinstance(paths, dict) else paths:
@@ -155,7 +155,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     import pandas as pd
 
-    from e2m2 import bench
+    from e2m2.bench import env as bench
 
     pd.set_option("display.width", 160)
     pd.set_option("display.max_columns", 20)
@@ -170,8 +170,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_info(args: argparse.Namespace) -> int:
     from e2m2.config import METHODS, PROFILE_DEFAULTS, PROFILE_SEEDS, build_config
     from e2m2.envs import SCENARIOS, make_batched
-    from e2m2.networks import build_actor
-    from e2m2.train import env_dims
+    from e2m2.learn.networks import build_actor
+    from e2m2.learn.loop import env_dims
 
     print("scenarios:")
     for s in SCENARIOS.values():
@@ -194,7 +194,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from e2m2.reproduce import run_plan
+    from e2m2.launch.plan import run_plan
 
     return run_plan(args)
 
@@ -236,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="paper", choices=PROFILES)
     p.set_defaults(func=cmd_info)
 
-    from e2m2.reproduce import add_plan_arguments
+    from e2m2.launch.plan import add_plan_arguments
 
     p = sub.add_parser("plan", help="what `make reproduce` will run, and how long")
     add_plan_arguments(p)
@@ -258,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as err:  # noqa: BLE001 - one line for the user, the type names it
-        from e2m2.train import RunLockedError, TrainingInterrupted
+        from e2m2.learn.loop import RunLockedError, TrainingInterrupted
 
         if isinstance(err, TrainingInterrupted):
             print(str(err), file=sys.stderr)

@@ -1,14 +1,14 @@
 """Speed of one learner update iteration, against the single-thread matmul rate.
 
-The update is most of the training time (``shared/reference/pitfalls.md``: ~10-14 ms at batch
-256 on one thread), and it is almost all matrix products, so its honest yardstick is the
+The update is most of the training time (about 8-10 ms at batch 256 on one thread of the
+project machine), and it is almost all matrix products, so its honest yardstick is the
 float32 matmul rate of the same core. :func:`measure_update` reports milliseconds per
 iteration averaged over whole critic+actor cycles (TD3: two critic steps, one actor step and
 target update), the FLOPs of one such iteration (forward and backward, counted by
 ``torch.utils.flop_counter.FlopCounterMode``, which counts matmul-like ops only) and the
 achieved GFLOP/s.
 
-Run ``python -m e2m2.bench_updates`` for the paper's Ant-2x4 sizes (one thread).
+Run ``python -m e2m2.bench.updates`` for the paper's Ant-2x4 sizes (one thread).
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from e2m2.config import AlgorithmConfig
-from e2m2.networks import Dims
-from e2m2.replay import Batch
+from e2m2.learn.networks import Dims
+from e2m2.learn.replay import Batch
 
 ANT_2X4 = Dims(n_agents=2, obs_dim=19, state_dim=105, action_dim=4, n_objectives=2)
 """The paper's task: two agents, 19 observations each, 105-number state, 4 actions, 2 objectives."""
@@ -73,7 +73,7 @@ def measure_update(cfg: AlgorithmConfig, dims: Dims = ANT_2X4, batch_size: int =
     on a shared machine (``ms_per_update_min`` is the best block). The FLOPs are counted over
     one cycle and divided by its length.
     """
-    from e2m2.algorithm import Learner  # here: keep `import e2m2.bench_updates` light
+    from e2m2.learn.learner import Learner  # here: keep `import e2m2.bench.updates` light
 
     cfg = dataclasses.replace(cfg, batch_size=batch_size)
     learner = Learner(cfg, dims, seed)

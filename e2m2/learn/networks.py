@@ -1,6 +1,6 @@
 """Networks of MOMA-AC and E2M2: shared trunk, multi-head actor, expert actor, vector critics.
 
-Conventions (``shared/reference/moma-ac.md``, paper §2.3 and §4):
+Conventions (MOMA-AC, arXiv 2511.18181; the E2M2 paper §2.3 and §4):
 
 - every agent's observation is zero-padded to one length ``obs_dim``; every agent's action to
   ``action_dim`` and bounded in [-1, 1] by tanh;
@@ -322,7 +322,7 @@ def build_actor(cfg: AlgorithmConfig, dims: Dims) -> tuple[nn.Module, dict[str, 
     e2m2_count = expert_actor_parameters(dims, cfg.hidden_sizes, cfg.num_experts,
                                          cfg.expert_hidden_sizes)
     matched: int | None = None
-    if cfg.is_e2m2:
+    if cfg.spec.has_experts:
         hidden = tuple(cfg.hidden_sizes)
         actor: nn.Module = ExpertActor(dims, hidden, cfg.num_experts, cfg.expert_hidden_sizes)
     else:

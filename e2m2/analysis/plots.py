@@ -1,6 +1,6 @@
 """Figures 1 and 2 of the paper and the analysis plots, drawn from DataFrames and arrays only.
 
-Every function takes tidy frames (as :func:`e2m2.results.load_results` returns them) or plain
+Every function takes tidy frames (as :func:`e2m2.runs.load_results` returns them) or plain
 arrays and returns ``(fig, plotted)``: a :class:`matplotlib.figure.Figure` (not registered with
 pyplot, so nothing is shown or kept alive behind the caller's back) and a DataFrame of exactly
 the numbers drawn, so that tests and readers can check a figure against its data.
@@ -39,7 +39,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, ScalarFormatter
 
-from e2m2 import results
+from e2m2 import runs as results
 from e2m2.metrics import non_dominated
 
 # --- style ---------------------------------------------------------------------------------
@@ -204,18 +204,18 @@ def figure1_hypervolume(metrics: pd.DataFrame, reference_point: Sequence[float],
 
     Args:
         metrics: ``metrics.csv`` rows of several runs (env, method, seed, step, hypervolume,
-            ...), e.g. the first frame of :func:`e2m2.results.load_results`.
+            ...), e.g. the first frame of :func:`e2m2.runs.load_results`.
         reference_point: the hypervolume reference point of these runs (stated in the title).
         env: the scenario to draw; None when the frame holds one only.
 
     Returns:
-        ``(fig, plotted)``; ``plotted`` is :func:`e2m2.results.aggregate`'s table for the env
+        ``(fig, plotted)``; ``plotted`` is :func:`e2m2.runs.aggregate`'s table for the env
         (env, method, step, mean, sem, n_seeds) plus ``label``, ``lower`` and ``upper``
         (mean -+ SEM; NaN where a single seed gives no SEM, then no band is drawn).
 
     Raises:
         ValueError: when the frame is empty, holds several envs and ``env`` is None, or a seed
-            misses evaluation steps of the others (see :func:`e2m2.results.aggregate`).
+            misses evaluation steps of the others (see :func:`e2m2.runs.aggregate`).
     """
     if metrics.empty:
         raise ValueError("no metrics to plot: the results folder holds no complete run")
@@ -531,7 +531,7 @@ def plot_sweep(sweep: pd.DataFrame) -> tuple[Figure, pd.DataFrame]:
 # --- files -----------------------------------------------------------------------------------
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Replace ``path`` with ``data`` atomically (temporary file in the same folder, fsync,
-    ``os.replace``), as :func:`e2m2.results.atomic_write_text` does for text."""
+    ``os.replace``), as :func:`e2m2.runs.atomic_write_text` does for text."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -581,7 +581,7 @@ def summary_document(summary: pd.DataFrame, profile: str, reference_point: Seque
                      n_preferences: int | None = None,
                      sweep_summary: pd.DataFrame | None = None,
                      sweep_preferences: int | None = None) -> str:
-    """``summary.md``: a heading, :func:`e2m2.results.summary_markdown`'s table of the runs'
+    """``summary.md``: a heading, :func:`e2m2.runs.summary_markdown`'s table of the runs'
     last training evaluation and, when every run has one, a second table of the final
     policies' own sweeps (``sweep.csv``, the data of Figure 2)."""
     prefs = f", {n_preferences} preferences" if n_preferences else ""
@@ -622,8 +622,8 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
     - ``figures/figure2_pareto_fronts.{png,pdf}`` (:func:`figure2_pareto_fronts`, the smallest
       seed that every method has unless ``seed`` is given), from the final policies' sweeps
       (``sweep.csv``) when every run has one, else from their last training evaluation,
-    - ``summary.csv`` and ``summary.md`` (:func:`e2m2.results.summarize` and
-      :func:`e2m2.results.summary_markdown`: final metrics per method, E2M2's relative
+    - ``summary.csv`` and ``summary.md`` (:func:`e2m2.runs.summarize` and
+      :func:`e2m2.runs.summary_markdown`: final metrics per method, E2M2's relative
       hypervolume improvement over MOMA-TD3 with its bootstrap interval over seeds).
 
     Args:

@@ -1,6 +1,6 @@
 """MOMA-TD3 / MOMA-DDPG updates (MOMA-AC) and E2M2's router-entropy term (paper eq. 3).
 
-One :meth:`Learner.update` is one iteration of ``shared/reference/moma-ac.md``:
+One :meth:`Learner.update` is one iteration of MOMA-AC's update (arXiv 2511.18181):
 
 1. critic step (every call): target action from the target actor (TD3: clipped Gaussian
    smoothing noise), the target critic whose *scalarised* value ``w . Q_j'`` is lowest gives the
@@ -28,8 +28,8 @@ import torch
 from torch import Tensor, nn
 
 from e2m2.config import AlgorithmConfig
-from e2m2.networks import Dims, VectorCritics, build_actor
-from e2m2.replay import Batch
+from e2m2.learn.networks import Dims, VectorCritics, build_actor
+from e2m2.learn.replay import Batch
 
 
 class NonFiniteError(ValueError):
@@ -84,7 +84,7 @@ class Learner:
             self.actor, self.actor_info = build_actor(cfg, dims)
             # TD3 keeps twin critics, DDPG one (MOMA-AC "Networks")
             self.critics = VectorCritics(dims, cfg.critic_hidden_sizes,
-                                         2 if cfg.is_td3 else 1)
+                                         2 if cfg.spec.is_td3 else 1)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_targets = copy.deepcopy(self.critics).requires_grad_(False)
         self.actor_optim = _adam(self.actor.parameters(), cfg.actor_lr)
@@ -121,7 +121,7 @@ class Learner:
         cfg = self.cfg
         with torch.no_grad():
             next_actions = self.actor_target(batch.next_obs, batch.weights)
-            if cfg.is_td3:
+            if cfg.spec.is_td3:
                 noise = torch.randn(next_actions.shape, generator=self.generator)
                 noise = noise.mul_(cfg.policy_noise).clamp_(-cfg.noise_clip, cfg.noise_clip)
                 next_actions = (next_actions + noise).clamp_(-1.0, 1.0)
@@ -141,7 +141,7 @@ class Learner:
         """
         cfg, n_agents = self.cfg, self.dims.n_agents
         alpha = None
-        if cfg.is_e2m2:
+        if cfg.spec.has_experts:
             policy, alpha = self.actor.forward_with_routing(batch.obs, batch.weights)
         else:
             policy = self.actor(batch.obs, batch.weights)

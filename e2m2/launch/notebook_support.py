@@ -2,7 +2,7 @@
 
 The notebooks (``notebooks/0*.ipynb``) stay thin: a ``parameters`` cell of scalars, then one
 cell that validates those parameters and calls into the package, then plots. Everything they
-need beyond :mod:`e2m2.train` and :mod:`e2m2.figures` lives here, so that it is tested and
+need beyond :mod:`e2m2.learn.loop` and :mod:`e2m2.analysis.plots` lives here, so that it is tested and
 reusable outside Jupyter.
 
 Parameters arrive from papermill as Python values or as strings (``-p x 1e-3``, ``-y``, or a
@@ -24,7 +24,7 @@ from typing import Any
 
 import pandas as pd
 
-from e2m2 import results
+from e2m2 import runs as results
 from e2m2.config import PROFILES, ConfigError, RunConfig, build_config, flat_fields
 
 # ipywidgets is not in the lock, so tqdm's notebook bar falls back to text (which papermill logs
@@ -147,7 +147,7 @@ def sweep_policy(run_dir: Any, n_preferences: Any = 100, episodes_per_preference
 
     Returns:
         The written frame: env, method, seed, step (the policy's training steps), then
-        :meth:`e2m2.evaluate.SweepResult.to_frame`'s columns (pref_index, ``w_*``,
+        :meth:`e2m2.eval.sweep.SweepResult.to_frame`'s columns (pref_index, ``w_*``,
         ``return_*``, episode_length, terminated).
 
     Raises:
@@ -166,7 +166,7 @@ def sweep_policy(run_dir: Any, n_preferences: Any = 100, episodes_per_preference
                   f"showing the stored {shipped.name}; retrain the run locally to sweep again")
             return frame
     folder, n, episodes = check_sweep_parameters(run_dir, n_preferences, episodes_per_preference)
-    from e2m2.train import sweep_trained_run
+    from e2m2.learn.loop import sweep_trained_run
 
     return sweep_trained_run(folder, n, episodes, progress=progress)[0]
 

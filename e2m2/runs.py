@@ -24,24 +24,18 @@ provenance themselves.
 
 from __future__ import annotations
 
-import contextlib
-import datetime
-import importlib.metadata
 import json
 import math
 import numbers
 import os
-import platform
-import socket
-import subprocess
-import sys
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from e2m2.io import atomic_write_json, atomic_write_text, now, provenance
 
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
@@ -62,151 +56,65 @@ EVALUATION_KEY_COLUMNS = (*RUN_KEY, "step", "pref_index")
 """Leading columns of ``evaluations.csv``; then ``w_*``, ``return_*`` and the tail columns."""
 EVALUATION_TAIL_COLUMNS = ("episode_length", "terminated")
 """Required columns of ``evaluations.csv`` after the per-objective ones."""
-PROVENANCE_PACKAGES = ("torch", "numpy", "mujoco", "gymnasium", "gymnasium-robotics",
-                       "pettingzoo", "moocore", "pandas", "e2m2")
-"""Distributions whose versions :func:`provenance` records (read from metadata, not imported)."""
 
 
-# --- atomic writes ---------------------------------------------------------------------------
-def _fsync_dir(folder: Path) -> None:
-    """Flush the folder entry so that the rename itself survives a power cut (POSIX only)."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass  # some file systems (and Windows) cannot fsync a folder; the rename still holds
-    finally:
-        os.close(fd)
+TRAIN_LOG_FILE = "train_log.csv"
+"""Training statistics in long form: one row per (step, name, agent, expert)."""
+TRAIN_LOG_COLUMNS = ("step", "name", "agent", "expert", "value")
+"""Columns of ``train_log.csv``: ``agent`` / ``expert`` are empty for team-wide statistics
+(losses, gradient norms) and set for per-agent ones (router entropy, expert utilisation)."""
+EPISODES_FILE = "episodes.csv"
+"""Training episodes: step at the end, length, terminated, ``w_*`` and ``return_*``."""
+CHECKPOINT_DIR = "checkpoint"
+"""Folder of what resuming needs (removed when the run completes)."""
+LOCK_FILE = ".lock"
+"""The ``flock`` of the process writing the run."""
+OUTPUT_FILES = (METRICS_FILE, EVALUATIONS_FILE, TRAIN_LOG_FILE, EPISODES_FILE, SWEEP_FILE,
+                POLICY_FILE)
+"""Files a training writes; a fresh start removes stale ones of an abandoned attempt."""
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Replace ``path`` with ``text`` (UTF-8) so that readers see the old or the new file only.
+class IncompleteRunError(FileNotFoundError):
+    """A run folder lacks what the caller needs (``run.json``, ``policy.pt``, ...)."""
 
-    The text goes to a hidden temporary file in the same folder (same file system, so the
-    rename is atomic), is fsynced, then ``os.replace``-d onto ``path``. On any failure,
-    including Ctrl-C, the temporary file is removed and ``path`` is untouched. A SIGKILL can
-    leave a ``.<name>.*.tmp`` file behind, never a truncated ``path``. Missing parent folders
-    are created.
+
+# --- objective columns -----------------------------------------------------------------------
+def preference_column(objective: str) -> str:
+    """``w_<objective>``: the preference weight of ``objective`` in a results file."""
+    return f"w_{objective}"
+
+
+def return_column(objective: str) -> str:
+    """``return_<objective>``: the undiscounted episode return of ``objective``."""
+    return f"return_{objective}"
+
+
+def objective_columns(objectives: Sequence[str], preferences: Any, returns: Any
+                      ) -> dict[str, Any]:
+    """``{w_<o>: preferences[:, k]..., return_<o>: returns[:, k]...}`` in file order."""
+    prefs, rets = np.asarray(preferences), np.asarray(returns)
+    out: dict[str, Any] = {preference_column(o): prefs[..., k] for k, o in enumerate(objectives)}
+    out.update({return_column(o): rets[..., k] for k, o in enumerate(objectives)})
+    return out
+
+
+def objectives_of(frame: pd.DataFrame) -> list[str]:
+    """The objective names of a results frame, from its ``w_*`` / ``return_*`` columns.
+
+    Raises ValueError unless there is one ``w_<o>`` and one ``return_<o>`` per objective, in
+    the same order.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        # newline="" writes the text verbatim (CSV from pandas already carries its newlines)
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; results are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(path.parent)
-
-
-def _json_default(obj: Any) -> Any:
-    """JSON for the numpy scalars/arrays and paths that configs and metrics carry."""
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    if isinstance(obj, datetime.datetime | datetime.date):
-        return obj.isoformat()
-    if isinstance(obj, set | frozenset):
-        return sorted(obj)
-    raise TypeError(f"{type(obj).__name__} {obj!r} cannot be written to JSON")
-
-
-def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
-    """:func:`atomic_write_text` of ``obj`` as indented JSON (numpy values become numbers).
-
-    Non-finite floats are written as Python's ``NaN`` / ``Infinity`` (read back by ``json``
-    and pandas, though not by strict JSON parsers).
-    """
-    atomic_write_text(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+    weights = [c[len("w_"):] for c in frame.columns if c.startswith("w_")]
+    returns = [c[len("return_"):] for c in frame.columns if c.startswith("return_")]
+    if not weights or weights != returns:
+        raise ValueError(f"results rows need one w_<objective> and one return_<objective> "
+                         f"column per objective, in the same order; got columns "
+                         f"{list(frame.columns)}")
+    return weights
 
 
 def _write_csv(path: Path, frame: pd.DataFrame) -> None:
     atomic_write_text(path, frame.to_csv(index=False, lineterminator="\n"))
-
-
-def _now() -> str:
-    """Local time with its UTC offset, to the second (unambiguous and readable)."""
-    return datetime.datetime.now().astimezone().isoformat(timespec="seconds")
-
-
-# --- provenance ------------------------------------------------------------------------------
-def _git(args: Sequence[str], cwd: Path) -> str | None:
-    """Output of a read-only git command, or None when git or the repository is missing."""
-    try:
-        # --no-optional-locks: `git status` must not rewrite the index of a tree in use
-        done = subprocess.run(["git", "--no-optional-locks", *args], cwd=cwd,
-                              capture_output=True, text=True, timeout=10, check=False)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return done.stdout if done.returncode == 0 else None
-
-
-def _cpu_model() -> str | None:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as handle:
-            for line in handle:
-                if line.lower().startswith(("model name", "hardware", "processor\t: ")):
-                    name = line.split(":", 1)[1].strip()
-                    if name and not name.isdigit():
-                        return name
-    except OSError:
-        pass
-    return platform.processor() or None
-
-
-def _version(distribution: str) -> str | None:
-    try:
-        return importlib.metadata.version(distribution)
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
-def provenance() -> dict[str, Any]:
-    """Where and with what a result was made: code version, packages, machine.
-
-    Keys: ``git_commit`` (HEAD of the repository that contains this package, or None: no git,
-    no repository, or no commit yet), ``git_dirty`` (True when tracked files are modified or
-    untracked, non-ignored files exist; None without a repository), ``packages`` (distribution
-    -> version or None, read from metadata so that nothing heavy is imported), ``python``,
-    ``python_executable``, ``platform``, ``machine``, ``cpu_model`` (``/proc/cpuinfo``),
-    ``cpu_count`` (logical CPUs), ``cpus_usable`` (this process's affinity), ``hostname``.
-    Callers add torch threads and GPU themselves (this module never imports torch).
-    """
-    package_dir = Path(__file__).resolve().parent
-    top = _git(["rev-parse", "--show-toplevel"], package_dir)
-    commit = dirty = None
-    if top is not None:
-        head = _git(["rev-parse", "HEAD"], package_dir)
-        commit = head.strip() if head else None
-        status = _git(["status", "--porcelain"], package_dir)
-        dirty = None if status is None else status.strip() != ""
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-    return {
-        "git_commit": commit,
-        "git_dirty": dirty,
-        "packages": {name: _version(name) for name in PROVENANCE_PACKAGES},
-        "python": platform.python_version(),
-        "python_executable": sys.executable,
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "cpu_model": _cpu_model(),
-        "cpu_count": os.cpu_count(),
-        "cpus_usable": usable,
-        "hostname": socket.gethostname(),
-    }
 
 
 # --- writing a run ---------------------------------------------------------------------------
@@ -224,7 +132,7 @@ def write_config(run_dir: str | os.PathLike, config: Mapping[str, Any],
     if clash:
         raise ValueError(f"extra keys {clash} are not allowed: config.json sets them itself")
     document = {"config": dict(config), "provenance": provenance(), **extra,
-                "started_at": _now()}
+                "started_at": now()}
     atomic_write_json(Path(run_dir) / CONFIG_FILE, document)
     return document
 
@@ -255,8 +163,7 @@ def evaluation_frame(*, env: str, method: str, seed: int, step: int,
                          f"have shape ({n},)")
     columns: dict[str, Any] = {"env": [env] * n, "method": [method] * n, "seed": [seed] * n,
                                "step": [step] * n, "pref_index": np.arange(n)}
-    columns.update({f"w_{name}": prefs[:, j] for j, name in enumerate(names)})
-    columns.update({f"return_{name}": rets[:, j] for j, name in enumerate(names)})
+    columns.update(objective_columns(names, prefs, rets))
     columns.update({"episode_length": lengths, "terminated": ended})
     return pd.DataFrame(columns)
 
@@ -266,7 +173,7 @@ def record_sweep(run_dir: str | os.PathLike, sweep: Any, *, env: str, method: st
                  ) -> dict[str, Any]:
     """Score one evaluation sweep and append it to the run's files; returns the metrics row.
 
-    ``sweep`` is an :class:`e2m2.evaluate.SweepResult` (returns, preferences, episode
+    ``sweep`` is an :class:`e2m2.eval.sweep.SweepResult` (returns, preferences, episode
     lengths and terminations per preference; the episode means are recorded).
     """
     from e2m2.metrics import sweep_metrics
@@ -284,12 +191,8 @@ def record_sweep(run_dir: str | os.PathLike, sweep: Any, *, env: str, method: st
 
 
 def _objective_columns(frame: pd.DataFrame) -> tuple[list[str], list[str]]:
-    weights = [c for c in frame.columns if c.startswith("w_")]
-    returns = [c for c in frame.columns if c.startswith("return_")]
-    if not weights or [c[2:] for c in weights] != [c[7:] for c in returns]:
-        raise ValueError(f"evaluation rows need one w_<objective> and one return_<objective> "
-                         f"column per objective, in the same order; got {weights} and {returns}")
-    return weights, returns
+    names = objectives_of(frame)
+    return [preference_column(o) for o in names], [return_column(o) for o in names]
 
 
 def _ordered(columns: Iterable[str], leading: Sequence[str]) -> list[str]:
@@ -375,7 +278,7 @@ def append_evaluation(run_dir: str | os.PathLike, metrics_row: Mapping[str, Any]
 def write_run_json(run_dir: str | os.PathLike, info: Mapping[str, Any]) -> None:
     """Write ``run.json`` (``info`` + ``completed_at``): the run is complete. Call it last."""
     document = dict(info)
-    document.setdefault("completed_at", _now())
+    document.setdefault("completed_at", now())
     atomic_write_json(Path(run_dir) / RUN_FILE, document)
 
 
@@ -702,3 +605,133 @@ def summary_markdown(summary: pd.DataFrame) -> str:
              "(mean_candidate - mean_baseline) / |mean_baseline|; paired: mean ± SEM of the "
              "per-seed ratios; 95% CI: percentile bootstrap over seeds.")
     return "\n".join(lines) + "\n\n" + notes + "\n"
+
+
+# --- one run folder ---------------------------------------------------------------------------
+class RunDir:
+    """One run folder: every file name, its reading and writing, and completeness.
+
+    The only place that knows the names of a run's files; training, evaluation, the command
+    line, the notebooks, the plan and the figures all go through it::
+
+        run = RunDir("results/quick/Ant-2x4/e2m2/seed0")
+        run.is_complete(); run.metrics; run.read_metrics(); run.record_sweep(...)
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+
+    def __repr__(self) -> str:
+        return f"RunDir({str(self.path)!r})"
+
+    def __fspath__(self) -> str:
+        return os.fspath(self.path)
+
+    # --- file names ---
+    config = property(lambda self: self.path / CONFIG_FILE, doc="``config.json``")
+    metrics = property(lambda self: self.path / METRICS_FILE, doc="``metrics.csv``")
+    evaluations = property(lambda self: self.path / EVALUATIONS_FILE, doc="``evaluations.csv``")
+    train_log = property(lambda self: self.path / TRAIN_LOG_FILE, doc="``train_log.csv``")
+    episodes = property(lambda self: self.path / EPISODES_FILE, doc="``episodes.csv``")
+    sweep = property(lambda self: self.path / SWEEP_FILE, doc="``sweep.csv``")
+    policy = property(lambda self: self.path / POLICY_FILE, doc="``policy.pt``")
+    run_json = property(lambda self: self.path / RUN_FILE, doc="``run.json``")
+    checkpoint_dir = property(lambda self: self.path / CHECKPOINT_DIR, doc="``checkpoint/``")
+    lock = property(lambda self: self.path / LOCK_FILE, doc="``.lock``")
+
+    # --- state ---
+    def is_run(self) -> bool:
+        """True when ``config.json`` exists (a training or evaluation started here)."""
+        return self.config.is_file()
+
+    def is_complete(self) -> bool:
+        """True when ``run.json`` exists and is a JSON object (written atomically, last)."""
+        return is_complete(self.path)
+
+    def has_policy(self) -> bool:
+        """True when the final actor (``policy.pt``) is here (trained locally, or shipped)."""
+        return self.policy.is_file()
+
+    def require_complete(self, *, policy: bool = False, what: str = "run_dir") -> None:
+        """Raise :class:`IncompleteRunError` (naming ``what``) unless this is a complete run
+        folder, and, with ``policy``, one whose final policy is present."""
+        if not self.path.is_dir():
+            raise IncompleteRunError(f"{what}={str(self.path)!r} is not allowed: no such folder")
+        if not self.is_run():
+            raise IncompleteRunError(f"{what}={str(self.path)!r} is not allowed: not a run "
+                                     f"folder (no {CONFIG_FILE})")
+        if not self.is_complete():
+            raise IncompleteRunError(f"{what}={str(self.path)!r} is not allowed: the run is not "
+                                     f"complete (no {RUN_FILE}); finish its training first")
+        if policy and not self.has_policy():
+            raise IncompleteRunError(f"{what}={str(self.path)!r} is not allowed: it has no "
+                                     f"{POLICY_FILE} (a run trained elsewhere whose policy was "
+                                     "not copied); retrain it here to get one")
+
+    def clear_outputs(self) -> None:
+        """Remove the output files of an earlier, abandoned attempt (a fresh start)."""
+        for name in OUTPUT_FILES:
+            (self.path / name).unlink(missing_ok=True)
+
+    # --- writing ---
+    def write_config(self, config: Mapping[str, Any],
+                     extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """:func:`write_config` into this folder."""
+        return write_config(self.path, config, extra)
+
+    def record_sweep(self, sweep: Any, **key: Any) -> dict[str, Any]:
+        """:func:`record_sweep` into this folder (``env, method, seed, step,
+        reference_point, wall_time_s``)."""
+        return record_sweep(self.path, sweep, **key)
+
+    def write_train_log(self, rows: Sequence[Mapping[str, Any]]) -> None:
+        """Write ``train_log.csv`` from long-form rows (:data:`TRAIN_LOG_COLUMNS`)."""
+        if rows:
+            _write_csv(self.train_log, pd.DataFrame(list(rows),
+                                                    columns=list(TRAIN_LOG_COLUMNS)))
+
+    def write_episodes(self, rows: Sequence[Mapping[str, Any]]) -> None:
+        """Write ``episodes.csv`` (one row per finished training episode)."""
+        if rows:
+            _write_csv(self.episodes, pd.DataFrame(list(rows)))
+
+    def write_sweep(self, frame: pd.DataFrame) -> None:
+        """Write ``sweep.csv`` (the final policy's preference sweep)."""
+        _write_csv(self.sweep, frame)
+
+    def write_run_json(self, info: Mapping[str, Any]) -> None:
+        """:func:`write_run_json`: the run is complete. Call it last."""
+        write_run_json(self.path, info)
+
+    # --- reading ---
+    def read(self) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
+        """:func:`read_run`: ``(config.json document, metrics, evaluations)``."""
+        return read_run(self.path)
+
+    def read_config(self) -> dict[str, Any]:
+        """The whole ``config.json`` document (the configuration is its ``"config"``)."""
+        return read_run(self.path)[0]
+
+    def read_metrics(self) -> pd.DataFrame:
+        """``metrics.csv`` (empty, with its columns, before the first evaluation)."""
+        return _read_csv(self.metrics, METRICS_COLUMNS)
+
+    def read_train_log(self) -> pd.DataFrame:
+        """``train_log.csv`` in long form (empty before the first log row)."""
+        return _read_csv(self.train_log, TRAIN_LOG_COLUMNS)
+
+    def read_episodes(self) -> pd.DataFrame:
+        """``episodes.csv`` (empty before the first finished episode)."""
+        return _read_csv(self.episodes, ("step", "length", "terminated"))
+
+    def read_sweep(self) -> pd.DataFrame:
+        """``sweep.csv``; FileNotFoundError when the final policy was not swept yet."""
+        if not self.sweep.is_file():
+            raise FileNotFoundError(f"{self.sweep} not found: the run's final sweep is not made")
+        return pd.read_csv(self.sweep)
+
+    def read_run_json(self) -> dict[str, Any]:
+        """``run.json`` (what the finished run reported)."""
+        with open(self.run_json, encoding="utf-8") as handle:
+            return json.load(handle)
+

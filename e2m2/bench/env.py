@@ -28,7 +28,7 @@ def _median_rate(fn: Callable[[], int], repeats: int) -> float:
 
 
 def _write(df: pd.DataFrame, name: str, out_dir: str) -> str:
-    from e2m2.results import atomic_write_text
+    from e2m2.runs import atomic_write_text
 
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, f"{name}.csv")
@@ -115,7 +115,7 @@ def bench_eval(env_name: str = "Ant-2x4", n_preferences: int = 100, repeats: int
     """Wall time of a sweep of the random and zero policies beside raw MuJoCo's time for
     the same number of env steps (the target: at most 1.2x)."""
     from e2m2.envs import get_scenario
-    from e2m2.evaluate import SweepEvaluator, random_policy, zero_policy
+    from e2m2.eval.sweep import SweepEvaluator, random_policy, zero_policy
     from e2m2.preferences import evaluation_sweep
 
     floor = raw_mujoco_rate(env_name, steps=floor_steps)
@@ -154,9 +154,9 @@ def bench_train(env_name: str = "Ant-2x4", methods=TRAIN_BENCH_METHODS,
 
     import torch
 
-    from e2m2.bench_updates import matmul_peak_gflops, measure_update
+    from e2m2.bench.updates import matmul_peak_gflops, measure_update
     from e2m2.config import build_config
-    from e2m2.train import train
+    from e2m2.learn.loop import train
 
     torch.set_num_threads(1)
     peak = matmul_peak_gflops()

@@ -1,0 +1,60 @@
+"""A trained run's final policy: loading ``policy.pt`` and sweeping it over preferences."""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import pandas as pd
+import torch
+
+from e2m2.config import RunConfig, build_config
+from e2m2.envs.dims import Dims
+from e2m2.eval.sweep import SweepEvaluator
+from e2m2.learn.learner import Learner
+from e2m2.metrics import sweep_metrics
+from e2m2.preferences import evaluation_sweep
+from e2m2.runs import RunDir
+
+
+def load_policy(run_dir: str | os.PathLike) -> tuple[Learner, RunConfig]:
+    """The final actor of a complete run (``policy.pt``) inside a :class:`Learner`, and its
+    config; ``learner.act`` is the deterministic policy for :mod:`e2m2.eval.sweep`."""
+    run = RunDir(run_dir)
+    if not run.has_policy():
+        raise FileNotFoundError(f"{run.policy} does not exist: {run_dir} is not a complete, "
+                                "locally trained run (policies are not shipped in results/)")
+    saved = torch.load(run.policy, weights_only=True)
+    flat = json.loads(saved["config_json"])
+    cfg = build_config(flat.pop("profile"), **flat)
+    dims = Dims(*saved["dims"])
+    learner = Learner(cfg.algorithm, dims, seed=0)
+    learner.actor.load_state_dict(saved["actor"])
+    return learner, cfg
+
+
+
+def sweep_trained_run(run_dir: str | os.PathLike, n_preferences: int = 100,
+                      episodes_per_preference: int = 1, progress: bool = False
+                      ) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Sweep a complete run's final policy and write ``<run_dir>/sweep.csv`` atomically.
+
+    The preferences are the paper's linear sweep (``n_preferences`` points from [0.01, 0.99]
+    to [0.99, 0.01]); each is rolled out ``episodes_per_preference`` times deterministically
+    from the run's own evaluation seeds, so with the run's ``n_eval_preferences`` the rows
+    equal its final evaluation. Returns the written frame (env, method, seed, step, then
+    :meth:`e2m2.eval.sweep.SweepResult.to_frame`'s columns) and the sweep's metrics.
+    """
+    learner, cfg = load_policy(run_dir)
+    run = RunDir(run_dir)
+    final_step = int(run.read_metrics()["step"].max())
+    prefs = evaluation_sweep(n_preferences, learner.dims.n_objectives)
+    evaluator = SweepEvaluator(cfg.env, prefs, episodes_per_preference, cfg.eval_seed)
+    sweep = evaluator.run(learner.act, progress=progress)
+    frame = sweep.to_frame()
+    for position, (name, value) in enumerate((("env", cfg.env), ("method", cfg.method),
+                                              ("seed", cfg.seed), ("step", final_step))):
+        frame.insert(position, name, value)
+    run.write_sweep(frame)
+    return frame, sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point)
