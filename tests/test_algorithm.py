@@ -8,8 +8,14 @@ import pytest
 import torch
 from torch import nn
 
-from e2m2.learn.learner import Learner, NonFiniteError, pessimistic_target, router_negative_entropy
 from e2m2.config import AlgorithmConfig
+from e2m2.learn.learner import (
+    Learner,
+    LogKey,
+    NonFiniteError,
+    pessimistic_target,
+    router_negative_entropy,
+)
 from e2m2.learn.networks import Dims, ExpertActor
 from e2m2.learn.replay import Batch
 
@@ -118,9 +124,9 @@ def test_critic_loss_is_the_sum_over_critics_of_the_mean_squared_error():
         q = twin.critics(batch.state, batch.actions, batch.weights)
     expected = sum(((q[j] - y) ** 2).mean() for j in range(2))
     logs = learner.update(batch)
-    assert logs["critic_loss"] == pytest.approx(expected.item(), rel=1e-5)
-    assert logs["q_scalarised"] == pytest.approx((q[0] * batch.weights).sum(1).mean().item(),
-                                                 rel=1e-5)
+    assert logs[LogKey("critic_loss")] == pytest.approx(expected.item(), rel=1e-5)
+    q_scalarised = (q[0] * batch.weights).sum(1).mean().item()
+    assert logs[LogKey("q_scalarised")] == pytest.approx(q_scalarised, rel=1e-5)
 
 
 # --- actor loss ---------------------------------------------------------------------------
@@ -222,15 +228,16 @@ def test_policy_delay_and_logs():
     td3 = Learner(config("e2m2"), DIMS, seed=8)
     batch = make_batch()
     first, second = td3.update(batch), td3.update(batch)
-    assert set(first) == {"critic_loss", "q_scalarised", "critic_grad_norm"}
-    assert {"actor_loss", "actor_grad_norm", "router_entropy_agent2",
-            "expert_util_agent2_expert3"} <= set(second)
-    util = sum(second[f"expert_util_agent0_expert{m}"] for m in range(4))
+    assert set(first) == {LogKey("critic_loss"), LogKey("q_scalarised"),
+                          LogKey("critic_grad_norm")}
+    assert {LogKey("actor_loss"), LogKey("actor_grad_norm"), LogKey("router_entropy", 2),
+            LogKey("expert_utilisation", 2, 3)} <= set(second)
+    util = sum(second[LogKey("expert_utilisation", 0, m)] for m in range(4))
     assert util == pytest.approx(1.0, abs=1e-5)
     assert all(isinstance(v, float) for v in second.values())
     ddpg = Learner(config("moma-ddpg"), DIMS, seed=8)
-    assert "actor_loss" in ddpg.update(batch)
-    assert not any(k.startswith("router") for k in ddpg.update(batch))
+    assert LogKey("actor_loss") in ddpg.update(batch)
+    assert not any(k.name.startswith("router") for k in ddpg.update(batch))
 
 
 def test_actor_is_not_touched_on_critic_only_steps_and_targets_lag():
@@ -251,7 +258,7 @@ def test_actor_is_not_touched_on_critic_only_steps_and_targets_lag():
 def test_grad_clip_zero_still_logs_the_norm():
     learner = Learner(config("moma-ddpg", grad_clip=0.0), DIMS, seed=10)
     logs = learner.update(make_batch())
-    assert logs["critic_grad_norm"] > 0 and logs["actor_grad_norm"] > 0
+    assert logs[LogKey("critic_grad_norm")] > 0 and logs[LogKey("actor_grad_norm")] > 0
 
 
 def test_act_is_deterministic_numpy_in_bounds():

@@ -30,3 +30,13 @@ class Dims:
     def joint_action_dim(self) -> int:
         """Length of the flattened joint action ``A * act``."""
         return self.n_agents * self.action_dim
+
+    @classmethod
+    def of(cls, env) -> Dims:
+        """The sizes of a batched environment (:func:`e2m2.envs.make_batched`)."""
+        return cls(n_agents=env.n_agents, obs_dim=env.obs_dim, state_dim=env.state_dim,
+                   action_dim=env.action_dim, n_objectives=env.n_objectives)
+
+    def as_list(self) -> list[int]:
+        """``[n_agents, obs_dim, state_dim, action_dim, n_objectives]`` (checkpoints, policies)."""
+        return [self.n_agents, self.obs_dim, self.state_dim, self.action_dim, self.n_objectives]

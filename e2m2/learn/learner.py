@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -30,6 +30,19 @@ from torch import Tensor, nn
 from e2m2.config import AlgorithmConfig
 from e2m2.learn.networks import Dims, VectorCritics, build_actor
 from e2m2.learn.replay import Batch
+
+
+class LogKey(NamedTuple):
+    """What one training-log value measures: a statistic, for the team or one agent / expert
+    (the long-form columns ``name, agent, expert`` of ``train_log.csv``)."""
+
+    name: str
+    """``critic_loss``, ``q_scalarised``, ``critic_grad_norm``, ``actor_loss``,
+    ``actor_grad_norm``, ``router_entropy`` or ``expert_utilisation``."""
+    agent: int | None = None
+    """The agent of a per-agent statistic, else None."""
+    expert: int | None = None
+    """The expert of a per-expert statistic, else None."""
 
 
 class NonFiniteError(ValueError):
@@ -156,18 +169,18 @@ class Learner:
             loss = loss + cfg.router_entropy_coef * neg_entropy.sum()
         return loss, alpha
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> dict[LogKey, float]:
         """One iteration: critic step, and every ``effective_policy_delay`` calls the actor
-        step and the soft target update. Returns float logs.
+        step and the soft target update. Returns float logs keyed by :class:`LogKey`.
 
         Logs: ``critic_loss`` (sum over critics of each one's mean squared error over batch
         and objectives), ``q_scalarised`` (batch mean of ``w . Q_1(s, a, w)`` before the
         step), ``critic_grad_norm`` (before clipping); on actor steps also ``actor_loss``,
-        ``actor_grad_norm`` and, for E2M2, ``router_entropy_agent{i}`` (batch-mean entropy of
-        alpha_i) and ``expert_util_agent{i}_expert{m}`` (batch-mean alpha_im).
+        ``actor_grad_norm`` and, for experts, ``router_entropy`` per agent (batch-mean entropy
+        of alpha_i) and ``expert_utilisation`` per agent and expert (batch-mean alpha_im).
         """
         cfg = self.cfg
-        names: list[str] = []
+        names: list[LogKey] = []
         values: list[Tensor] = []
 
         # --- critic: critic_loss = sum_j mean_{b, k} (Q_j(s, a, w)[b, k] - y[b, k])^2, i.e.
@@ -182,7 +195,7 @@ class Learner:
         critic_norm = self._clip(self._critic_params)
         self._check_finite(critic_loss=critic_loss, critic_grad_norm=critic_norm)
         self.critic_optim.step()
-        names += ["critic_loss", "q_scalarised", "critic_grad_norm"]
+        names += [LogKey("critic_loss"), LogKey("q_scalarised"), LogKey("critic_grad_norm")]
         values += [critic_loss.detach(), (q[0].detach() * batch.weights).sum(-1).mean(),
                    critic_norm]
         self.updates += 1
@@ -196,15 +209,15 @@ class Learner:
             self._check_finite(actor_loss=actor_loss, actor_grad_norm=actor_norm)
             self.actor_optim.step()
             self.soft_update()
-            names += ["actor_loss", "actor_grad_norm"]
+            names += [LogKey("actor_loss"), LogKey("actor_grad_norm")]
             values += [actor_loss.detach(), actor_norm]
             if alpha is not None:
                 alpha = alpha.detach()
                 entropy = -router_negative_entropy(alpha, cfg.router_log_eps)  # [A]
                 usage = alpha.mean(dim=0)  # [A, M]
                 n_agents, n_experts = usage.shape
-                names += [f"router_entropy_agent{i}" for i in range(n_agents)]
-                names += [f"expert_util_agent{i}_expert{m}" for i in range(n_agents)
+                names += [LogKey("router_entropy", i) for i in range(n_agents)]
+                names += [LogKey("expert_utilisation", i, m) for i in range(n_agents)
                           for m in range(n_experts)]
                 values += [entropy, usage.reshape(-1)]
         # one conversion for all logs instead of one .item() each
@@ -245,14 +258,10 @@ class Learner:
         return {"actor": self.actor, "actor_target": self.actor_target,
                 "critics": self.critics, "critic_targets": self.critic_targets}
 
-    def _dims_list(self) -> list[int]:
-        d = self.dims
-        return [d.n_agents, d.obs_dim, d.state_dim, d.action_dim, d.n_objectives]
-
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue bit-for-bit; loadable with ``weights_only=True``."""
         state: dict[str, Any] = {name: m.state_dict() for name, m in self._modules().items()}
-        state.update(method=self.cfg.method, dims=self._dims_list(), updates=self.updates,
+        state.update(method=self.cfg.method, dims=self.dims.as_list(), updates=self.updates,
                      actor_optim=self.actor_optim.state_dict(),
                      critic_optim=self.critic_optim.state_dict(),
                      generator=self.generator.get_state())
@@ -260,9 +269,9 @@ class Learner:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` (same method and dims required)."""
-        if state["method"] != self.cfg.method or list(state["dims"]) != self._dims_list():
+        if state["method"] != self.cfg.method or list(state["dims"]) != self.dims.as_list():
             raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
-                             f" this learner is {self.cfg.method} with {self._dims_list()}")
+                             f" this learner is {self.cfg.method} with {self.dims.as_list()}")
         for name, module in self._modules().items():
             module.load_state_dict(state[name])
         self.actor_optim.load_state_dict(state["actor_optim"])
