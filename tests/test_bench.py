@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from e2m2.bench import env as bench
+from e2m2.bench.train import bench_train
 
 
 def test_env_benchmark_table(tmp_path):
@@ -27,7 +28,7 @@ def test_eval_benchmark_table(tmp_path):
 
 
 def test_train_benchmark_table(tmp_path):
-    df = bench.bench_train(methods=("e2m2",), learning_steps=20, update_iterations=10,
+    df = bench_train(methods=("e2m2",), learning_steps=20, update_iterations=10,
                            out_dir=str(tmp_path))
     row = df.iloc[0]
     assert row["method"] == "e2m2" and row["actor_parameters"] == 79672

@@ -16,7 +16,8 @@ from e2m2.config import build_config
 from e2m2.envs import analytic
 from e2m2.metrics import expected_utility
 from e2m2.preferences import evaluation_sweep
-from e2m2.learn.loop import RunLockedError, TrainingInterrupted, load_policy, train
+from e2m2.learn.loop import RunLockedError, TrainingInterrupted, train
+from e2m2.learn.policy import load_policy
 
 # Learning-test budget: 3,000 env steps (500 random), one update per step, 2x64 networks,
 # batch 64, evaluated on a 10-preference sweep; about 10 s per method on one core.
