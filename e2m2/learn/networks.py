@@ -308,12 +308,28 @@ def matched_trunk_width(dims: Dims, e2m2_hidden_sizes: tuple[int, ...], num_expe
     return width
 
 
-def build_actor(cfg: AlgorithmConfig, dims: Dims) -> tuple[nn.Module, dict[str, Any]]:
-    """The actor of ``cfg.method`` and a description of its size.
+def _expert_actor(cfg: AlgorithmConfig, dims: Dims) -> tuple[nn.Module, int | None]:
+    """E2M2: :class:`ExpertActor` with ``cfg.hidden_sizes`` (never widened)."""
+    return ExpertActor(dims, tuple(cfg.hidden_sizes), cfg.num_experts,
+                       cfg.expert_hidden_sizes), None
 
-    ``e2m2*``: :class:`ExpertActor` with ``cfg.hidden_sizes``. ``moma-*``: :class:`MultiHeadActor`
-    with ``cfg.hidden_sizes``, or, with ``cfg.param_match``, every trunk layer widened to
-    :func:`matched_trunk_width` (the paper's parameter-matched baseline).
+
+def _multi_head_actor(cfg: AlgorithmConfig, dims: Dims) -> tuple[nn.Module, int | None]:
+    """MOMA-AC: :class:`MultiHeadActor`, with ``param_match`` every trunk layer widened to
+    :func:`matched_trunk_width` (the paper's parameter-matched baseline)."""
+    if not cfg.param_match:
+        return MultiHeadActor(dims, tuple(cfg.hidden_sizes)), None
+    width = matched_trunk_width(dims, cfg.hidden_sizes, cfg.num_experts, cfg.expert_hidden_sizes)
+    return MultiHeadActor(dims, (width,) * len(cfg.hidden_sizes)), width
+
+
+ACTOR_BUILDERS = {"experts": _expert_actor, "multi_head": _multi_head_actor}
+"""Actor kind (:attr:`e2m2.methods.MethodSpec.actor`) -> ``builder(cfg, dims)`` returning
+``(actor, matched_width or None)``. A new actor kind is one entry here."""
+
+
+def build_actor(cfg: AlgorithmConfig, dims: Dims) -> tuple[nn.Module, dict[str, Any]]:
+    """The actor of ``cfg.method`` (by its registry entry's actor kind) and its size.
 
     Returns ``(actor, info)`` with ``info`` = ``actor_parameters``, ``e2m2_actor_parameters``
     (E2M2's count for the same config, the matching target), ``matched_width`` (the width
@@ -321,17 +337,8 @@ def build_actor(cfg: AlgorithmConfig, dims: Dims) -> tuple[nn.Module, dict[str, 
     """
     e2m2_count = expert_actor_parameters(dims, cfg.hidden_sizes, cfg.num_experts,
                                          cfg.expert_hidden_sizes)
-    matched: int | None = None
-    if cfg.spec.has_experts:
-        hidden = tuple(cfg.hidden_sizes)
-        actor: nn.Module = ExpertActor(dims, hidden, cfg.num_experts, cfg.expert_hidden_sizes)
-    else:
-        hidden = tuple(cfg.hidden_sizes)
-        if cfg.param_match:
-            matched = matched_trunk_width(dims, cfg.hidden_sizes, cfg.num_experts,
-                                          cfg.expert_hidden_sizes)
-            hidden = (matched,) * len(cfg.hidden_sizes)
-        actor = MultiHeadActor(dims, hidden)
+    actor, matched = ACTOR_BUILDERS[cfg.spec.actor](cfg, dims)
+    hidden = tuple(cfg.hidden_sizes) if matched is None else (matched,) * len(cfg.hidden_sizes)
     info = {"actor_parameters": count_parameters(actor), "e2m2_actor_parameters": e2m2_count,
             "matched_width": matched, "actor_hidden_sizes": hidden}
     return actor, info
