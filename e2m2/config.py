@@ -186,8 +186,8 @@ class RunConfig:
 
         _check(isinstance(self.env, str) and self.env in SCENARIOS, "env", self.env,
                f"one of {', '.join(SCENARIOS)}")
-        trainable = [name for name, sc in SCENARIOS.items() if sc.complete]
-        _check(SCENARIOS[self.env].complete, "env", self.env,
+        trainable = [name for name, sc in SCENARIOS.items() if sc.has_batched_stepper]
+        _check(SCENARIOS[self.env].has_batched_stepper, "env", self.env,
                f"a scenario whose batched stepper is written: {', '.join(trainable)} (the "
                "others are ParallelEnvs only so far)")
         _check(isinstance(self.seed, int) and not isinstance(self.seed, bool) and

@@ -120,7 +120,7 @@ def test_scenarios_without_batched_physics_are_refused(monkeypatch):
     from e2m2.envs import registry
 
     monkeypatch.setitem(registry.SCENARIOS, "Ant-9x9", dataclasses.replace(
-        registry.SCENARIOS["Ant-2x4"], name="Ant-9x9", complete=False))
+        registry.SCENARIOS["Ant-2x4"], name="Ant-9x9", has_batched_stepper=False))
     with pytest.raises(ConfigError, match="env='Ant-9x9' is not allowed: a scenario whose "
                                           "batched stepper is written"):
         build_config("smoke", env="Ant-9x9")

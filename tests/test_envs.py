@@ -182,7 +182,8 @@ def test_bad_names_and_options_are_rejected_with_clear_messages():
 
     from e2m2.envs.batched import BatchedMaMuJoCo
 
-    unwritten = dataclasses.replace(envs.SCENARIOS["Ant-2x4"], name="Ant-9x9", complete=False)
+    unwritten = dataclasses.replace(envs.SCENARIOS["Ant-2x4"], name="Ant-9x9",
+                                    has_batched_stepper=False)
     with pytest.raises(ValueError, match=r"does not support Ant-9x9"):
         BatchedMaMuJoCo(unwritten, 1)
 

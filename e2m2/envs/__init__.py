@@ -5,7 +5,12 @@ Public API::
     env = e2m2.envs.make("Ant-2x4")                 # PettingZoo ParallelEnv, vector rewards
     benv = e2m2.envs.make_batched("Ant-2x4", 8)     # N copies behind one array API
 
-See :mod:`e2m2.envs.registry` for the scenarios and their objectives.
+Modules: ``registry`` (scenarios and objectives) and ``robots`` (per-robot physics terms) are
+plain data; ``base`` (the batched API) and ``analytic`` (the closed-form task) are pure numpy;
+``mamujoco`` (the reference ParallelEnv), ``batched`` (the fast stepper) and
+``analytic_parallel`` import MuJoCo, Gymnasium or PettingZoo, so ``make`` and ``make_batched``
+import them only when called: importing this package stays light. A new robot is a
+``RobotSpec`` in ``robots`` plus a ``Scenario`` in ``registry``.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ def make(name: str, **options: Any):
     """
     scenario = get_scenario(name)
     if scenario.kind == "analytic":
-        from e2m2.envs.analytic import AnalyticParallelEnv
+        from e2m2.envs.analytic_parallel import AnalyticParallelEnv
 
         return AnalyticParallelEnv(scenario, **options)
     from e2m2.envs.mamujoco import MultiObjectiveMaMuJoCo

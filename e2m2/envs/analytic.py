@@ -1,6 +1,7 @@
 r"""A tiny two-objective, multi-agent task whose Pareto front is known in closed form.
 
-For learning tests and teaching. ``n`` agents (default 2) each choose one torque-like action
+For learning tests and teaching; pure numpy (the PettingZoo wrapper is
+:mod:`e2m2.envs.analytic_parallel`). ``n`` agents (default 2) each choose one torque-like action
 :math:`a_i \in [-1, 1]` at every one of :math:`T` steps (default 5; episodes are truncated,
 never terminated). Let
 
@@ -44,11 +45,9 @@ which :func:`optimal_sweep_hypervolume` evaluates.
 
 from __future__ import annotations
 
-import gymnasium
 import numpy as np
-from pettingzoo.utils.env import ParallelEnv
 
-from e2m2.envs.batched import BatchedEnvBase
+from e2m2.envs.base import BatchedEnvBase
 from e2m2.envs.registry import Scenario
 
 
@@ -98,11 +97,7 @@ class BatchedAnalytic(BatchedEnvBase):
         horizon = scenario.max_episode_steps if horizon is None else horizon
         if not (isinstance(horizon, int) and horizon >= 1):
             raise ValueError(f"horizon={horizon!r} is not allowed: an integer >= 1")
-        if not (isinstance(num_envs, int) and num_envs >= 1):
-            raise ValueError(f"num_envs={num_envs!r} is not allowed: an integer >= 1")
-        self.scenario = scenario
-        self.num_envs = num_envs
-        self.autoreset = autoreset
+        self._init_batch(scenario, num_envs, autoreset)
         self.n_agents = n_agents
         self.agents = [f"agent_{i}" for i in range(n_agents)]
         self.obs_dim = 1 + n_agents
@@ -111,9 +106,7 @@ class BatchedAnalytic(BatchedEnvBase):
         self.obs_dims = [self.obs_dim] * n_agents
         self.action_dims = [1] * n_agents
         self.n_objectives = 2
-        self.objective_names = scenario.objective_names
         self.max_episode_steps = horizon
-        self._init_generators()
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray]:
         t = (self.elapsed / self.max_episode_steps)[:, None]
@@ -153,59 +146,4 @@ class BatchedAnalytic(BatchedEnvBase):
         self.set_rng_states(list(state["rngs"]))
 
     def close(self) -> None:
-        pass
-
-
-class AnalyticParallelEnv(ParallelEnv):
-    """The analytic task as a PettingZoo ParallelEnv with vector rewards."""
-
-    metadata = {"render_modes": [], "name": "mo_analytic", "is_parallelizable": True}
-
-    def __init__(self, scenario: Scenario, n_agents: int = 2, horizon: int | None = None):
-        self._batched = BatchedAnalytic(scenario, 1, autoreset=False, n_agents=n_agents,
-                                        horizon=horizon)
-        self.scenario = scenario
-        self.possible_agents = list(self._batched.agents)
-        self.agents = list(self.possible_agents)
-        self.objective_names = scenario.objective_names
-        box = gymnasium.spaces.Box
-        self.observation_spaces = {a: box(0.0, 1.0, (self._batched.obs_dim,), np.float64)
-                                   for a in self.possible_agents}
-        self.action_spaces = {a: box(-1.0, 1.0, (1,), np.float32) for a in self.possible_agents}
-        self.reward_spaces = {a: box(0.0, 1.0, (2,), np.float64) for a in self.possible_agents}
-        self._obs = None
-
-    def observation_space(self, agent):
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent):
-        return self.action_spaces[agent]
-
-    def reward_space(self, agent):
-        return self.reward_spaces[agent]
-
-    def _split(self, arr):
-        return {a: arr[0, i].copy() for i, a in enumerate(self.possible_agents)}
-
-    def reset(self, seed=None, options=None):
-        obs, _ = self._batched.reset(seed=seed)
-        self.agents = list(self.possible_agents)
-        self._obs = obs
-        return self._split(obs), {a: {} for a in self.possible_agents}
-
-    def step(self, actions):
-        joint = np.array([[np.asarray(actions[a], dtype=np.float64).reshape(1)
-                           for a in self.possible_agents]])
-        obs, rew, term, trunc, _ = self._batched.step(joint)
-        if term[0] or trunc[0]:
-            self.agents = []
-        agents = self.possible_agents
-        return (self._split(obs), {a: rew[0].copy() for a in agents},
-                {a: bool(term[0]) for a in agents}, {a: bool(trunc[0]) for a in agents},
-                {a: {} for a in agents})
-
-    def state(self):
-        return self._batched._observe()[1][0]
-
-    def close(self):
         pass

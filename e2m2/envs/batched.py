@@ -1,4 +1,4 @@
-"""The batched stepper: N copies of a MaMuJoCo scenario behind one array API.
+"""The batched stepper: N copies of a MaMuJoCo scenario behind one array API (:mod:`.base`).
 
 One ``MjModel`` and N ``MjData``. Each step writes the joint torques of every copy, runs
 ``mj_step`` (frame skip) and ``mj_rnePostConstraint`` exactly as Gymnasium's ``MujocoEnv`` does,
@@ -8,18 +8,15 @@ vector rewards, termination and truncation for all copies with a handful of arra
 No PettingZoo or Gymnasium environment is stepped, so the Python overhead per copy is a few
 microseconds on top of the physics.
 
+The robot's reward terms, health check, state layout and reset noise come from its
+:class:`~e2m2.envs.robots.RobotSpec` (data, checked against the Gymnasium robot at
+construction); nothing here branches on a robot's name. Partition and observations come from
+MaMuJoCo itself, through one reference environment.
+
 Copy ``n`` reset with seed ``s + n`` reproduces, bit for bit, MaMuJoCo's environment reset with
 seed ``s + n`` and fed the same actions (``tests/test_envs.py`` checks it), including the
 automatic resets after termination or truncation, which draw from the copy's own generator as
 ``env.reset()`` without a seed would.
-
-Array API (Gymnasium vector-env style, same-step autoreset)::
-
-    obs, info = env.reset(seed=0)                       # obs [N, agents, obs_dim]
-    obs, rewards, terminated, truncated, info = env.step(actions)   # actions [N, agents, act]
-    info["state"]        [N, state_dim]  global state of the returned observation
-    info["final_obs"]    [N, agents, obs_dim]  last observation of copies that just ended
-    info["final_state"]  [N, state_dim]
 """
 
 from __future__ import annotations
@@ -28,69 +25,38 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from gymnasium.utils import seeding
 
+from e2m2.envs.base import BatchedEnvBase
 from e2m2.envs.mamujoco import MultiObjectiveMaMuJoCo
 from e2m2.envs.registry import Scenario
+from e2m2.envs.robots import (
+    GYMNASIUM_KEYWORDS,
+    HEALTH_PLANAR,
+    HEALTH_TORSO_Z,
+    NOISE_UNIFORM,
+    RobotSpec,
+    get_robot,
+)
 
 _INTEGRATION_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+_ABSENT = object()
 
 
-class BatchedEnvBase:
-    """Shared attributes and seeding of the batched environments."""
+def _plain(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list | tuple | np.ndarray) else value
 
-    scenario: Scenario
-    num_envs: int
-    n_agents: int
-    obs_dim: int
-    state_dim: int
-    action_dim: int
-    n_objectives: int
-    objective_names: tuple[str, ...]
-    max_episode_steps: int
 
-    def _init_generators(self) -> None:
-        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
-        self.elapsed = np.zeros(self.num_envs, dtype=np.int64)
-
-    def _seed(self, seed: int | list[int] | None) -> None:
-        if seed is None:
-            return
-        seeds = [seed + n for n in range(self.num_envs)] if isinstance(seed, int | np.integer) \
-            else list(seed)
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"reset(seed=...) got {len(seeds)} seeds for {self.num_envs} copies")
-        for n, s in enumerate(seeds):
-            self._rngs[n], _ = seeding.np_random(int(s))
-
-    def _rng(self, n: int) -> np.random.Generator:
-        if self._rngs[n] is None:  # as Gymnasium: never seeded -> a random seed
-            self._rngs[n], _ = seeding.np_random()
-        return self._rngs[n]
-
-    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
-        actions = np.asarray(actions, dtype=np.float64)
-        expected = (self.num_envs, self.n_agents, self.action_dim)
-        if actions.shape != expected:
-            raise ValueError(f"actions have shape {actions.shape}; expected {expected} "
-                             "(copies, agents, action_dim)")
-        if not np.isfinite(actions).all():
-            bad = np.argwhere(~np.isfinite(actions))[0]
-            raise ValueError(f"non-finite action {actions[tuple(bad)]} at (copy, agent, joint)="
-                             f"{tuple(int(i) for i in bad)}")
-        return actions
-
-    def rng_states(self) -> list[dict | None]:
-        """Bit-generator states of every copy (for checkpoints)."""
-        return [None if r is None else r.bit_generator.state for r in self._rngs]
-
-    def set_rng_states(self, states: list[dict | None]) -> None:
-        for n, st in enumerate(states):
-            if st is None:
-                self._rngs[n] = None
-            else:
-                self._rngs[n], _ = seeding.np_random(0)
-                self._rngs[n].bit_generator.state = st
+def _check_spec(spec: RobotSpec, base: Any, scenario: Scenario) -> None:
+    """The spec's Gymnasium parameters must be the built robot's (it stores each as ``_<name>``)."""
+    for name in GYMNASIUM_KEYWORDS:
+        ours = getattr(spec, name)
+        theirs = getattr(base, "_" + name, _ABSENT)
+        same = (theirs is _ABSENT if ours is None
+                else theirs is not _ABSENT and _plain(ours) == _plain(theirs))
+        if not same:
+            raise ValueError(f"{scenario.name}: RobotSpec {spec.name}.{name}={ours!r} in "
+                             f"e2m2.envs.robots disagrees with Gymnasium's {spec.name}-v5 "
+                             f"({'no such parameter' if theirs is _ABSENT else repr(theirs)})")
 
 
 class BatchedMaMuJoCo(BatchedEnvBase):
@@ -98,58 +64,57 @@ class BatchedMaMuJoCo(BatchedEnvBase):
 
     def __init__(self, scenario: Scenario, num_envs: int, autoreset: bool = True,
                  **options: Any) -> None:
-        if not (isinstance(num_envs, int) and num_envs >= 1):
-            raise ValueError(f"num_envs={num_envs!r} is not allowed: an integer >= 1")
-        if not scenario.complete:
+        self._init_batch(scenario, num_envs, autoreset)
+        if not scenario.has_batched_stepper:
             raise ValueError(f"the batched stepper does not support {scenario.name} yet "
-                             "(its registry entry is marked incomplete); use e2m2.envs.make")
-        self.scenario = scenario
-        self.num_envs = num_envs
-        self.autoreset = autoreset
+                             "(its registry entry has has_batched_stepper=False); use "
+                             "e2m2.envs.make")
+        robot = get_robot(scenario.robot)
         # One reference environment gives the model, the partition and the observation map.
         self.reference = MultiObjectiveMaMuJoCo(scenario, **options)
+        spec = robot.configured(self.reference.options)  # the scenario's options applied
         mamujoco = self.reference.mamujoco
         base = mamujoco.single_agent_env.unwrapped
-        self._base = base
+        _check_spec(spec, base, scenario)
+        missing = {t for o in scenario.objectives for t in o.terms} - set(spec.reward_terms)
+        if missing:
+            raise ValueError(f"{scenario.name}: objectives sum {sorted(missing)}, which "
+                             f"{spec.name} does not pay (it pays {spec.reward_terms})")
+        self.robot = spec
         self.model = base.model
         self.datas = [mujoco.MjData(self.model) for _ in range(num_envs)]
         self.frame_skip = int(base.frame_skip)
         self.dt = float(base.dt)
         self.max_episode_steps = int(mamujoco.single_agent_env.spec.max_episode_steps)
-        self.objective_names = scenario.objective_names
         self.n_objectives = scenario.n_objectives
         self.agents = list(mamujoco.possible_agents)
         self.n_agents = len(self.agents)
 
-        # --- robot constants (Gymnasium <robot>-v5's attribute names) ---
-        # Ant: forward velocity of the main body's xpos, a healthy-z range that pays a survival
-        # bonus and terminates, contact costs and cfrc_ext in the state. HalfCheetah: forward
-        # velocity of qpos[0], none of the others. Robots beyond these two are marked
-        # incomplete in the registry.
-        self._forward_weight = float(base._forward_reward_weight)
-        self._ctrl_weight = float(base._ctrl_cost_weight)
-        self._noise = float(base._reset_noise_scale)
-        self._has_health = hasattr(base, "_healthy_reward")
-        self._has_contact = hasattr(base, "_contact_cost_weight")
-        self._x_from_qpos = not hasattr(base, "_main_body")
-        self._main_body = 0 if self._x_from_qpos else self.model.body(base._main_body).id
-        # planar walkers (Walker2d, Hopper): health from the torso's height qpos[1] and angle
-        # qpos[2] on open intervals (Hopper also bounds the whole state), velocities clipped to
-        # [-10, 10] in the observation, uniform reset noise on the velocities too
-        self._planar = hasattr(base, "_healthy_angle_range")
-        if self._has_health:
-            self._healthy_reward = float(base._healthy_reward)
-            self._terminate_when_unhealthy = bool(base._terminate_when_unhealthy)
-            self._z_lo, self._z_hi = (float(z) for z in base._healthy_z_range)
-        if self._planar:
-            self._angle_lo, self._angle_hi = (float(a) for a in base._healthy_angle_range)
-            self._state_range = (tuple(float(r) for r in base._healthy_state_range)
-                                 if hasattr(base, "_healthy_state_range") else None)
+        # --- robot constants, from the spec ---
+        self._forward_weight = float(spec.forward_reward_weight)
+        self._ctrl_weight = float(spec.ctrl_cost_weight)
+        self._noise = float(spec.reset_noise_scale)
+        self._uniform_qvel_noise = spec.velocity_noise == NOISE_UNIFORM
+        self._x_from_qpos = spec.main_body is None
+        self._main_body = 0 if self._x_from_qpos else self.model.body(spec.main_body).id
+        self._velocity_clip = spec.state_velocity_clip
+        # the health check of the spec's kind (None: always healthy, never terminates)
+        self._healthy = {None: None, HEALTH_TORSO_Z: self._healthy_torso_z,
+                         HEALTH_PLANAR: self._healthy_planar}[spec.health]
+        if spec.health is not None:
+            self._healthy_reward = float(spec.healthy_reward)
+            self._terminate_when_unhealthy = bool(spec.terminate_when_unhealthy)
+            self._z_lo, self._z_hi = (float(z) for z in spec.healthy_z_range)
+        if spec.health == HEALTH_PLANAR:
+            self._angle_lo, self._angle_hi = (float(a) for a in spec.healthy_angle_range)
+            self._state_range = (None if spec.healthy_state_range is None else
+                                 tuple(float(r) for r in spec.healthy_state_range))
+        self._has_contact = spec.contact_cost_weight is not None
         if self._has_contact:
-            self._contact_weight = float(base._contact_cost_weight)
-            self._force_lo, self._force_hi = (float(f) for f in base._contact_force_range)
-        self._skip_qpos = int(base.observation_structure["skipped_qpos"])
-        self._include_cfrc = bool(getattr(base, "_include_cfrc_ext_in_observation", False))
+            self._contact_weight = float(spec.contact_cost_weight)
+            self._force_lo, self._force_hi = (float(f) for f in spec.contact_force_range)
+        self._skip_qpos = spec.skipped_qpos
+        self._include_cfrc = bool(spec.include_cfrc_ext_in_observation)
         self._init_qpos = np.array(base.init_qpos)
         self._init_qvel = np.array(base.init_qvel)
 
@@ -191,7 +156,6 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         self._x_after = np.zeros(n)
         self._state_pad = np.zeros((n, self.state_dim + 1))  # last column stays 0
         self._obs = np.zeros((n, self.n_agents, self.obs_dim))
-        self._init_generators()
         self._check_against_reference()
 
     # --- internals ------------------------------------------------------------------------
@@ -207,8 +171,8 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         refreshed for ``rows`` (all copies if None); returns copies of the full arrays.
 
         Both clip cfrc_ext to the contact-force range (MaMuJoCo's Ant ``body_fn`` does it
-        too); only the state clips Walker2d's and Hopper's velocities to [-10, 10], as the
-        Gymnasium robot does, while MaMuJoCo's observations read them unclipped.
+        too); only the state clips the velocities to the spec's ``state_velocity_clip``, as
+        the Gymnasium robot does, while MaMuJoCo's observations read them unclipped.
         """
         rows = slice(None) if rows is None else rows
         s = self._state_pad
@@ -221,8 +185,9 @@ class BatchedMaMuJoCo(BatchedEnvBase):
             s[rows, nq + nv: self.state_dim] = forces.reshape(forces.shape[0], -1)
         self._obs[rows] = s[rows][:, self._obs_gather]
         state = s[:, : self.state_dim].copy()
-        if self._planar:
-            np.clip(state[:, nq: nq + nv], -10, 10, out=state[:, nq: nq + nv])
+        if self._velocity_clip is not None:
+            c = self._velocity_clip
+            np.clip(state[:, nq: nq + nv], -c, c, out=state[:, nq: nq + nv])
         return self._obs.copy(), state
 
     def _reset_copy(self, n: int) -> None:
@@ -231,7 +196,7 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         mujoco.mj_resetData(self.model, d)
         d.qpos[:] = self._init_qpos + rng.uniform(low=-self._noise, high=self._noise,
                                                   size=self.model.nq)
-        if self._planar:
+        if self._uniform_qvel_noise:
             d.qvel[:] = self._init_qvel + rng.uniform(low=-self._noise, high=self._noise,
                                                       size=self.model.nv)
         else:
@@ -239,6 +204,23 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         mujoco.mj_forward(self.model, d)
         self.elapsed[n] = 0
         self._read(n)
+
+    def _healthy_torso_z(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """:data:`~e2m2.envs.robots.HEALTH_TORSO_Z`: finite state, ``qpos[2]`` in [lo, hi]."""
+        z = qpos[:, 2]
+        return (np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
+                & (self._z_lo <= z) & (z <= self._z_hi))
+
+    def _healthy_planar(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """:data:`~e2m2.envs.robots.HEALTH_PLANAR`: height, angle (and state) in open ranges."""
+        z, angle = qpos[:, 1], qpos[:, 2]
+        healthy = ((self._z_lo < z) & (z < self._z_hi)
+                   & (self._angle_lo < angle) & (angle < self._angle_hi))
+        if self._state_range is not None:
+            state = np.concatenate([qpos, qvel], axis=1)[:, 2:]
+            lo, hi = self._state_range
+            healthy &= ((lo < state) & (state < hi)).all(axis=1)
+        return healthy
 
     def _check_against_reference(self) -> None:
         """Our observation map must give MaMuJoCo's own observations (cheap, once)."""
@@ -291,36 +273,19 @@ class BatchedMaMuJoCo(BatchedEnvBase):
         forward = x_velocity * self._forward_weight
         ctrl_cost = self._ctrl_weight * np.sum(np.square(ctrl[rows]), axis=1)
         terms = {"reward_forward": forward, "reward_ctrl": -ctrl_cost}
-        healthy = np.ones(len(rows), dtype=bool)
-        if self._has_health:
-            qpos, qvel = self._qpos[rows], self._qvel[rows]
-            if self._planar:
-                z, angle = qpos[:, 1], qpos[:, 2]
-                healthy = ((self._z_lo < z) & (z < self._z_hi)
-                           & (self._angle_lo < angle) & (angle < self._angle_hi))
-                if self._state_range is not None:
-                    state = np.concatenate([qpos, qvel], axis=1)[:, 2:]
-                    lo, hi = self._state_range
-                    healthy &= ((lo < state) & (state < hi)).all(axis=1)
-            else:
-                z = qpos[:, 2]
-                healthy = (np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
-                           & (self._z_lo <= z) & (z <= self._z_hi))
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        if self._healthy is not None:
+            healthy = self._healthy(self._qpos[rows], self._qvel[rows])
             terms["reward_survive"] = healthy * self._healthy_reward
+            terminated[rows] = ~healthy & self._terminate_when_unhealthy
         if self._has_contact:
             forces = np.clip(self._cfrc[rows], self._force_lo, self._force_hi)
             terms["reward_contact"] = -(self._contact_weight * np.sum(
                 np.square(forces).reshape(len(rows), -1), axis=1))
         rewards = np.zeros((self.num_envs, self.n_objectives))
         for k, objective in enumerate(self.scenario.objectives):
-            total = terms[objective.terms[0]]
-            for t in objective.terms[1:]:  # the same order as the ParallelEnv's sum
-                total = total + terms[t]
-            rewards[rows, k] = total
-        terminated = np.zeros(self.num_envs, dtype=bool)
+            rewards[rows, k] = objective.total(terms)  # the same sum as the ParallelEnv's
         truncated = np.zeros(self.num_envs, dtype=bool)
-        if self._has_health:
-            terminated[rows] = ~healthy & self._terminate_when_unhealthy
         truncated[rows] = self.elapsed[rows] >= self.max_episode_steps
 
         obs, state = self._observe(rows)

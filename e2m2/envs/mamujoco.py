@@ -35,9 +35,6 @@ from e2m2.envs.registry import Scenario
 OBSERVATION_CATEGORIES = ("qpos", "qvel", "cfrc_ext", "cvel", "cinert", "qfrc_actuator")
 """Observation categories MaMuJoCo knows for the Gymnasium robots."""
 
-_MAMUJOCO_KEYS = ("agent_obsk", "local_categories", "global_categories", "agent_factorization",
-                  "render_mode")
-
 
 def _import_mamujoco():
     # gymnasium_robotics prints an Adroit notice on every import: keep the console clean.
@@ -115,7 +112,6 @@ class MultiObjectiveMaMuJoCo(ParallelEnv):
         d = scenario.n_objectives
         self.reward_spaces = {a: gymnasium.spaces.Box(-np.inf, np.inf, (d,), np.float64)
                               for a in self.possible_agents}
-        self._terms = [o.terms for o in scenario.objectives]
 
     # --- PettingZoo API -----------------------------------------------------------------
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
@@ -146,12 +142,9 @@ class MultiObjectiveMaMuJoCo(ParallelEnv):
 
     def vector_reward(self, info: dict[str, float]) -> np.ndarray:
         """Sum the base environment's reward terms into the objectives, in order."""
-        out = np.empty(len(self._terms))
-        for k, terms in enumerate(self._terms):
-            total = info[terms[0]]
-            for t in terms[1:]:
-                total = total + info[t]
-            out[k] = total
+        out = np.empty(self.scenario.n_objectives)
+        for k, objective in enumerate(self.scenario.objectives):
+            out[k] = objective.total(info)
         return out
 
     def state(self) -> np.ndarray:

@@ -1,13 +1,18 @@
 """The scenario registry: a scenario name -> robot, agent partition, observations, objectives.
 
-A new MaMuJoCo robot or partition is a new entry here, not a new code path: the ParallelEnv
-(:mod:`e2m2.envs.mamujoco`) and the batched stepper (:mod:`e2m2.envs.batched`) read everything
-they need from the entry. This module imports nothing heavy so that configs can validate names.
+A new partition or reward split of a supported robot is a new entry here, not a new code path:
+the ParallelEnv (:mod:`e2m2.envs.mamujoco`) and the batched stepper (:mod:`e2m2.envs.batched`)
+read everything they need from the entry. **A new robot** is a ``Scenario`` entry here plus a
+:class:`~e2m2.envs.robots.RobotSpec` entry (its physics terms) in :mod:`e2m2.envs.robots`;
+without the latter, mark the scenario ``has_batched_stepper=False`` (ParallelEnv only). This
+module imports nothing heavy so that configs can validate names.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -20,6 +25,17 @@ class Objective:
     """Keys of the base Gymnasium environment's ``info`` dict summed into this objective."""
     description: str
     """What the objective rewards, for docs and figure captions."""
+
+    def total(self, values: Mapping[str, Any]) -> Any:
+        """The sum of this objective's ``terms`` in ``values`` (numbers or arrays), in order.
+
+        The ParallelEnv and the batched stepper both sum through here, so they add the same
+        terms in the same order (floating-point sums depend on it).
+        """
+        total = values[self.terms[0]]
+        for t in self.terms[1:]:
+            total = total + values[t]
+        return total
 
 
 @dataclass(frozen=True)
@@ -38,10 +54,10 @@ class Scenario:
     """The reward vector, in order. Their sum is the base environment's scalar reward."""
     default_options: dict = field(default_factory=dict)
     """MaMuJoCo keyword arguments used unless the caller overrides them."""
-    complete: bool = True
-    """False for entries whose batched-stepper physics are not written yet (the batched
-    stepper implements Gymnasium's v5 Ant, HalfCheetah, Walker2d and Hopper; another robot, e.g.
-    Humanoid, needs its reward terms there first). Their ParallelEnv works already."""
+    has_batched_stepper: bool = True
+    """Whether the batched stepper (hence training and evaluation) can run this scenario: its
+    robot has a :class:`~e2m2.envs.robots.RobotSpec`. False: ParallelEnv (``make``) only, e.g.
+    for a robot such as Humanoid until its RobotSpec is written."""
     max_episode_steps: int = 1000
     """Truncation limit (Gymnasium's TimeLimit for MuJoCo robots)."""
 
