@@ -11,13 +11,13 @@ import pandas as pd
 import pytest
 import torch
 
-from e2m2.learn.learner import NonFiniteError
 from e2m2.config import build_config
 from e2m2.envs import analytic
-from e2m2.metrics import expected_utility
-from e2m2.preferences import evaluation_sweep
+from e2m2.learn.learner import NonFiniteError
 from e2m2.learn.loop import RunLockedError, TrainingInterrupted, train
 from e2m2.learn.policy import load_policy
+from e2m2.metrics import expected_utility
+from e2m2.preferences import evaluation_sweep
 
 # Learning-test budget: 3,000 env steps (500 random), one update per step, 2x64 networks,
 # batch 64, evaluated on a 10-preference sweep; about 10 s per method on one core.
@@ -142,7 +142,7 @@ def test_non_finite_loss_stops_with_step_and_tensor_and_keeps_checkpoint(tmp_pat
                        hidden_sizes=(16,), critic_hidden_sizes=(16,))
     with pytest.raises(NonFiniteError, match=r"step (69[5-9]|7\d\d): critic_loss is not finite"):
         train(cfg, progress=False)
-    ckpt = torch.load(f"{cfg.run_dir()}/checkpoint/latest.pt", weights_only=True)
+    ckpt = torch.load(f"{cfg.run_dir()}/checkpoint/step-0000000500.pt", weights_only=True)
     assert int(ckpt["loop"]["step"]) == 500
 
 

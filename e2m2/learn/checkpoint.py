@@ -1,5 +1,13 @@
 """Checkpoints: the loop's own state and one save / restore of everything a resume needs.
 
+The checkpoint folder keeps the last :data:`KEPT_CHECKPOINTS` checkpoints
+(``step-<step>.pt``) and a ``manifest.json`` with each one's step, size and SHA-256. Loading
+verifies the newest against its manifest entry and falls back to the previous one, with one
+line naming the damaged file and the step it resumes from, when the newest is damaged (cut
+short by a full disk, a copy that stopped half-way, a bad block). When none is usable,
+:class:`CheckpointError` (exit 2) names the files and the choices; a run never silently starts
+over on top of its results.
+
 A checkpoint holds the learner (networks, targets, optimisers, its generator), the replay
 buffer, the collector (env physics, observations, preferences, episode bookkeeping, every
 collection generator), the :class:`LoopState` (step, logs, episodes, wall time), torch's global
@@ -11,7 +19,11 @@ bit on CPU.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import pickle
+import re
+import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -22,11 +34,26 @@ import numpy as np
 import torch
 
 from e2m2.config import ConfigError, RunConfig
-from e2m2.io import atomic_torch_save
+from e2m2.io import atomic_torch_save, atomic_write_json
 from e2m2.learn.learner import LogKey
 
 CHECKPOINT_FORMAT = 2
 """Version of the checkpoint layout; a checkpoint of another version is refused clearly."""
+
+KEPT_CHECKPOINTS = 2
+"""Checkpoints kept per run: the newest and the one before it (the way back if the newest is
+damaged)."""
+
+MANIFEST = "manifest.json"
+"""The checkpoint folder's index: ``{"format", "checkpoints": [{"file", "step", "bytes",
+"sha256"}, ...]}``, newest first."""
+
+_SLOT = re.compile(r"step-(\d+)\.pt")
+
+
+class CheckpointError(ConfigError):
+    """No checkpoint of a run folder can be used (a damaged file on disk is bad input: exit 2)."""
+
 
 VOLATILE_FIELDS = ("results_dir", "checkpoint_every", "log_every")
 """Config fields a resume may change; every other field must equal the checkpoint's
@@ -125,36 +152,119 @@ def _comparable(flat: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in flat.items() if k not in VOLATILE_FIELDS}
 
 
-def save_checkpoint(path: str | Path, cfg: RunConfig, parts: Mapping[str, Stateful]) -> None:
-    """Write every part's ``state_dict()`` (by name), torch's RNG and the config to ``path``.
+def has_checkpoint(folder: str | Path) -> bool:
+    """True when ``folder`` holds a checkpoint (usable or not): a manifest or a slot file."""
+    folder = Path(folder)
+    return (folder / MANIFEST).is_file() or any(_SLOT.fullmatch(p.name)
+                                                 for p in folder.glob("step-*.pt"))
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _manifest_entries(folder: Path) -> list[dict[str, Any]]:
+    """The manifest's entries, newest first; without a readable manifest, every slot file
+    (newest first, with no checksum to verify)."""
+    try:
+        with open(folder / MANIFEST, encoding="utf-8") as handle:
+            entries = json.load(handle)["checkpoints"]
+        return [dict(e) for e in entries if isinstance(e, dict) and _SLOT.fullmatch(e["file"])]
+    except (OSError, ValueError, KeyError, TypeError):
+        slots = [(int(m[1]), p.name) for p in folder.glob("step-*.pt")
+                 if (m := _SLOT.fullmatch(p.name))]
+        return [{"file": name, "step": step} for step, name in sorted(slots, reverse=True)]
+
+
+def save_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stateful],
+                    step: int) -> Path:
+    """Write every part's ``state_dict()`` (by name), torch's RNG and the config as the newest
+    checkpoint of ``folder``, then the manifest, then drop checkpoints beyond the last
+    :data:`KEPT_CHECKPOINTS`. Returns the new file.
 
     ``parts`` holds the stateful pieces of the run (learner, replay, collector, loop); numpy
-    arrays in their states are stored as tagged tensors and come back as numpy.
+    arrays in their states are stored as tagged tensors and come back as numpy. A failure at
+    any point (a kill, a full disk) leaves the earlier checkpoints and the manifest usable.
     """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
     payload = {name: _to_tensors(part.state_dict()) for name, part in parts.items()}
     payload.update(format=CHECKPOINT_FORMAT, config_json=json.dumps(cfg.flat_json()),
                    torch_rng=torch.get_rng_state())
+    path = folder / f"step-{step:010d}.pt"
     atomic_torch_save(payload, path)
+    entry = {"file": path.name, "step": int(step), "bytes": path.stat().st_size,
+             "sha256": _sha256(path)}
+    previous = [e for e in _manifest_entries(folder) if e["file"] != path.name
+                and (folder / e["file"]).is_file()]
+    kept = [entry, *previous][:KEPT_CHECKPOINTS]
+    atomic_write_json(folder / MANIFEST, {"format": CHECKPOINT_FORMAT, "checkpoints": kept})
+    names = {e["file"] for e in kept}
+    for stale in folder.glob("step-*.pt"):
+        if stale.name not in names:
+            stale.unlink(missing_ok=True)
+    return path
 
 
-def load_checkpoint(path: str | Path, cfg: RunConfig, parts: Mapping[str, Stateful]) -> None:
-    """Restore :func:`save_checkpoint` into ``parts``.
+def _read_verified(path: Path, entry: Mapping[str, Any]) -> dict[str, Any]:
+    """The checkpoint at ``path`` after checking its size and SHA-256 against ``entry`` (when
+    the manifest has them); ValueError / OSError say what is wrong."""
+    if "bytes" in entry and path.stat().st_size != int(entry["bytes"]):
+        raise ValueError(f"{path.stat().st_size} bytes, the manifest says {entry['bytes']}")
+    if "sha256" in entry and _sha256(path) != entry["sha256"]:
+        raise ValueError("its SHA-256 differs from the manifest's")
+    try:
+        saved = torch.load(path, weights_only=True)
+    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError) as err:
+        raise ValueError(f"torch cannot read it ({str(err).splitlines()[0]})") from None
+    if not isinstance(saved, dict) or saved.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"it is not a checkpoint of this version (format "
+                         f"{saved.get('format') if isinstance(saved, dict) else '?'}, this "
+                         f"version reads {CHECKPOINT_FORMAT})")
+    return saved
+
+
+def load_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stateful]) -> int:
+    """Restore the newest usable checkpoint of ``folder`` into ``parts``; returns its step.
+
+    A damaged newest checkpoint falls back to the previous one, with one line on stderr naming
+    the file and the step it resumes from.
 
     Raises:
-        ConfigError: the checkpoint was made with other settings (naming them) or by another
-            version of the checkpoint layout.
+        ConfigError: the checkpoint was made with other settings (naming them).
+        CheckpointError: no checkpoint is usable (naming each file and what is wrong).
     """
-    saved = torch.load(path, weights_only=True)
-    if saved.get("format") != CHECKPOINT_FORMAT:
-        raise ConfigError(f"{path} is a checkpoint of another layout (format "
-                          f"{saved.get('format', 1)}, this version reads {CHECKPOINT_FORMAT}); "
-                          "remove the run folder to start the run over")
+    folder = Path(folder)
+    problems = []
+    for entry in _manifest_entries(folder):
+        path = folder / entry["file"]
+        try:
+            saved = _read_verified(path, entry)
+        except (OSError, ValueError) as err:
+            problems.append(f"{path} ({err})")
+            continue
+        _check_same_settings(saved, cfg, folder)
+        for name, part in parts.items():
+            part.load_state_dict(_to_numpy(saved[name]))
+        torch.set_rng_state(saved["torch_rng"])
+        step = int(entry["step"])
+        if problems:
+            print(f"warning: checkpoint {'; '.join(problems)} is unusable; resuming from the "
+                  f"previous one, {path} (step {step})", file=sys.stderr)
+        return step
+    raise CheckpointError(
+        f"no usable checkpoint in {folder}: {'; '.join(problems) or 'none found'}. Restore the "
+        f"checkpoint folder from a copy, or remove the run folder {folder.parent} to start "
+        "the run over")
+
+
+def _check_same_settings(saved: Mapping[str, Any], cfg: RunConfig, folder: Path) -> None:
     before, now = _comparable(json.loads(saved["config_json"])), _comparable(cfg.flat_json())
     changed = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
     if changed:
-        raise ConfigError(f"{Path(path).parent.parent} holds a checkpoint made with other "
-                          f"settings ({', '.join(changed)}); use another results_dir or "
-                          "delete it")
-    for name, part in parts.items():
-        part.load_state_dict(_to_numpy(saved[name]))
-    torch.set_rng_state(saved["torch_rng"])
+        raise ConfigError(f"{folder.parent} holds a checkpoint made with other settings "
+                          f"({', '.join(changed)}); use another results_dir or delete it")

@@ -23,6 +23,7 @@ import contextlib
 import fcntl
 import json
 import os
+import shutil
 import signal
 import threading
 import time
@@ -38,7 +39,7 @@ from e2m2.envs import make_batched
 from e2m2.envs.dims import Dims
 from e2m2.eval.sweep import SweepEvaluator
 from e2m2.io import atomic_torch_save
-from e2m2.learn.checkpoint import LoopState, load_checkpoint, save_checkpoint
+from e2m2.learn.checkpoint import LoopState, has_checkpoint, load_checkpoint, save_checkpoint
 from e2m2.learn.collector import Collector, Episode
 from e2m2.learn.learner import Learner, NonFiniteError
 from e2m2.learn.replay import ReplayBuffer
@@ -162,7 +163,7 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
                   env_options: dict, interrupt: dict) -> TrainResult:
     torch.set_num_threads(cfg.torch_threads)
     algo = cfg.algorithm
-    checkpoint = run.checkpoint_dir / "latest.pt"
+    checkpoint = run.checkpoint_dir
 
     # --- seeding: independent streams for every consumer of randomness ---
     learner_seed, replay_seed, env_seed, data_seed = (
@@ -180,7 +181,7 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
                                cfg.episodes_per_preference, cfg.eval_seed, env_options)
     loop = LoopState()
     parts = {"learner": learner, "replay": replay, "collector": collector, "loop": loop}
-    resumed = checkpoint.exists()
+    resumed = has_checkpoint(checkpoint)
     if resumed:
         load_checkpoint(checkpoint, cfg, parts)
     else:  # a fresh start: rows of an earlier, abandoned attempt must not survive in this run
@@ -203,8 +204,7 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
 
     def save() -> None:
         learner.check_finite_parameters()  # never overwrite a good checkpoint with a bad one
-        checkpoint.parent.mkdir(parents=True, exist_ok=True)
-        save_checkpoint(checkpoint, cfg, parts)
+        save_checkpoint(checkpoint, cfg, parts, loop.step)
         run.write_train_log(loop.train_log)
         run.write_episodes(loop.episodes)
         clock.restart()
@@ -243,7 +243,7 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
             if interrupt["signal"] is not None or loop.step == stop_at_step:
                 save()
                 raise TrainingInterrupted(
-                    f"interrupted at step {loop.step}; checkpoint written to {checkpoint}; "
+                    f"interrupted at step {loop.step}; checkpoint written to {checkpoint}/; "
                     "rerun the same command to resume")
     except NonFiniteError as err:
         raise NonFiniteError(f"{err}. Training stopped; the last good checkpoint (if any) "
@@ -262,9 +262,7 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
         "final": {k: last_eval[k] for k in ("hypervolume", "eum", "cardinality", "sparsity")},
         "wall_time_s": loop.wall_time_s, "updates": learner.updates, "timing": clock.report(),
         "actor_parameters": learner.actor_info.get("actor_parameters")})
-    checkpoint.unlink(missing_ok=True)  # the run is complete: resuming needs nothing more
-    with contextlib.suppress(OSError):  # only if empty
-        checkpoint.parent.rmdir()
+    shutil.rmtree(checkpoint, ignore_errors=True)  # complete: resuming needs nothing more
     return TrainResult(str(run.path), "resumed" if resumed else "trained", run.read_metrics())
 
 
