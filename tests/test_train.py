@@ -13,7 +13,6 @@ import torch
 
 from e2m2.config import build_config
 from e2m2.envs import analytic
-from e2m2.learn.learner import NonFiniteError
 from e2m2.learn.loop import RunLockedError, TrainingInterrupted, train
 from e2m2.learn.policy import load_policy
 from e2m2.metrics import expected_utility
@@ -120,30 +119,6 @@ def test_refuses_a_run_folder_held_by_another_process(tmp_path):
         fcntl.flock(holder, fcntl.LOCK_EX)
         with pytest.raises(RunLockedError, match="another live process"):
             train(cfg, progress=False)
-
-
-def test_non_finite_loss_stops_with_step_and_tensor_and_keeps_checkpoint(tmp_path, monkeypatch):
-    from e2m2.envs.analytic import BatchedAnalytic
-
-    original = BatchedAnalytic.step
-    calls = {"n": 0}
-
-    def poisoned(self, actions, active=None):
-        out = list(original(self, actions, active))
-        calls["n"] += 1
-        if calls["n"] == 700:  # a corrupted reward: env step 695 (5 calls went to the step-0 sweep)
-            out[1] = np.full_like(out[1], np.nan)
-        return tuple(out)
-
-    monkeypatch.setattr(BatchedAnalytic, "step", poisoned)
-    cfg = build_config("smoke", env="Analytic-2", results_dir=str(tmp_path), total_steps=3000,
-                       start_steps=600, batch_size=600, buffer_size=3000, eval_every=10_000,
-                       checkpoint_every=500, n_eval_preferences=2, reference_point=(0, 0),
-                       hidden_sizes=(16,), critic_hidden_sizes=(16,))
-    with pytest.raises(NonFiniteError, match=r"step (69[5-9]|7\d\d): critic_loss is not finite"):
-        train(cfg, progress=False)
-    ckpt = torch.load(f"{cfg.run_dir()}/checkpoint/step-0000000500.pt", weights_only=True)
-    assert int(ckpt["loop"]["step"]) == 500
 
 
 def test_resuming_with_other_settings_is_refused_naming_them(tmp_path):

@@ -73,6 +73,16 @@ class Episode:
     """``[d]`` undiscounted return per objective."""
 
 
+def _check_finite(**arrays: np.ndarray) -> None:
+    """Raise :class:`NonFiniteError` naming the first non-finite array and its env copy (a NaN
+    that reached the replay would poison every later update)."""
+    for name, array in arrays.items():
+        if not np.isfinite(array).all():
+            copies = np.flatnonzero(~np.isfinite(array.reshape(len(array), -1)).all(axis=1))
+            raise NonFiniteError(f"{name} from the environment is not finite (env copy "
+                                 f"{int(copies[0])})")
+
+
 class Collector:
     """Steps the copies of a batched env; see the module docstring.
 
@@ -143,6 +153,8 @@ class Collector:
         if done.any():
             real_next_obs = np.where(done[:, None, None], info["final_obs"], next_obs)
             real_next_state = np.where(done[:, None], info["final_state"], info["state"])
+        _check_finite(observation=next_obs, final_observation=real_next_obs,
+                      state=info["state"], final_state=real_next_state, reward=rewards)
         batch = Transitions(self.obs, self.state, actions, rewards, real_next_obs,
                             real_next_state, terminated.astype(np.float32),
                             self.preferences.copy())

@@ -215,7 +215,10 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
         while loop.step < cfg.total_steps:
             # --- collect: random actions during the warm-up, then the actor plus noise ---
             policy = None if loop.step < cfg.start_steps else learner.act
-            transitions, finished = collector.step(policy)
+            try:
+                transitions, finished = collector.step(policy)
+            except NonFiniteError as err:
+                raise NonFiniteError(f"step {loop.step + 1}: {err}") from None
             replay.add(*transitions.replay_rows())
             loop.step += 1
             loop.episodes += [episode_row(e, loop.step, env.objective_names) for e in finished]

@@ -1,0 +1,140 @@
+"""Fault injection: whatever breaks during training, nothing is lost.
+
+Each fault is injected into a short Analytic-2 run and the run is then resumed; the resumed
+run's files must equal those of a run that never broke (``_assert_same_outputs``).
+"""
+
+from __future__ import annotations
+
+import errno
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from e2m2 import io as e2m2_io
+from e2m2.config import build_config
+from e2m2.envs.analytic import BatchedAnalytic
+from e2m2.learn.learner import Learner, NonFiniteError
+from e2m2.learn.loop import train
+from e2m2.runs import RunDir
+
+
+def fault_config(root: Path, **kw):
+    """A short Analytic-2 run (700 steps, checkpoints every 100, evaluations every 200)."""
+    base = dict(env="Analytic-2", method="e2m2", seed=5, results_dir=str(root),
+                total_steps=700, start_steps=100, eval_every=200, n_eval_preferences=3,
+                checkpoint_every=100, log_every=50, batch_size=32, buffer_size=700,
+                hidden_sizes=(16,), critic_hidden_sizes=(16,), reference_point=(0.0, 0.0))
+    base.update(kw)
+    return build_config("smoke", **base)
+
+
+def outputs(cfg) -> dict[str, pd.DataFrame]:
+    """Every results file of a run that a resume must reproduce (wall times excluded)."""
+    run = RunDir(cfg.run_dir())
+    return {"metrics": run.read_metrics().drop(columns="wall_time_s"),
+            "evaluations": pd.read_csv(run.evaluations), "episodes": run.read_episodes(),
+            "train_log": run.read_train_log(),
+            "policy": pd.DataFrame({k: v.flatten().numpy() for k, v in torch.load(
+                run.policy, weights_only=True)["actor"].items()}.items())}
+
+
+def assert_same_outputs(a, b) -> None:
+    got, expected = outputs(a), outputs(b)
+    for name, frame in expected.items():
+        if name == "policy":
+            for (_, x), (_, y) in zip(got[name].itertuples(index=False),
+                                      frame.itertuples(index=False), strict=True):
+                np.testing.assert_array_equal(x, y)
+        else:
+            pd.testing.assert_frame_equal(got[name], frame, obj=name)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    cfg = fault_config(tmp_path_factory.mktemp("whole"))
+    train(cfg, progress=False)
+    return cfg
+
+
+# --- non-finite values ------------------------------------------------------------------------
+def _poison_env(monkeypatch, at_call: int, output: int) -> None:
+    """NaN in env output ``output`` (0 observations, 1 rewards) of the ``at_call``-th step."""
+    original = BatchedAnalytic.step
+    calls = {"n": 0}
+
+    def poisoned(self, actions, active=None):
+        out = list(original(self, actions, active))
+        if self.num_envs == 1:  # the training env, not the evaluation sweep's
+            calls["n"] += 1
+            if calls["n"] == at_call:
+                out[output] = np.full_like(out[output], np.nan)
+        return tuple(out)
+
+    monkeypatch.setattr(BatchedAnalytic, "step", poisoned)
+
+
+def _poison_gradient(monkeypatch, at_update: int) -> None:
+    """A NaN gradient in the critics at update ``at_update``."""
+    original = Learner.update
+
+    def poisoned(self, batch):
+        if self.updates + 1 == at_update:
+            param = next(self.critics.parameters())
+            param.register_hook(lambda grad: torch.full_like(grad, float("nan")))
+        return original(self, batch)
+
+    monkeypatch.setattr(Learner, "update", poisoned)
+
+
+@pytest.mark.parametrize(("fault", "message"), [
+    ("observation", r"step 345: observation from the environment is not finite"),
+    ("reward", r"step 345: reward from the environment is not finite"),
+    ("gradient", r"step 345: critic_grad_norm is not finite"),
+])
+def test_a_non_finite_value_stops_the_run_naming_step_and_tensor(tmp_path, monkeypatch,
+                                                                 uninterrupted, fault, message):
+    cfg = fault_config(tmp_path)
+    if fault == "gradient":  # updates start at step 100 (the warm-up): update 246 is step 345
+        _poison_gradient(monkeypatch, at_update=246)
+    else:
+        _poison_env(monkeypatch, at_call=345, output=0 if fault == "observation" else 1)
+    with pytest.raises(NonFiniteError, match=message) as err:
+        train(cfg, progress=False)
+    assert "last good checkpoint" in str(err.value)
+    folder = RunDir(cfg.run_dir()).checkpoint_dir
+    assert sorted(p.name for p in folder.glob("step-*.pt")) == [
+        "step-0000000200.pt", "step-0000000300.pt"]
+    monkeypatch.undo()  # the fault is gone: the last good checkpoint resumes
+    assert train(cfg, progress=False).status == "resumed"
+    assert_same_outputs(cfg, uninterrupted)
+
+
+# --- a full disk ------------------------------------------------------------------------------
+def test_a_full_disk_during_a_results_write_loses_nothing(tmp_path, monkeypatch, uninterrupted):
+    cfg = fault_config(tmp_path)
+    run = RunDir(cfg.run_dir())
+    original = e2m2_io.atomic_write
+    writes = {"n": 0}
+
+    def full_disk_on_the_fourth_metrics_write(path, write):
+        if Path(path).name == run.metrics.name:
+            writes["n"] += 1
+            if writes["n"] == 4:  # the evaluation at step 600
+                def partial(handle):
+                    handle.write(b"env,method,se")
+                    raise OSError(errno.ENOSPC, "No space left on device")
+                return original(path, partial)
+        return original(path, write)
+
+    monkeypatch.setattr(e2m2_io, "atomic_write", full_disk_on_the_fourth_metrics_write)
+    with pytest.raises(OSError, match="No space left"):
+        train(cfg, progress=False)
+    assert run.read_metrics()["step"].tolist() == [0, 200, 400]  # the previous file, whole
+    assert not list(run.path.glob(".*.tmp"))  # no partial file left behind
+    monkeypatch.undo()
+    assert train(cfg, progress=False).status == "resumed"
+    assert_same_outputs(cfg, uninterrupted)
