@@ -1,6 +1,6 @@
-"""Result files of a run: schema, atomic writes, provenance, loading and aggregation.
+"""The run-folder layer: every file of a run, its schema, writing, reading and completeness.
 
-One run lives in ``results/<profile>/<env>/<method>/seed<k>/`` (``shared/DESIGN.md``)::
+One run lives in ``results/<profile>/<env>/<method>/seed<k>/``::
 
     config.json      {"config": ..., "provenance": ..., <extra>..., "started_at": ...}
     metrics.csv      one row per evaluation: env, method, seed, step, hypervolume, eum,
@@ -8,26 +8,28 @@ One run lives in ``results/<profile>/<env>/<method>/seed<k>/`` (``shared/DESIGN.
     evaluations.csv  one row per (evaluation, preference): env, method, seed, step,
                      pref_index, w_<objective>..., return_<objective>..., episode_length,
                      terminated
+    train_log.csv    training statistics in long form: step, name, agent, expert, value
+    episodes.csv     one row per finished training episode
+    sweep.csv        the final policy's preference sweep (columns of evaluations.csv)
+    policy.pt        the final actor (of a run trained here; never shipped with results)
+    checkpoint/      what resuming needs (removed when the run completes)
     run.json         written last, when the run is complete (the Make target)
 
-Every file is replaced atomically (a temporary file in the same folder, fsync, ``os.replace``),
-so a process killed at any moment leaves either the old or the new file, never a truncated
-one. The CSV files are plain: ``pd.read_csv(path)`` with no options reads them back.
+:class:`RunDir` is the one place that knows these names; every other module goes through it.
+Every file is replaced atomically (:mod:`e2m2.io`), so a process killed at any moment leaves
+either the old or the new file, never a truncated one. The CSV files are plain:
+``pd.read_csv(path)`` with no options reads them back. Statistics over runs are in
+:mod:`e2m2.analysis.stats`.
 
-Aggregation follows the paper's Figure 1 (mean +- SEM across seeds on a common step grid) and
-its headline number (the relative hypervolume improvement of E2M2 over the parameter-matched
-MOMA-AC baseline, "22%"), reported here with its spread across seeds and a bootstrap interval.
-
-This module never imports torch (figures import it); callers add torch threads / GPU to the
-provenance themselves.
+This module never imports torch; callers add torch threads / GPU to the provenance themselves.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import numbers
 import os
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -35,6 +37,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from e2m2.config import PROFILES, ConfigError
 from e2m2.io import atomic_write_json, atomic_write_text, now, provenance
 
 CONFIG_FILE = "config.json"
@@ -67,6 +70,21 @@ EPISODES_FILE = "episodes.csv"
 """Training episodes: step at the end, length, terminated, ``w_*`` and ``return_*``."""
 CHECKPOINT_DIR = "checkpoint"
 """Folder of what resuming needs (removed when the run completes)."""
+CHECKPOINT_MANIFEST = "manifest.json"
+"""The checkpoint folder's index (:mod:`e2m2.learn.checkpoint`): each kept checkpoint's
+file, step, size and SHA-256, newest first."""
+_CHECKPOINT_SLOT = re.compile(r"step-(\d+)\.pt")
+
+
+def checkpoint_name(step: int) -> str:
+    """``step-<step>.pt``: the file of the checkpoint taken at ``step``."""
+    return f"step-{int(step):010d}.pt"
+
+
+def checkpoint_step(name: str) -> int | None:
+    """The step of a checkpoint file name, or None for any other name."""
+    match = _CHECKPOINT_SLOT.fullmatch(name)
+    return int(match[1]) if match else None
 LOCK_FILE = ".lock"
 """The ``flock`` of the process writing the run."""
 OUTPUT_FILES = (METRICS_FILE, EVALUATIONS_FILE, TRAIN_LOG_FILE, EPISODES_FILE, SWEEP_FILE,
@@ -296,14 +314,9 @@ def _read_csv(path: Path, columns: Sequence[str]) -> pd.DataFrame:
     return pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(columns))
 
 
-def read_run(run_dir: str | os.PathLike) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
-    """Read one run folder.
-
-    Returns:
-        ``(document, metrics, evaluations)``: ``document`` is the whole of ``config.json``
-        (the configuration is ``document["config"]``, next to ``provenance`` and
-        ``started_at``); the two frames are empty (with the required columns) before the
-        first evaluation.
+def read_config(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """The whole ``config.json`` document of a run folder (the configuration is its
+    ``"config"``, next to ``provenance`` and ``started_at``).
 
     Raises:
         FileNotFoundError: when ``config.json`` is missing (not a run folder).
@@ -313,7 +326,22 @@ def read_run(run_dir: str | os.PathLike) -> tuple[dict[str, Any], pd.DataFrame, 
     if not config_path.is_file():
         raise FileNotFoundError(f"{config_path} not found: {run_dir} is not a run folder")
     with open(config_path, encoding="utf-8") as handle:
-        document = json.load(handle)
+        return json.load(handle)
+
+
+def read_run(run_dir: str | os.PathLike) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
+    """Read one run folder.
+
+    Returns:
+        ``(document, metrics, evaluations)``: ``document`` is the whole of ``config.json``
+        (:func:`read_config`); the two frames are empty (with the required columns) before the
+        first evaluation.
+
+    Raises:
+        FileNotFoundError: when ``config.json`` is missing (not a run folder).
+    """
+    run_dir = Path(run_dir)
+    document = read_config(run_dir)
     metrics = _read_csv(run_dir / METRICS_FILE, METRICS_COLUMNS)
     evaluations = _read_csv(run_dir / EVALUATIONS_FILE,
                             (*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMNS))
@@ -327,7 +355,8 @@ def load_results(results_dir: str | os.PathLike,
     Every folder holding a ``metrics.csv`` is a run; its ``evaluations.csv`` is read when
     present. Both frames get a ``run_dir`` column (the folder, as a path usable with
     :func:`read_run`). Pass one profile's folder (``results/<profile>``) so that runs of
-    different profiles are not mixed (:func:`aggregate` rejects such mixtures).
+    different profiles are not mixed (:func:`e2m2.analysis.stats.aggregate` rejects such
+    mixtures).
 
     Args:
         complete_only: keep only runs whose ``run.json`` exists (finished runs).
@@ -352,259 +381,27 @@ def load_results(results_dir: str | os.PathLike,
     return metrics, evaluations
 
 
-# --- aggregation -----------------------------------------------------------------------------
-def _require_columns(frame: pd.DataFrame, columns: Sequence[str]) -> None:
-    missing = [c for c in columns if c not in frame.columns]
-    if missing:
-        raise ValueError(f"metrics lack column(s) {missing}; got {list(frame.columns)}")
+# --- a profile's folder ----------------------------------------------------------------------
+def check_profile(profile: Any) -> str:
+    """``profile`` when it is one of :data:`e2m2.config.PROFILES`; a ConfigError otherwise."""
+    if not isinstance(profile, str) or profile not in PROFILES:
+        raise ConfigError(f"profile={profile!r} is not allowed: one of {', '.join(PROFILES)}")
+    return profile
 
 
-def _run_name(env: Any, method: Any, seed: Any) -> str:
-    return f"{env}/{method}/seed{seed}"
-
-
-def _check_unique(metrics: pd.DataFrame) -> None:
-    """One row per (env, method, seed, step): otherwise two result sets are mixed."""
-    repeated = metrics[metrics.duplicated([*RUN_KEY, "step"], keep=False)]
-    if not repeated.empty:
-        first = repeated.iloc[0]
-        raise ValueError(
-            f"{len(repeated)} metrics rows repeat an (env, method, seed, step), e.g. "
-            f"{_run_name(first['env'], first['method'], first['seed'])} step {first['step']}; "
-            "are several profiles or results folders mixed? Load one profile's folder")
-
-
-def aggregate(metrics: pd.DataFrame, metric: str = "hypervolume") -> pd.DataFrame:
-    """Mean and standard error of ``metric`` across seeds at every evaluation step.
-
-    The paper's Figure 1 statistic: for each (env, method, step), ``mean`` over the seeds and
-    ``sem = std(ddof=1) / sqrt(n_seeds)`` (NaN for a single seed).
-
-    Every seed of an (env, method) must have been evaluated at the same steps; a seed that
-    misses a step of the others (an unfinished or differently configured run) would bias the
-    mean at that step, so it is an error rather than silently averaged over fewer seeds.
-
-    Returns:
-        columns ``env, method, step, mean, sem, n_seeds``, sorted by env, method, step.
+def profile_dir(results_dir: str | os.PathLike, profile: Any) -> Path:
+    """``<results_dir>/<profile>``: the runs of one profile (the folder :func:`load_results`
+    reads for the figures).
 
     Raises:
-        ValueError: naming the run (env/method/seed) and its missing steps, or repeated rows.
+        ConfigError: an unknown profile, or no such folder (nothing was trained there yet).
     """
-    _require_columns(metrics, (*RUN_KEY, "step", metric))
-    columns = ["env", "method", "step", "mean", "sem", "n_seeds"]
-    if metrics.empty:
-        return pd.DataFrame(columns=columns)
-    _check_unique(metrics)
-    problems = []
-    for (env, method), group in metrics.groupby(["env", "method"], sort=True):
-        grid = set(group["step"].tolist())
-        for seed, run in group.groupby("seed", sort=True):
-            missing = sorted(grid - set(run["step"].tolist()))
-            if missing:
-                shown = ", ".join(str(s) for s in missing[:20])
-                more = f" and {len(missing) - 20} more" if len(missing) > 20 else ""
-                problems.append(f"{_run_name(env, method, seed)} lacks step(s) {shown}{more}")
-            bad = run[~np.isfinite(run[metric].to_numpy(dtype=np.float64))]
-            if not bad.empty:
-                problems.append(f"{_run_name(env, method, seed)} has a non-finite {metric} at "
-                                f"step(s) {bad['step'].tolist()}")
-    if problems:
-        raise ValueError(f"cannot aggregate {metric} across seeds on a common step grid: "
-                         + "; ".join(problems))
-    stats = metrics.groupby(["env", "method", "step"], sort=True)[metric].agg(
-        ["mean", "sem", "count"])
-    out = stats.reset_index().rename(columns={"count": "n_seeds"})
-    out["mean"] = out["mean"].astype(np.float64)
-    out["sem"] = out["sem"].astype(np.float64)
-    return out[columns]
-
-
-def _mean_sem(values: np.ndarray) -> tuple[float, float]:
-    """Mean and SEM (ddof=1) of a 1-D sample; SEM is NaN below 2 values."""
-    if values.size == 0:
-        return math.nan, math.nan
-    sem = float(np.std(values, ddof=1) / math.sqrt(values.size)) if values.size > 1 else math.nan
-    return float(np.mean(values)), sem
-
-
-def _relative(candidate: np.ndarray | float, baseline: np.ndarray | float) -> Any:
-    """``(c - b) / |b|``; NaN where the baseline is 0 (a relative change is undefined)."""
-    c, b = np.asarray(candidate, dtype=np.float64), np.asarray(baseline, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(b != 0, (c - b) / np.abs(b), np.nan)
-    return float(out) if out.ndim == 0 else out
-
-
-def _bootstrap_ci(candidate: np.ndarray, baseline: np.ndarray, n_bootstrap: int,
-                  rng: np.random.Generator) -> tuple[float, float]:
-    """Percentile bootstrap 95% interval of ``(mean_c - mean_b) / |mean_b|``.
-
-    The seeds of each method are resampled independently with replacement (Efron and
-    Tibshirani, 1993, ch. 13). Fewer than 2 seeds in either method gives NaNs: a single seed
-    has no spread to resample, and a degenerate interval would look like certainty.
-    """
-    if candidate.size < 2 or baseline.size < 2:
-        return math.nan, math.nan
-    cand = candidate[rng.integers(0, candidate.size, size=(n_bootstrap, candidate.size))]
-    base = baseline[rng.integers(0, baseline.size, size=(n_bootstrap, baseline.size))]
-    ratios = _relative(cand.mean(axis=1), base.mean(axis=1))
-    ratios = ratios[np.isfinite(ratios)]
-    if ratios.size == 0:
-        return math.nan, math.nan
-    low, high = np.percentile(ratios, [2.5, 97.5])
-    return float(low), float(high)
-
-
-SUMMARY_COLUMNS = (
-    "env", "method", "n_seeds", "final_step",
-    *(f"{name}_{stat}" for name in METRIC_NAMES for stat in ("mean", "sem")),
-    "baseline", "hv_improvement", "hv_improvement_paired_mean", "hv_improvement_paired_sem",
-    "n_paired_seeds", "hv_improvement_ci_low", "hv_improvement_ci_high",
-)
-"""Columns of :func:`summarize` (and of ``results/<profile>/summary.csv``)."""
-
-
-def summarize(metrics: pd.DataFrame, baseline: str = "moma-td3", candidate: str = "e2m2",
-              n_bootstrap: int = 10_000, seed: int = 0) -> pd.DataFrame:
-    """Final-step metrics per (env, method) and the candidate's hypervolume improvement.
-
-    For each run the last evaluation (largest step) is its final result; all seeds of an
-    (env, method), and the candidate and baseline of an env, must end at the same step.
-
-    Columns (:data:`SUMMARY_COLUMNS`): ``<metric>_mean`` / ``<metric>_sem`` across seeds
-    (SEM with ddof=1, NaN for one seed) for hypervolume, eum, cardinality, sparsity; then, on
-    the candidate's rows only (NaN elsewhere), against ``baseline`` of the same env:
-
-    - ``hv_improvement``: ``(mean_c - mean_b) / |mean_b|`` of the final hypervolume (the
-      paper's "22% higher"), a fraction;
-    - ``hv_improvement_paired_mean`` / ``_sem``: mean and SEM of the per-seed improvements
-      ``(hv_c[s] - hv_b[s]) / |hv_b[s]|`` over the ``n_paired_seeds`` seeds present in both;
-    - ``hv_improvement_ci_low`` / ``_high``: percentile bootstrap 95% interval of the ratio of
-      means, resampling each method's seeds independently (``n_bootstrap`` resamples from
-      ``np.random.default_rng(seed)``, fresh per env); NaN with fewer than 2 seeds each.
-
-    A baseline mean (or seed) of exactly 0 makes the relative improvement NaN.
-    """
-    _require_columns(metrics, (*RUN_KEY, "step", *METRIC_NAMES))
-    if not isinstance(n_bootstrap, numbers.Integral) or n_bootstrap < 1:
-        raise ValueError(f"n_bootstrap={n_bootstrap!r} is not allowed: an integer >= 1")
-    if metrics.empty:
-        return pd.DataFrame(columns=list(SUMMARY_COLUMNS))
-    _check_unique(metrics)
-    table = metrics.reset_index(drop=True)
-    final = table.loc[table.groupby(list(RUN_KEY), sort=True)["step"].idxmax()]
-
-    rows: dict[tuple[str, str], dict[str, Any]] = {}
-    finals: dict[tuple[str, str], pd.DataFrame] = {}
-    for (env, method), runs in final.groupby(["env", "method"], sort=True):
-        steps = sorted(set(runs["step"].tolist()))
-        if len(steps) > 1:
-            last = max(steps)
-            short = runs[runs["step"] != last]
-            names = ", ".join(f"{_run_name(env, method, r.seed)} (step {r.step})"
-                              for r in short.itertuples())
-            raise ValueError(f"seeds of {env}/{method} end at different steps: {names} vs "
-                             f"{last}; final metrics must compare equal budgets")
-        row: dict[str, Any] = {"env": env, "method": method, "n_seeds": len(runs),
-                               "final_step": steps[0]}
-        for name in METRIC_NAMES:
-            row[f"{name}_mean"], row[f"{name}_sem"] = _mean_sem(
-                runs[name].to_numpy(dtype=np.float64))
-        rows[(env, method)] = row
-        finals[(env, method)] = runs.set_index("seed")
-
-    for (env, method), row in rows.items():
-        if method != candidate or (env, baseline) not in rows:
-            continue
-        cand_runs, base_runs = finals[(env, candidate)], finals[(env, baseline)]
-        if row["final_step"] != rows[(env, baseline)]["final_step"]:
-            raise ValueError(
-                f"{env}: {candidate} ends at step {row['final_step']} but {baseline} at step "
-                f"{rows[(env, baseline)]['final_step']}; the improvement needs equal budgets")
-        cand_hv = cand_runs["hypervolume"].to_numpy(dtype=np.float64)
-        base_hv = base_runs["hypervolume"].to_numpy(dtype=np.float64)
-        paired = cand_runs.index.intersection(base_runs.index)
-        per_seed = _relative(cand_runs.loc[paired, "hypervolume"].to_numpy(dtype=np.float64),
-                             base_runs.loc[paired, "hypervolume"].to_numpy(dtype=np.float64))
-        per_seed = np.asarray(per_seed, dtype=np.float64)
-        per_seed = per_seed[np.isfinite(per_seed)]
-        paired_mean, paired_sem = _mean_sem(per_seed)
-        low, high = _bootstrap_ci(cand_hv, base_hv, int(n_bootstrap),
-                                  np.random.default_rng(seed))
-        row.update(baseline=baseline,
-                   hv_improvement=_relative(row["hypervolume_mean"],
-                                            rows[(env, baseline)]["hypervolume_mean"]),
-                   hv_improvement_paired_mean=paired_mean, hv_improvement_paired_sem=paired_sem,
-                   n_paired_seeds=per_seed.size, hv_improvement_ci_low=low,
-                   hv_improvement_ci_high=high)
-    return pd.DataFrame(list(rows.values())).reindex(columns=list(SUMMARY_COLUMNS))
-
-
-def _format_number(value: float, magnitude: float) -> str:
-    """One format for a mean and its SEM, chosen from the mean's magnitude so they align."""
-    size = abs(magnitude) if math.isfinite(magnitude) else 0.0
-    if size >= 1000:
-        return f"{value:,.0f}"
-    if size >= 10:
-        return f"{value:.1f}"
-    if size >= 1:
-        return f"{value:.2f}"
-    return f"{value:.3g}"
-
-
-def _mean_pm_sem(mean: float, sem: float) -> str:
-    if not math.isfinite(mean):
-        return "n/a"
-    text = _format_number(mean, mean)
-    return f"{text} ± {_format_number(sem, mean)}" if math.isfinite(sem) else text
-
-
-def _percent(value: float, signed: bool = True) -> str:
-    return f"{value * 100:+.1f}%" if signed else f"{value * 100:.1f}%"
-
-
-def _improvement_text(row: Mapping[str, Any]) -> str:
-    """E.g. "+22.0% vs moma-td3 (paired +21.5% ± 3.1%, n=5; 95% CI [+10.2%, +35.0%])"."""
-    value = row.get("hv_improvement")
-    if value is None or not math.isfinite(float(value)):
-        return "–"
-    against = row.get("baseline")
-    head = _percent(float(value)) + (f" vs {against}" if isinstance(against, str) else "")
-    details = []
-    paired, paired_sem = row.get("hv_improvement_paired_mean"), row.get(
-        "hv_improvement_paired_sem")
-    if paired is not None and math.isfinite(float(paired)):
-        spread = (f" ± {_percent(float(paired_sem), signed=False)}"
-                  if math.isfinite(float(paired_sem)) else "")
-        details.append(f"paired {_percent(float(paired))}{spread}, "
-                       f"n={int(row['n_paired_seeds'])}")
-    low, high = row.get("hv_improvement_ci_low"), row.get("hv_improvement_ci_high")
-    if low is not None and math.isfinite(float(low)) and math.isfinite(float(high)):
-        details.append(f"95% CI [{_percent(float(low))}, {_percent(float(high))}]")
-    return head + (f" ({'; '.join(details)})" if details else "")
-
-
-def summary_markdown(summary: pd.DataFrame) -> str:
-    """A Markdown table of :func:`summarize`'s output: "mean ± SEM" across seeds per metric.
-
-    The last column is the candidate's relative hypervolume improvement over the baseline,
-    with the paired per-seed mean ± SEM and the bootstrap 95% interval when available.
-    """
-    header = ["env", "method", "seeds", "final step", "hypervolume", "EUM", "cardinality",
-              "sparsity", "HV vs baseline"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
-    for row in summary.to_dict("records"):
-        improvement = _improvement_text(row)
-        cells = [str(row["env"]), str(row["method"]), str(int(row["n_seeds"])),
-                 f"{int(row['final_step']):,}",
-                 *(_mean_pm_sem(float(row[f"{name}_mean"]), float(row[f"{name}_sem"]))
-                   for name in METRIC_NAMES),
-                 improvement]
-        lines.append("| " + " | ".join(cells) + " |")
-    notes = ("Final evaluation of each run; mean ± SEM (ddof=1) across seeds. HV vs baseline: "
-             "(mean_candidate - mean_baseline) / |mean_baseline|; paired: mean ± SEM of the "
-             "per-seed ratios; 95% CI: percentile bootstrap over seeds.")
-    return "\n".join(lines) + "\n\n" + notes + "\n"
+    root = Path(results_dir) / check_profile(profile)
+    if not root.is_dir():
+        raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} does "
+                          "not exist (train some runs first, e.g. `make reproduce "
+                          f"PROFILE={profile}`)")
+    return root
 
 
 # --- one run folder ---------------------------------------------------------------------------
@@ -652,21 +449,43 @@ class RunDir:
         """True when the final actor (``policy.pt``) is here (trained locally, or shipped)."""
         return self.policy.is_file()
 
+    def has_sweep(self) -> bool:
+        """True when the final policy's sweep (``sweep.csv``) is here."""
+        return self.sweep.is_file()
+
+    def has_checkpoint(self) -> bool:
+        """True when ``checkpoint/`` holds a checkpoint, usable or not (a manifest or a
+        ``step-<k>.pt`` file): training resumes from it, or stops naming what is damaged."""
+        folder = self.checkpoint_dir
+        return (folder / CHECKPOINT_MANIFEST).is_file() or any(
+            checkpoint_step(p.name) is not None for p in folder.glob("step-*.pt"))
+
+    def checkpoint_files(self) -> list[Path]:
+        """The checkpoint files present, newest (largest step) first."""
+        found = [(checkpoint_step(p.name), p) for p in self.checkpoint_dir.glob("step-*.pt")]
+        return [p for step, p in sorted((x for x in found if x[0] is not None), reverse=True)]
+
     def require_complete(self, *, policy: bool = False, what: str = "run_dir") -> None:
-        """Raise :class:`IncompleteRunError` (naming ``what``) unless this is a complete run
-        folder, and, with ``policy``, one whose final policy is present."""
+        """Raise :class:`IncompleteRunError` unless this is a complete run folder and, with
+        ``policy``, one whose final policy is present (a run trained here).
+
+        The message names the folder as the caller's parameter ``what`` (``run_dir`` in a
+        notebook, ``--run-dir`` on the command line): ``"<what>='<path>' is not a complete
+        run: <why>"`` (``"... complete, locally trained run ..."`` with ``policy``).
+        """
+        kind = "a complete, locally trained run" if policy else "a complete run"
+        head = f"{what}={str(self.path)!r} is not {kind}"
         if not self.path.is_dir():
-            raise IncompleteRunError(f"{what}={str(self.path)!r} is not allowed: no such folder")
+            raise IncompleteRunError(f"{head}: no such folder")
         if not self.is_run():
-            raise IncompleteRunError(f"{what}={str(self.path)!r} is not allowed: not a run "
-                                     f"folder (no {CONFIG_FILE})")
+            raise IncompleteRunError(f"{head}: not a run folder (no {CONFIG_FILE}); expected "
+                                     "<results_dir>/<profile>/<env>/<method>/seed<k>")
         if not self.is_complete():
-            raise IncompleteRunError(f"{what}={str(self.path)!r} is not allowed: the run is not "
-                                     f"complete (no {RUN_FILE}); finish its training first")
+            raise IncompleteRunError(f"{head}: it has no {RUN_FILE} (its training is not "
+                                     "finished; finish it first)")
         if policy and not self.has_policy():
-            raise IncompleteRunError(f"{what}={str(self.path)!r} is not allowed: it has no "
-                                     f"{POLICY_FILE} (a run trained elsewhere whose policy was "
-                                     "not copied); retrain it here to get one")
+            raise IncompleteRunError(f"{head}: it has no {POLICY_FILE} (policies are not "
+                                     "shipped with results; retrain the run here to get one)")
 
     def clear_outputs(self) -> None:
         """Remove the output files of an earlier, abandoned attempt (a fresh start)."""
@@ -710,11 +529,15 @@ class RunDir:
 
     def read_config(self) -> dict[str, Any]:
         """The whole ``config.json`` document (the configuration is its ``"config"``)."""
-        return read_run(self.path)[0]
+        return read_config(self.path)
 
     def read_metrics(self) -> pd.DataFrame:
         """``metrics.csv`` (empty, with its columns, before the first evaluation)."""
         return _read_csv(self.metrics, METRICS_COLUMNS)
+
+    def read_evaluations(self) -> pd.DataFrame:
+        """``evaluations.csv`` (empty, with its key columns, before the first evaluation)."""
+        return _read_csv(self.evaluations, (*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMNS))
 
     def read_train_log(self) -> pd.DataFrame:
         """``train_log.csv`` in long form (empty before the first log row)."""

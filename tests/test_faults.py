@@ -7,6 +7,9 @@ run's files must equal those of a run that never broke (``_assert_same_outputs``
 from __future__ import annotations
 
 import errno
+import multiprocessing
+import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -138,3 +141,95 @@ def test_a_full_disk_during_a_results_write_loses_nothing(tmp_path, monkeypatch,
     monkeypatch.undo()
     assert train(cfg, progress=False).status == "resumed"
     assert_same_outputs(cfg, uninterrupted)
+
+
+# --- SIGKILL at seeded random moments ---------------------------------------------------------
+KILL_MOMENTS = int(os.environ.get("E2M2_FAULT_KILLS", "4"))
+"""How many kill-and-resume cases to run (CI's full battery sets E2M2_FAULT_KILLS=12)."""
+
+
+def kill_moments(k: int, seed: int = 2026) -> list[tuple[str, int]]:
+    """``k`` seeded moments of a fresh 700-step run: ``("step", n)`` after the n-th env step,
+    ``("write", n)`` half-way through the n-th atomic file write (a checkpoint, a results
+    file, the manifest or a log), ``("evaluation", n)`` in the middle of the n-th sweep."""
+    rng = np.random.default_rng(seed)
+    kinds = ["write", "step", "evaluation"]
+    # writes of a fresh run: config 1, 5 evaluations x 2 files, 6 checkpoints x (slot, manifest,
+    # train log, episodes), the end (train log, episodes, policy, run.json): 39
+    limits = {"step": 699, "write": 39, "evaluation": 5}
+    moments = []
+    for i in range(k):
+        kind = kinds[i % 3] if i < 3 else kinds[int(rng.integers(3))]  # every kind at least once
+        moments.append((kind, int(rng.integers(1, limits[kind] + 1))))
+    return moments
+
+
+def _train_and_die_at(cfg, kind: str, n: int) -> None:
+    """Child process: train ``cfg`` and SIGKILL itself at the chosen moment."""
+    from e2m2.eval.sweep import SweepEvaluator
+    from e2m2.learn.collector import Collector
+
+    def die() -> None:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    counts = {"step": 0, "write": 0, "evaluation": 0}
+    if kind == "write":
+        original_write = e2m2_io.atomic_write
+
+        def dying_write(path, write):
+            counts["write"] += 1
+            if counts["write"] != n:
+                return original_write(path, write)
+
+            def half_then_die(handle):
+                handle.write(b"partial")
+                handle.flush()
+                die()
+            return original_write(path, half_then_die)
+
+        e2m2_io.atomic_write = dying_write
+    elif kind == "step":
+        original_step = Collector.step
+
+        def dying_step(self, policy):
+            out = original_step(self, policy)
+            counts["step"] += 1
+            if counts["step"] == n:
+                die()
+            return out
+
+        Collector.step = dying_step
+    else:
+        original_run = SweepEvaluator.run
+
+        def dying_run(self, policy, progress=False):
+            counts["evaluation"] += 1
+            if counts["evaluation"] != n:
+                return original_run(self, policy, progress)
+            calls = {"n": 0}
+
+            def dying_policy(obs, w):
+                calls["n"] += 1
+                if calls["n"] == 3:
+                    die()
+                return policy(obs, w)
+            return original_run(self, dying_policy, progress)
+
+        SweepEvaluator.run = dying_run
+    train(cfg, progress=False)
+    os._exit(0)  # not killed: the moment was never reached (the test fails on exit code 0)
+
+
+@pytest.mark.parametrize(("kind", "n"), kill_moments(KILL_MOMENTS))
+def test_sigkill_at_a_random_moment_then_resume_loses_nothing(tmp_path, uninterrupted, kind, n):
+    cfg = fault_config(tmp_path)
+    child = multiprocessing.get_context("fork").Process(target=_train_and_die_at,
+                                                         args=(cfg, kind, n))
+    child.start()
+    child.join(timeout=120)
+    assert child.exitcode == -signal.SIGKILL, f"the {kind} moment {n} was not reached"
+    result = train(cfg, progress=False)
+    assert result.status in ("trained", "resumed")  # trained: killed before the first checkpoint
+    assert_same_outputs(cfg, uninterrupted)
+    run = RunDir(cfg.run_dir())
+    assert not list(run.path.glob(".*.tmp")) and not run.checkpoint_dir.exists()

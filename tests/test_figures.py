@@ -14,19 +14,19 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from e2m2 import runs as results
-from e2m2.analysis import plots as figures
-from e2m2.config import ConfigError
+from e2m2 import runs
+from e2m2.analysis import plots, style
 from e2m2.analysis.plots import (
-    METHOD_STYLE,
-    OKABE_ITO,
     figure1_hypervolume,
     figure2_pareto_fronts,
-    make_figures,
     plot_router_weights,
     plot_sweep,
     plot_training_curves,
 )
+from e2m2.analysis.report import make_figures
+from e2m2.analysis.stats import SUMMARY_COLUMNS
+from e2m2.config import ConfigError
+from e2m2.methods import METHOD_SPECS, OKABE_ITO, method_style
 
 PROFILE = "smoke"
 ENV = "Ant-2x4"
@@ -49,21 +49,21 @@ PREFERENCES = [[0.01, 0.99], [0.5, 0.5], [0.99, 0.01]]
 def _write_run(root: Path, method: str, seed: int, complete: bool = True,
                reference_point=REFERENCE_POINT) -> Path:
     run_dir = root / PROFILE / ENV / method / f"seed{seed}"
-    results.write_config(run_dir, {"env": ENV, "seed": seed, "profile": PROFILE,
+    runs.write_config(run_dir, {"env": ENV, "seed": seed, "profile": PROFILE,
                                    "reference_point": list(reference_point),
                                    "algorithm": {"method": method}})
     hypervolumes = HYPERVOLUMES.get(method, HYPERVOLUMES["e2m2"])[seed]
     for step, hv in zip(STEPS, hypervolumes, strict=True):
         returns = np.asarray(RETURNS.get(method, RETURNS["e2m2"])) + seed  # seeds: shifted
-        frame = results.evaluation_frame(
+        frame = runs.evaluation_frame(
             env=ENV, method=method, seed=seed, step=step, objectives=("speed", "efficiency"),
             preferences=PREFERENCES, returns=returns, episode_lengths=[1000, 1000, 1000],
             terminated=[0.0, 0.0, 0.0])
         row = dict(env=ENV, method=method, seed=seed, step=step, hypervolume=hv, eum=-1.0,
                    cardinality=2, sparsity=0.5, wall_time_s=1.0)
-        results.append_evaluation(run_dir, row, frame)
+        runs.append_evaluation(run_dir, row, frame)
     if complete:
-        results.write_run_json(run_dir, {"env": ENV, "method": method, "seed": seed})
+        runs.write_run_json(run_dir, {"env": ENV, "method": method, "seed": seed})
     return run_dir
 
 
@@ -78,7 +78,7 @@ def results_root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def loaded(results_root):
-    return results.load_results(results_root / PROFILE, complete_only=True)
+    return runs.load_results(results_root / PROFILE, complete_only=True)
 
 
 def _hex(colour) -> str:
@@ -87,19 +87,23 @@ def _hex(colour) -> str:
 
 # --- styles ----------------------------------------------------------------------------------
 def test_method_styles_are_distinct_okabe_ito_colours():
-    colours = [style.colour for style in METHOD_STYLE.values()]
+    colours = [spec.colour for spec in METHOD_SPECS.values()]
     assert len(set(colours)) == len(colours)
     assert set(colours) <= set(OKABE_ITO.values())
-    assert METHOD_STYLE["e2m2"].label == "E2M2"
-    assert METHOD_STYLE["moma-td3"].label == "MOMA-AC (TD3, parameter-matched)"
-    assert set(METHOD_STYLE) == {"e2m2", "moma-td3", "e2m2-ddpg", "moma-ddpg"}
-    assert figures.method_style("new-method").label == "new-method"  # drawn, never an error
+    assert method_style("e2m2").label == "E2M2"
+    assert method_style("moma-td3").label == "MOMA-AC (TD3, parameter-matched)"
+    assert set(METHOD_SPECS) == {"e2m2", "moma-td3", "e2m2-ddpg", "moma-ddpg"}
+    assert method_style("new-method").label == "new-method"  # drawn, never an error
+    # one home for the method styles and the palette: e2m2.methods
+    for module in (plots, style):
+        assert not hasattr(module, "METHOD_STYLE") and not hasattr(module, "MethodStyle")
+    assert style.OKABE_ITO is OKABE_ITO and set(style.EXPERT_COLOURS) <= set(OKABE_ITO.values())
 
 
 def test_step_and_point_formatting():
-    assert [figures.format_steps(x) for x in (0, 500, 50_000, 1_500_000, 2_000_000)] == [
+    assert [style.format_steps(x) for x in (0, 500, 50_000, 1_500_000, 2_000_000)] == [
         "0", "500", "50k", "1.5M", "2M"]
-    assert figures.format_point((0.0, -3000.0)) == "[0, -3000]"
+    assert style.format_point((0.0, -3000.0)) == "[0, -3000]"
 
 
 # --- Figure 1 --------------------------------------------------------------------------------
@@ -115,21 +119,21 @@ def test_figure1_plots_mean_and_sem_across_seeds(loaded):
         np.testing.assert_allclose(rows["lower"], rows["mean"] - rows["sem"])
         assert rows["step"].tolist() == list(STEPS)
         assert set(rows["n_seeds"]) == {2}
-        assert set(rows["label"]) == {METHOD_STYLE[method].label}
+        assert set(rows["label"]) == {method_style(method).label}
     ax = fig.axes[0]
     lines = {line.get_label(): line for line in ax.get_lines()}
     e2m2_line = lines["E2M2"]
     np.testing.assert_allclose(e2m2_line.get_ydata(), [2.0, 5.0, 10.0])
-    assert _hex(e2m2_line.get_color()) == METHOD_STYLE["e2m2"].colour.lower()
+    assert _hex(e2m2_line.get_color()) == method_style("e2m2").colour.lower()
     assert _hex(lines["MOMA-AC (TD3, parameter-matched)"].get_color()) == \
-        METHOD_STYLE["moma-td3"].colour.lower()
+        method_style("moma-td3").colour.lower()
     assert len(ax.collections) == 2  # one SEM band per method
     assert "[0, -3000]" in ax.get_title() and "2 seeds" in ax.get_title()
     assert ax.get_xlabel() == "Environment steps" and ax.get_ylabel() == "Hypervolume"
     assert [t.get_text() for t in fig.legends[0].get_texts()] == [
         "E2M2", "MOMA-AC (TD3, parameter-matched)"]
     width, _ = fig.get_size_inches()
-    assert width == pytest.approx(figures.COLUMN_WIDTH_IN)
+    assert width == pytest.approx(style.COLUMN_WIDTH_IN)
 
 
 def test_figure1_single_seed_has_no_band(loaded):
@@ -183,30 +187,60 @@ def test_figure2_step_choice(loaded):
 
 
 # --- one run ---------------------------------------------------------------------------------
-def test_training_curves_plot_every_logged_series(loaded):
+def _long_train_log() -> pd.DataFrame:
+    """A train_log.csv in long form: losses (actor only on the second interval), the router
+    entropy of 2 agents and the utilisation of their 4 experts."""
+    rows = [(100, "critic_loss", None, None, 2.0), (200, "critic_loss", None, None, 1.0),
+            (100, "q_scalarised", None, None, 0.1), (200, "q_scalarised", None, None, 0.2),
+            (100, "critic_grad_norm", None, None, 3.0), (200, "actor_loss", None, None, -0.5),
+            (200, "router_entropy", 1, None, 1.2), (200, "router_entropy", 0, None, 1.3)]
+    rows += [(200, "expert_utilisation", i, m, 0.25) for i in range(2) for m in range(4)]
+    return pd.DataFrame(rows, columns=list(runs.TRAIN_LOG_COLUMNS))
+
+
+def test_training_curves_plot_every_logged_series(loaded, tmp_path):
     metrics, _ = loaded
     run = metrics[(metrics["method"] == "e2m2") & (metrics["seed"] == 0)]
-    train_log = pd.DataFrame({
-        "step": [100, 200], "critic_loss": [2.0, 1.0], "actor_loss": [np.nan, -0.5],
-        "q_scalarised": [0.1, 0.2], "router_entropy_agent0": [np.nan, 1.3],
-        "router_entropy_agent1": [np.nan, 1.2],
-        **{f"expert_util_agent{i}_expert{m}": [np.nan, 0.25] for i in range(2)
-           for m in range(4)}})
+    # through the file, as the notebook reads it (agent / expert come back as floats, NaN)
+    run_dir = runs.RunDir(tmp_path)
+    run_dir.write_train_log(_long_train_log().to_dict("records"))
+    train_log = run_dir.read_train_log()
+    assert list(train_log.columns) == list(runs.TRAIN_LOG_COLUMNS)
     fig, plotted = plot_training_curves(run, train_log)
     panels = plotted.groupby("panel")["value"].apply(list).to_dict()
     assert panels["hypervolume"] == [1.0, 4.0, 9.0]
     assert panels["critic_loss"] == [2.0, 1.0]
-    assert panels["actor_loss"] == [-0.5]  # NaN (critic-only interval) dropped
+    assert panels["actor_loss"] == [-0.5]  # logged on the second interval only
     assert set(plotted["panel"]) == {"hypervolume", "critic_loss", "actor_loss", "q_scalarised",
-                                     "router_entropy", "expert_util_agent0",
-                                     "expert_util_agent1"}
-    assert len(plotted[plotted["panel"] == "expert_util_agent1"]) == 4
-    titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
-    assert "Router entropy" in titles and "Expert utilisation, agent 1" in titles
+                                     "router_entropy", "expert_utilisation"}
+    entropy = plotted[plotted["panel"] == "router_entropy"]
+    assert entropy["agent"].tolist() == [0, 1] and entropy["value"].tolist() == [1.3, 1.2]
+    assert entropy["series"].tolist() == ["agent 0", "agent 1"]
+    usage = plotted[(plotted["panel"] == "expert_utilisation") & (plotted["agent"] == 1)]
+    assert usage["expert"].tolist() == [0, 1, 2, 3]
+    assert usage["series"].tolist() == [f"expert {m}" for m in range(4)]
+    visible = [ax for ax in fig.axes if ax.get_visible()]
+    titles = [ax.get_title() for ax in visible]
+    assert titles == ["Evaluation hypervolume", "Critic loss", "Actor loss", "Scalarised Q",
+                      "Router entropy", "Expert utilisation, agent 0",
+                      "Expert utilisation, agent 1"]
+    entropy_ax = visible[titles.index("Router entropy")]
+    assert [t.get_text() for t in entropy_ax.get_legend().get_texts()] == [
+        "agent 0", "agent 1", "uniform (log 4)"]
 
     moma = metrics[(metrics["method"] == "moma-td3") & (metrics["seed"] == 0)]
-    _, plotted = plot_training_curves(moma, train_log[["step", "critic_loss"]])
+    critic_only = train_log[train_log["name"] == "critic_loss"]
+    _, plotted = plot_training_curves(moma, critic_only)
     assert set(plotted["panel"]) == {"hypervolume", "critic_loss"}
+    _, plotted = plot_training_curves(moma, None)  # before the first update
+    assert set(plotted["panel"]) == {"hypervolume"}
+
+
+def test_training_curves_reject_the_old_wide_log(loaded):
+    metrics, _ = loaded
+    wide = pd.DataFrame({"step": [100], "critic_loss": [1.0], "router_entropy_agent0": [1.0]})
+    with pytest.raises(ValueError, match="long form"):
+        plot_training_curves(metrics[metrics["seed"] == 0], wide)
 
 
 def test_router_weights_plot_the_given_arrays():
@@ -253,7 +287,7 @@ def test_make_figures_writes_images_and_the_summary(tmp_path):
         elif key.endswith("pdf"):
             assert data.startswith(b"%PDF") and len(data) > 5_000
     summary = pd.read_csv(root / "summary.csv")
-    assert list(summary.columns) == list(results.SUMMARY_COLUMNS)
+    assert list(summary.columns) == list(SUMMARY_COLUMNS)
     assert summary["method"].tolist() == ["e2m2", "moma-td3"]
     e2m2 = summary.set_index("method").loc["e2m2"]
     assert e2m2["hypervolume_mean"] == pytest.approx(10.0)
@@ -287,8 +321,8 @@ def test_make_figures_clear_errors(tmp_path):
 def test_figures_never_import_torch(results_root):
     code = (
         "import sys\n"
-        "from e2m2.analysis import plots as figures\nfrom e2m2.launch import notebook_support\n"
-        f"figures.make_figures({str(results_root)!r}, {PROFILE!r})\n"
+        "from e2m2.analysis import report\nfrom e2m2.launch import notebook_support\n"
+        f"report.make_figures({str(results_root)!r}, {PROFILE!r})\n"
         "support = notebook_support.check_figures_parameters("
         f"{str(results_root)!r}, {PROFILE!r})\n"
         "heavy = sorted(m for m in ('torch', 'mujoco', 'gymnasium') if m in sys.modules)\n"
@@ -301,25 +335,23 @@ def test_figures_never_import_torch(results_root):
 
 def test_make_figures_draws_figure2_from_the_final_sweeps_when_every_run_has_one(
         tmp_path, monkeypatch):
-    import e2m2.analysis.plots as figures_module
-
     run_dirs = [_write_run(tmp_path, m, s) for m in HYPERVOLUMES for s in (0, 1)]
     seen = []
-    original = figures_module.figure2_pareto_fronts
+    original = plots.figure2_pareto_fronts
 
     def spy(evaluations, **kw):
         seen.append(evaluations)
         return original(evaluations, **kw)
 
-    monkeypatch.setattr(figures_module, "figure2_pareto_fronts", spy)
+    monkeypatch.setattr(plots, "figure2_pareto_fronts", spy)
     make_figures(tmp_path, PROFILE)
     assert len(seen[-1]) == 4 * len(STEPS) * len(PREFERENCES)  # the training evaluations
     assert "Final policies' sweeps" not in (tmp_path / PROFILE / "summary.md").read_text()
     for run_dir in run_dirs:  # now a 5-preference final sweep per run
-        ev = pd.read_csv(run_dir / "evaluations.csv")
+        ev = runs.RunDir(run_dir).read_evaluations()
         sweep = pd.concat([ev[ev.step == 200]] * 2, ignore_index=True).head(5)
         sweep["pref_index"] = range(5)
-        sweep.to_csv(run_dir / "sweep.csv", index=False)
+        runs.RunDir(run_dir).write_sweep(sweep)
     make_figures(tmp_path, PROFILE)
     assert len(seen[-1]) == 4 * 5
     assert set(seen[-1]["pref_index"]) == set(range(5))

@@ -27,12 +27,11 @@ EXPECTED_PARAMETERS = {
 }
 # a run of the analytic task that takes a few seconds (tiny networks, 300 steps)
 TINY_RUN = ["-p", "env", "Analytic-2", "-p", "method", "e2m2", "-p", "seed", "0",
-            "-p", "profile", "smoke", "-p", "total_steps", "300", "-p", "start_steps", "100",
-            "-p", "eval_every", "150", "-p", "n_eval_preferences", "3", "-p", "batch_size", "32",
-            "-p", "buffer_size", "300", "-p", "hidden_sizes", "[16, 16]",
-            "-p", "critic_hidden_sizes", "[16, 16]", "-p", "checkpoint_every", "1000",
-            "-p", "log_every", "50", "-p", "reference_point", "[0, 0]",
-            "-p", "actor_lr", "1e-3"]
+            "-p", "profile", "smoke", "-p", "total_steps", "300", "-p", "eval_every", "150",
+            "-p", "n_eval_preferences", "3",
+            "-p", "overrides", "start_steps=100; batch_size=32; buffer_size=300; "
+            "hidden_sizes=[16, 16]; critic_hidden_sizes=[16, 16]; checkpoint_every=1000; "
+            "log_every=50; reference_point=[0, 0]; actor_lr=1e-3"]
 
 
 def _code(cell) -> str:
@@ -115,7 +114,8 @@ def _failing_cell_id(output: Path) -> str:
 @pytest.mark.parametrize("notebook_name, parameters, message", [
     ("01_train.ipynb", ["-p", "total_steps", "-5"], "total_steps=-5 is not allowed"),
     ("01_train.ipynb", ["-p", "method", "moma"], "method='moma' is not allowed: one of e2m2"),
-    ("02_preference_sweep.ipynb", ["-p", "run_dir", "no/such/run"], "is not a run folder"),
+    ("02_preference_sweep.ipynb", ["-p", "run_dir", "no/such/run"],
+     "run_dir='no/such/run' is not a complete, locally trained run: no such folder"),
     ("02_preference_sweep.ipynb", ["-p", "n_preferences", "1"],
      "n_preferences=1 is not allowed"),
     ("03_figures.ipynb", ["-p", "profile", "nope"], "profile='nope' is not allowed"),
@@ -184,7 +184,46 @@ def test_parameter_helpers(tmp_path, monkeypatch):
     assert notebook_support.project_path(tmp_path) == tmp_path
     cfg = notebook_support.train_config(env="Analytic-2", profile="smoke", seed="3",
                                         results_dir=str(tmp_path), total_steps="2e3",
-                                        hidden_sizes="[8, 8]", reference_point="[0, 0]")
+                                        overrides="hidden_sizes=[8, 8]; reference_point=[0, 0]")
     assert (cfg.seed, cfg.total_steps, cfg.algorithm.hidden_sizes) == (3, 2000, (8, 8))
+    assert cfg.reference_point == (0.0, 0.0)
     with pytest.raises(notebook_support.ConfigError, match="unknown parameter"):
         notebook_support.train_config(total_step=5)
+    for overrides, message in [("batch_size", "'batch_size' is not field=value"),
+                               ("batch_sise=3", "unknown field 'batch_sise'"),
+                               ("gamma=0.9; gamma=0.8", "gamma is given twice"),
+                               ("total_steps=10", "total_steps, which is a parameter"),
+                               (5, "a string such as")]:
+        with pytest.raises(notebook_support.ConfigError, match=message):
+            notebook_support.train_config(profile="smoke", total_steps=100,
+                                          overrides=overrides)
+
+
+def test_sweep_parameters_name_run_dir_and_what_is_missing(tmp_path):
+    from e2m2 import runs
+
+    def message(run_dir):
+        with pytest.raises(notebook_support.ConfigError) as info:
+            notebook_support.check_sweep_parameters(run_dir, 4, 1)
+        return str(info.value)
+
+    run = runs.RunDir(tmp_path / "run")
+    assert message(run.path) == (f"run_dir={str(run.path)!r} is not a complete, locally "
+                                 "trained run: no such folder")
+    run.path.mkdir()
+    assert "not a run folder (no config.json)" in message(run.path)
+    run.write_config({"seed": 0})
+    assert "no run.json" in message(run.path)
+    run.write_run_json({})
+    assert "no policy.pt" in message(run.path)
+    run.policy.write_bytes(b"")
+    assert notebook_support.check_sweep_parameters(str(run.path), "4", 1) == (run.path, 4, 1)
+    # 01_train's logs: metrics and the long-form training log, empty before they are written
+    metrics, train_log = notebook_support.read_training_logs(run.path)
+    assert metrics.empty and list(train_log.columns) == list(runs.TRAIN_LOG_COLUMNS)
+    run.write_train_log([{"step": 10, "name": "router_entropy", "agent": 0, "expert": None,
+                          "value": 1.0}])
+    assert notebook_support.read_training_logs(run.path)[1]["name"].tolist() == [
+        "router_entropy"]
+    with pytest.raises(FileNotFoundError, match="not a run folder"):
+        notebook_support.read_training_logs(tmp_path)

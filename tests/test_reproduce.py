@@ -14,9 +14,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from e2m2 import runs as results
-from e2m2.launch import plan as reproduce
+from e2m2 import runs
 from e2m2.config import PROFILE_SEEDS, build_config
+from e2m2.launch import plan
 
 REPO = Path(__file__).resolve().parent.parent
 METHODS = ("e2m2", "moma-td3")
@@ -51,8 +51,8 @@ def _run_dir(results_dir: Path, method: str, seed: int = 0) -> Path:
 
 
 def _targets(results_dir: Path) -> list[Path]:
-    runs = [_run_dir(results_dir, m) for m in METHODS]
-    return ([r / "run.json" for r in runs] + [r / "sweep.csv" for r in runs]
+    run_dirs = [_run_dir(results_dir, m) for m in METHODS]
+    return ([r / "run.json" for r in run_dirs] + [r / "sweep.csv" for r in run_dirs]
             + [results_dir / "smoke" / f for f in (*FIGURE_FILES, "summary.csv", "summary.md")])
 
 
@@ -61,19 +61,19 @@ def test_pipeline_writes_every_file_with_its_schema(pipeline):
     assert PROFILE_SEEDS["smoke"] == (0,)
     for method in METHODS:
         run_dir = _run_dir(results_dir, method)
-        assert results.is_complete(run_dir)
+        assert runs.is_complete(run_dir)
         cfg = build_config("smoke")
-        document, metrics, evaluations = results.read_run(run_dir)
+        document, metrics, evaluations = runs.read_run(run_dir)
         assert document["config"]["algorithm"]["method"] == method
-        assert list(metrics.columns[:len(results.METRICS_COLUMNS)]) == list(
-            results.METRICS_COLUMNS)
+        assert list(metrics.columns[:len(runs.METRICS_COLUMNS)]) == list(
+            runs.METRICS_COLUMNS)
         assert metrics["step"].tolist() == [0, cfg.eval_every, cfg.total_steps]
         assert list(evaluations.columns) == [
             "env", "method", "seed", "step", "pref_index", "w_speed", "w_efficiency",
             "return_speed", "return_efficiency", "episode_length", "terminated"]
         sweep = pd.read_csv(run_dir / "sweep.csv")
         assert list(sweep.columns) == list(evaluations.columns)
-        assert len(sweep) == reproduce.SWEEP_PREFERENCES["smoke"]
+        assert len(sweep) == plan.SWEEP_PREFERENCES["smoke"]
         assert set(sweep["method"]) == {method} and set(sweep["step"]) == {cfg.total_steps}
         executed = results_dir / "smoke" / "executed"
         assert (executed / f"01_train_{method}_seed0.ipynb").is_file()
@@ -145,23 +145,45 @@ def test_seeds_default_to_the_profile_and_bad_input_stops_before_training(tmp_pa
 def test_plan_lists_done_and_partial_runs(tmp_path, capsys):
     done_dir = Path(build_config("smoke", method="e2m2", seed=0,
                                  results_dir=str(tmp_path)).run_dir())
-    results.write_run_json(done_dir, {"method": "e2m2"})
+    runs.write_run_json(done_dir, {"method": "e2m2"})
     (done_dir / "sweep.csv").write_text("x\n")
-    reproduce.print_plan("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
+    plan.print_plan("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
     out = capsys.readouterr().out
     assert "e2m2  seed 0   done (run.json, sweep.csv)" in out
     assert "Nothing to train or sweep" in out
-    assert reproduce.parse_seeds("0, 1 2") == [0, 1, 2]
-    assert reproduce.parse_words("e2m2,moma-td3") == ["e2m2", "moma-td3"]
+    assert plan.parse_seeds("0, 1 2") == [0, 1, 2]
+    assert plan.parse_words("e2m2,moma-td3") == ["e2m2", "moma-td3"]
     cfg = build_config("smoke")
-    assert reproduce.evaluation_steps(cfg, 0) == 3  # 0, 1500, 3000
-    assert reproduce.evaluation_steps(cfg, 1500) == 1
+    assert plan.evaluation_steps(cfg, 0) == 3  # 0, 1500, 3000
+    assert plan.evaluation_steps(cfg, 1500) == 1
 
 
 def test_plan_flags_a_shipped_run_without_its_sweep(tmp_path, capsys):
     run_dir = Path(build_config("smoke", method="moma-td3", seed=0,
                                 results_dir=str(tmp_path)).run_dir())
-    results.write_run_json(run_dir, {"method": "moma-td3"})  # no policy.pt, no sweep.csv
-    reproduce.print_plan("smoke", "Ant-2x4", ["moma-td3"], [0], str(tmp_path))
+    runs.write_run_json(run_dir, {"method": "moma-td3"})  # no policy.pt, no sweep.csv
+    plan.print_plan("smoke", "Ant-2x4", ["moma-td3"], [0], str(tmp_path))
     out = capsys.readouterr().out
     assert "trained elsewhere (run.json, no policy.pt): its sweep cannot run here" in out
+
+
+def test_plan_resumes_a_run_whose_checkpoint_folder_holds_a_checkpoint(tmp_path):
+    cfg = build_config("smoke", method="e2m2", seed=0, results_dir=str(tmp_path))
+    run = runs.RunDir(cfg.run_dir())
+    run.write_config(cfg.to_dict())
+    for step in (0, 1500):
+        runs.append_evaluation(run.path, dict(env=cfg.env, method="e2m2", seed=0, step=step,
+                                              hypervolume=1.0, eum=0.0, cardinality=1,
+                                              sparsity=0.0, wall_time_s=1.0),
+                               runs.evaluation_frame(env=cfg.env, method="e2m2", seed=0,
+                                                     step=step, objectives=("speed", "eff"),
+                                                     preferences=[[0.5, 0.5]],
+                                                     returns=[[1.0, -1.0]],
+                                                     episode_lengths=[10], terminated=[0]))
+    [state] = plan.plan_runs("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
+    assert (state.complete, state.resume_step, state.swept) == (False, 0, False)
+    run.checkpoint_dir.mkdir()
+    (run.checkpoint_dir / "latest.pt").write_bytes(b"")
+    [state] = plan.plan_runs("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
+    assert (state.complete, state.resume_step) == (False, 1500)
+    assert state.run.path == run.path

@@ -1,4 +1,5 @@
-"""Results files: round trip, idempotent appends, atomic writes, loading and aggregation."""
+"""Run folders (RunDir): round trip, idempotent appends, atomic writes, completeness, loading;
+and the statistics over runs (aggregation, summary)."""
 
 import json
 import math
@@ -8,19 +9,19 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from e2m2 import runs as results
+from e2m2 import runs
+from e2m2.analysis.report import summary_markdown
+from e2m2.analysis.stats import SUMMARY_COLUMNS, aggregate, summarize
+from e2m2.config import ConfigError
+from e2m2.io import atomic_write_json, atomic_write_text, provenance
 from e2m2.runs import (
-    aggregate,
+    IncompleteRunError,
+    RunDir,
     append_evaluation,
-    atomic_write_json,
-    atomic_write_text,
     evaluation_frame,
     is_complete,
     load_results,
-    provenance,
     read_run,
-    summarize,
-    summary_markdown,
     write_config,
     write_run_json,
 )
@@ -64,7 +65,7 @@ def test_round_trip_write_and_read(tmp_path):
     assert document == written
     assert document["config"] == config and document["torch"] == {"threads": 1}
     assert set(document) == {"config", "provenance", "torch", "started_at"}
-    assert list(metrics.columns) == list(results.METRICS_COLUMNS)
+    assert list(metrics.columns) == list(runs.METRICS_COLUMNS)
     assert metrics["step"].tolist() == [1000, 2000]
     assert metrics["hypervolume"].tolist() == [10.0, 20.0]
     assert list(evaluations.columns) == [
@@ -89,6 +90,61 @@ def test_read_run_before_any_evaluation_and_outside_a_run(tmp_path):
 def test_write_config_rejects_reserved_extra_keys(tmp_path):
     with pytest.raises(ValueError, match="started_at"):
         write_config(tmp_path, {}, extra={"started_at": "yesterday"})
+
+
+# --- RunDir ----------------------------------------------------------------------------------
+def test_run_dir_state_and_reading(tmp_path):
+    run = RunDir(tmp_path / "run")
+    assert not (run.is_run() or run.is_complete() or run.has_policy() or run.has_sweep()
+                or run.has_checkpoint())
+    document = run.write_config({"seed": 0})
+    assert run.is_run() and run.read_config() == document
+    assert run.read_evaluations().empty and "pref_index" in run.read_evaluations().columns
+    assert run.read_train_log().empty
+    assert list(run.read_train_log().columns) == list(runs.TRAIN_LOG_COLUMNS)
+    record(run.path, 1000, 10.0)
+    assert run.read_evaluations()["pref_index"].tolist() == [0, 1, 2]
+    # resumable only when checkpoint/ holds a checkpoint file
+    run.checkpoint_dir.mkdir()
+    assert not run.has_checkpoint()
+    (run.checkpoint_dir / "latest.pt").write_bytes(b"")
+    assert run.has_checkpoint()
+    run.write_sweep(run.read_evaluations())
+    assert run.has_sweep() and run.read_sweep().equals(run.read_evaluations())
+    run.write_run_json({"final_step": 1000})
+    assert run.is_complete() and run.read_run_json()["final_step"] == 1000
+
+
+def test_require_complete_names_the_parameter_and_what_is_missing(tmp_path):
+    def message(path, **kw):
+        with pytest.raises(IncompleteRunError) as info:
+            RunDir(path).require_complete(**kw)
+        return str(info.value)
+
+    missing = tmp_path / "missing"
+    assert message(missing) == f"run_dir={str(missing)!r} is not a complete run: no such folder"
+    assert "not a run folder (no config.json)" in message(tmp_path, what="--run-dir")
+    assert message(tmp_path, what="--run-dir").startswith(f"--run-dir={str(tmp_path)!r} ")
+    write_config(tmp_path, {})
+    assert "no run.json" in message(tmp_path)
+    write_run_json(tmp_path, {})
+    RunDir(tmp_path).require_complete()
+    text = message(tmp_path, policy=True)
+    assert "is not a complete, locally trained run" in text and "no policy.pt" in text
+    (tmp_path / "policy.pt").write_bytes(b"")
+    RunDir(tmp_path).require_complete(policy=True)
+    assert issubclass(IncompleteRunError, FileNotFoundError)
+
+
+def test_profile_checks(tmp_path):
+    assert runs.check_profile("smoke") == "smoke"
+    for bad in ("nope", None, ["quick"]):
+        with pytest.raises(ConfigError, match=r"profile=.* is not allowed: one of smoke, quick"):
+            runs.check_profile(bad)
+    with pytest.raises(ConfigError, match="does not exist"):
+        runs.profile_dir(tmp_path, "quick")
+    (tmp_path / "quick").mkdir()
+    assert runs.profile_dir(tmp_path, "quick") == tmp_path / "quick"
 
 
 def test_provenance_records_versions_without_importing_torch():
@@ -200,7 +256,7 @@ def test_load_results_over_two_methods_and_two_seeds(tmp_path):
     metrics, evaluations = load_results(tmp_path)
     assert len(metrics) == 8 and len(evaluations) == 8 * 3
     assert set(zip(metrics.method, metrics.seed, strict=True)) == set(HV)
-    assert {"run_dir", *results.METRICS_COLUMNS} <= set(metrics.columns)
+    assert {"run_dir", *runs.METRICS_COLUMNS} <= set(metrics.columns)
     first = metrics.iloc[0]
     _, own, _ = read_run(first["run_dir"])  # run_dir points at the run folder
     assert own["hypervolume"].iloc[0] == first["hypervolume"]
@@ -253,7 +309,7 @@ def test_aggregate_names_the_run_that_misses_a_step(tmp_path):
 def test_summarize_hand_computed_improvement(tmp_path):
     metrics, _ = load_results(make_tree(tmp_path, HV))
     summary = summarize(metrics, n_bootstrap=10_000, seed=0)
-    assert list(summary.columns) == list(results.SUMMARY_COLUMNS)
+    assert list(summary.columns) == list(SUMMARY_COLUMNS)
     rows = summary.set_index("method")
     base, cand = rows.loc["moma-td3"], rows.loc["e2m2"]
     assert base["final_step"] == cand["final_step"] == 2000

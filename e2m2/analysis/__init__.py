@@ -1,0 +1,1 @@
+"""Analysis from the results folder alone: statistics, report, figures, style (no torch)."""

@@ -11,11 +11,11 @@ the numbers drawn, so that tests and readers can check a figure against its data
 - :func:`plot_training_curves`: one run's hypervolume and losses (and E2M2's router statistics);
 - :func:`plot_router_weights`: E2M2's router output alpha against the preference;
 - :func:`plot_sweep`: one policy's preference sweep (returns against w, and its front);
-- :func:`make_figures`: ``results/<profile>/`` -> the figure files and the summary table.
+- :func:`save_figure`: a figure as reproducible PNG and PDF files.
 
-Styles are consistent across figures (:data:`METHOD_STYLE`: one name, colour and marker per
-method, from the Okabe-Ito colour-blind-safe palette), and Figures 1 and 2 are sized for one
-column of a two-column paper (:data:`COLUMN_WIDTH_IN`).
+Each method looks the same in every figure (:func:`e2m2.methods.method_style`); sizes, fonts
+and formats are :mod:`e2m2.analysis.style`'s. The files of ``results/<profile>/`` (figures and
+summary) are written by :func:`e2m2.analysis.report.make_figures`.
 
 This module never imports torch (directly or through the package): it runs from the results
 folder alone, e.g. on a laptop without the training stack.
@@ -23,160 +23,40 @@ folder alone, e.g. on a laptop without the training stack.
 
 from __future__ import annotations
 
-import contextlib
 import io
-import json
 import math
 import os
-import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
-import matplotlib as mpl
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter, ScalarFormatter
 
-from e2m2 import runs as results
+from e2m2.analysis.stats import aggregate
+from e2m2.analysis.style import (
+    COLUMN_HEIGHT_IN,
+    COLUMN_WIDTH_IN,
+    EXPERT_COLOURS,
+    PNG_DPI,
+    WIDE_WIDTH_IN,
+    format_point,
+    format_steps,
+    objective_axis_label,
+    paper_style,
+    sci_axis,
+    steps_axis,
+)
+from e2m2.io import atomic_write_bytes
+from e2m2.methods import OKABE_ITO, MethodSpec, method_order, method_style
 from e2m2.metrics import non_dominated
-
-# --- style ---------------------------------------------------------------------------------
-OKABE_ITO = {
-    "orange": "#E69F00", "sky_blue": "#56B4E9", "bluish_green": "#009E73",
-    "yellow": "#F0E442", "blue": "#0072B2", "vermillion": "#D55E00",
-    "reddish_purple": "#CC79A7", "black": "#000000",
-}
-"""The Okabe-Ito palette (Okabe and Ito, 2008): distinguishable under common colour-vision
-deficiencies and in greyscale by lightness."""
+from e2m2.runs import TRAIN_LOG_COLUMNS, objectives_of, preference_column, return_column
 
 
-class MethodStyle(NamedTuple):
-    """How one method looks in every figure."""
-
-    label: str
-    """Name shown in legends (the paper's)."""
-    colour: str
-    """Line and marker colour (Okabe-Ito)."""
-    marker: str
-    """Marker of its points (a second cue besides colour)."""
-    linestyle: str
-    """Line style (DDPG variants dashed)."""
-
-
-METHOD_STYLE: dict[str, MethodStyle] = {
-    "e2m2": MethodStyle("E2M2", OKABE_ITO["vermillion"], "o", "-"),
-    "moma-td3": MethodStyle("MOMA-AC (TD3, parameter-matched)", OKABE_ITO["blue"], "s", "-"),
-    "e2m2-ddpg": MethodStyle("E2M2 (DDPG)", OKABE_ITO["orange"], "^", "--"),
-    "moma-ddpg": MethodStyle("MOMA-AC (DDPG, parameter-matched)", OKABE_ITO["sky_blue"], "v",
-                             "--"),
-}
-"""Legend name, colour, marker and line style of every method, in legend order."""
-
-EXPERT_COLOURS = (OKABE_ITO["orange"], OKABE_ITO["sky_blue"], OKABE_ITO["bluish_green"],
-                  OKABE_ITO["reddish_purple"], OKABE_ITO["yellow"], OKABE_ITO["blue"],
-                  OKABE_ITO["vermillion"], OKABE_ITO["black"])
-"""Colours of experts 0, 1, ... in the router plots (cycled beyond eight)."""
-
-COLUMN_WIDTH_IN = 3.4
-"""Width of one column of a two-column paper (ACM / IEEE), inches."""
-COLUMN_HEIGHT_IN = 3.0
-"""Height of Figures 1 and 2 (axes, plus the legend below them), inches."""
-WIDE_WIDTH_IN = 7.0
-"""Width of the analysis plots (a notebook or a full page width), inches."""
-PNG_DPI = 300
-"""Resolution of the PNG files (print quality)."""
-
-PAPER_RC: dict[str, Any] = {
-    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "xtick.labelsize": 7,
-    "ytick.labelsize": 7, "legend.fontsize": 7, "legend.frameon": False,
-    "axes.spines.top": False, "axes.spines.right": False, "axes.grid": True,
-    "grid.alpha": 0.3, "grid.linewidth": 0.5, "lines.linewidth": 1.4, "lines.markersize": 3.5,
-    "savefig.bbox": "tight", "savefig.pad_inches": 0.02, "pdf.fonttype": 42,
-    "ps.fonttype": 42,
-}
-"""Matplotlib settings of every figure: readable 7-8 pt fonts at column width, TrueType fonts
-embedded in PDFs (editable, accepted by publishers)."""
-
-OBJECTIVE_AXIS_LABELS = {
-    "speed": "Speed return (forward + survival)",
-    "efficiency": "Efficiency return (−control cost)",
-}
-"""Axis labels of the known objectives (undiscounted episode returns); others get
-``"<Name> return"``."""
-
-FIGURE1_STEM = "figure1_hypervolume"
-FIGURE2_STEM = "figure2_pareto_fronts"
-FIGURES_DIR = "figures"
-SUMMARY_CSV = "summary.csv"
-SUMMARY_MD = "summary.md"
-BASELINE = "moma-td3"
-"""The method the headline improvement is measured against (parameter-matched MOMA-AC)."""
-CANDIDATE = "e2m2"
-"""The method whose improvement is reported (E2M2)."""
-
-
-def method_style(method: str) -> MethodStyle:
-    """The style of ``method``; an unknown method gets its own name in grey (never an error:
-    a figure of new methods must still draw)."""
-    return METHOD_STYLE.get(method, MethodStyle(str(method), "#777777", "D", ":"))
-
-
-def _method_order(methods: Sequence[str]) -> list[str]:
-    """Known methods in :data:`METHOD_STYLE` order, then the others alphabetically."""
-    known = [m for m in METHOD_STYLE if m in set(methods)]
-    return known + sorted(set(methods) - set(known))
-
-
-def objective_axis_label(name: str) -> str:
-    """The axis label of objective ``name`` (its return, with what it measures)."""
-    return OBJECTIVE_AXIS_LABELS.get(name, f"{name.capitalize()} return")
-
-
-def format_steps(value: float, _position: Any = None) -> str:
-    """Tick label of an environment-step count: ``0``, ``500``, ``50k``, ``1.5M``."""
-    size = abs(value)
-    if size >= 1e6:
-        return f"{value / 1e6:.3g}M"
-    if size >= 1e3:
-        return f"{value / 1e3:.3g}k"
-    return f"{value:.0f}"
-
-
-def format_point(point: Sequence[float]) -> str:
-    """``[0, -3000]``: a reference point as readers write it (integers without ``.0``)."""
-    parts = [f"{x:g}" if not float(x).is_integer() else f"{int(x)}" for x in point]
-    return "[" + ", ".join(parts) + "]"
-
-
-@contextlib.contextmanager
-def paper_style() -> Iterator[None]:
-    """Apply :data:`PAPER_RC` while figures are built (matplotlib reads most settings then)."""
-    with mpl.rc_context(PAPER_RC):
-        yield
-
-
-def _sci_axis(ax) -> None:
-    """Large y values as ``x 10^6`` above the axis rather than long tick labels."""
-    formatter = ScalarFormatter(useMathText=True)
-    formatter.set_powerlimits((-3, 4))
-    ax.yaxis.set_major_formatter(formatter)
-
-
-def _legend_below(fig: Figure, ax) -> None:
-    """The legend under the axes, one entry per line, where it never hides data."""
-    handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=1)
-
-
-def _steps_axis(ax) -> None:
-    ax.xaxis.set_major_formatter(FuncFormatter(format_steps))
-    ax.set_xlabel("Environment steps")
-
-
-def _only(frame: pd.DataFrame, column: str, value: Any, what: str) -> pd.DataFrame:
-    """Rows with ``column == value`` (all rows when value is None and only one value exists)."""
+def select(frame: pd.DataFrame, column: str, value: Any, what: str) -> pd.DataFrame:
+    """Rows with ``column == value`` (all rows when value is None and only one value exists);
+    a ValueError names ``what`` and the values it holds otherwise."""
     values = sorted(frame[column].unique().tolist())
     if value is None:
         if len(values) > 1:
@@ -189,12 +69,18 @@ def _only(frame: pd.DataFrame, column: str, value: Any, what: str) -> pd.DataFra
 
 
 def _objectives(frame: pd.DataFrame) -> list[str]:
-    """Objective names, from the ``return_<objective>`` columns in file order."""
-    names = [c[len("return_"):] for c in frame.columns if c.startswith("return_")]
+    """The two objective names of a front plot (its ``w_*`` / ``return_*`` columns)."""
+    names = objectives_of(frame)
     if len(names) != 2:
         raise ValueError(f"a Pareto-front plot needs exactly 2 objectives (return_<name> "
                          f"columns); got {names}")
     return names
+
+
+def _legend_below(fig: Figure, ax) -> None:
+    """The legend under the axes, one entry per line, where it never hides data."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=1)
 
 
 # --- Figure 1 --------------------------------------------------------------------------------
@@ -209,19 +95,19 @@ def figure1_hypervolume(metrics: pd.DataFrame, reference_point: Sequence[float],
         env: the scenario to draw; None when the frame holds one only.
 
     Returns:
-        ``(fig, plotted)``; ``plotted`` is :func:`e2m2.runs.aggregate`'s table for the env
+        ``(fig, plotted)``; ``plotted`` is :func:`e2m2.analysis.stats.aggregate`'s table for the env
         (env, method, step, mean, sem, n_seeds) plus ``label``, ``lower`` and ``upper``
         (mean -+ SEM; NaN where a single seed gives no SEM, then no band is drawn).
 
     Raises:
         ValueError: when the frame is empty, holds several envs and ``env`` is None, or a seed
-            misses evaluation steps of the others (see :func:`e2m2.runs.aggregate`).
+            misses evaluation steps of the others (see :func:`e2m2.analysis.stats.aggregate`).
     """
     if metrics.empty:
         raise ValueError("no metrics to plot: the results folder holds no complete run")
-    metrics = _only(metrics, "env", env, "metrics")
-    stats = results.aggregate(metrics, "hypervolume")
-    order = _method_order(stats["method"].unique().tolist())
+    metrics = select(metrics, "env", env, "metrics")
+    stats = aggregate(metrics, "hypervolume")
+    order = method_order(stats["method"].unique().tolist())
     stats = stats.assign(method=pd.Categorical(stats["method"], order, ordered=True))
     stats = stats.sort_values(["method", "step"]).assign(method=lambda f: f["method"].astype(str))
     stats["label"] = [method_style(m).label for m in stats["method"]]
@@ -246,9 +132,9 @@ def figure1_hypervolume(metrics: pd.DataFrame, reference_point: Sequence[float],
             if band.any():
                 ax.fill_between(rows["step"][band], rows["lower"][band], rows["upper"][band],
                                 color=style.colour, alpha=0.2, linewidth=0)
-        _steps_axis(ax)
+        steps_axis(ax)
         ax.set_ylabel("Hypervolume")
-        _sci_axis(ax)
+        sci_axis(ax)
         ax.set_title(f"{env_name}: evaluation hypervolume, mean ± SEM over {seed_text}\n"
                      f"(reference point {format_point(reference_point)})")
         _legend_below(fig, ax)
@@ -270,15 +156,15 @@ def _common_final_step(frame: pd.DataFrame) -> int:
 def front_points(sweep: pd.DataFrame, objectives: Sequence[str]) -> pd.DataFrame:
     """``sweep`` plus a boolean ``non_dominated`` column (duplicates marked once), sorted by
     the first objective so that the front's points connect left to right."""
-    points = sweep[[f"return_{o}" for o in objectives]].to_numpy(dtype=np.float64)
+    points = sweep[[return_column(o) for o in objectives]].to_numpy(dtype=np.float64)
     out = sweep.assign(non_dominated=non_dominated(points))
-    return out.sort_values([f"return_{objectives[0]}", "pref_index"], kind="stable")
+    return out.sort_values([return_column(objectives[0]), "pref_index"], kind="stable")
 
 
-def _draw_front(ax, points: pd.DataFrame, objectives: Sequence[str], style: MethodStyle,
+def _draw_front(ax, points: pd.DataFrame, objectives: Sequence[str], style: MethodSpec,
                 label: str) -> None:
     """All points faint, the non-dominated ones marked and joined in the method's style."""
-    x, y = (f"return_{o}" for o in objectives)
+    x, y = (return_column(o) for o in objectives)
     ax.scatter(points[x], points[y], s=9, color=style.colour, alpha=0.25, linewidths=0,
                marker=style.marker)
     front = points[points["non_dominated"]]
@@ -311,11 +197,11 @@ def figure2_pareto_fronts(evaluations: pd.DataFrame, seed: int, step: int | None
     """
     if evaluations.empty:
         raise ValueError("no evaluations to plot: the results folder holds no complete run")
-    frame = _only(evaluations, "env", env, "evaluations")
-    frame = _only(frame, "seed", seed, "evaluations")
+    frame = select(evaluations, "env", env, "evaluations")
+    frame = select(frame, "seed", seed, "evaluations")
     objectives = _objectives(frame)
     step = _common_final_step(frame) if step is None else int(step)
-    order = _method_order(frame["method"].unique().tolist())
+    order = method_order(frame["method"].unique().tolist())
     env_name = str(frame["env"].iloc[0])
     drawn = []
     with paper_style():
@@ -343,16 +229,27 @@ def figure2_pareto_fronts(evaluations: pd.DataFrame, seed: int, step: int | None
                      f"seed {seed}, {format_steps(step)} steps")
         _legend_below(fig, ax)
     columns = ["method", "label", "seed", "step", "pref_index",
-               *(c for c in frame.columns if c.startswith("w_")),
-               *(f"return_{o}" for o in objectives), "non_dominated"]
+               *(preference_column(o) for o in objectives),
+               *(return_column(o) for o in objectives), "non_dominated"]
     return fig, pd.concat(drawn, ignore_index=True)[columns]
 
 
 # --- one run: training curves, router, sweep -------------------------------------------------
-def _long(step: pd.Series, values: pd.Series, panel: str, series: str) -> pd.DataFrame:
-    ok = values.notna().to_numpy()
-    return pd.DataFrame({"panel": panel, "series": series, "step": step[ok].to_numpy(),
-                         "value": values[ok].to_numpy(dtype=np.float64)})
+TRAINING_PANELS = (("critic_loss", "Critic loss", "TD error² (sum of critics)"),
+                   ("actor_loss", "Actor loss", "−w·Q (+ entropy term)"),
+                   ("q_scalarised", "Scalarised Q", "w·Q₁(s, a, w)"))
+"""Team-wide statistics of ``train_log.csv`` drawn by :func:`plot_training_curves` (name,
+panel title, y label)."""
+
+
+def _line(rows: pd.DataFrame, panel: str, series: str) -> pd.DataFrame:
+    """The drawn points of one line: long-form rows with a value, in step order."""
+    rows = rows[rows["value"].notna()].sort_values("step", kind="stable")
+    return pd.DataFrame({"panel": panel, "series": series,
+                         "agent": rows["agent"].to_numpy(dtype=np.float64),
+                         "expert": rows["expert"].to_numpy(dtype=np.float64),
+                         "step": rows["step"].to_numpy(),
+                         "value": rows["value"].to_numpy(dtype=np.float64)})
 
 
 def plot_training_curves(metrics: pd.DataFrame,
@@ -362,47 +259,55 @@ def plot_training_curves(metrics: pd.DataFrame,
 
     Args:
         metrics: the run's ``metrics.csv`` (step, hypervolume, ...).
-        train_log: the run's ``train_log.csv`` (step, critic_loss, actor_loss, q_scalarised,
-            router_entropy_agent{i}, expert_util_agent{i}_expert{m}, ...), averaged over each
-            logging interval; None or empty before the first update.
+        train_log: the run's ``train_log.csv`` in long form (:data:`e2m2.runs.TRAIN_LOG_COLUMNS`:
+            step, name, agent, expert, value; e.g. :meth:`e2m2.runs.RunDir.read_train_log`),
+            averaged over each logging interval: ``critic_loss``, ``actor_loss``,
+            ``q_scalarised``, ... with no agent; ``router_entropy`` per agent;
+            ``expert_utilisation`` per agent and expert. None or empty before the first
+            update.
 
     Returns:
-        ``(fig, plotted)``; ``plotted`` is long: panel, series, step, value (NaNs dropped:
-        actor columns are empty on critic-only intervals).
+        ``(fig, plotted)``; ``plotted`` is long: panel (``hypervolume`` or the log's name),
+        series (the legend entry), agent, expert, step, value (rows without a value dropped:
+        actor statistics are empty on critic-only intervals).
     """
-    train_log = train_log if train_log is not None else pd.DataFrame(columns=["step"])
+    if train_log is None:
+        train_log = pd.DataFrame(columns=list(TRAIN_LOG_COLUMNS))
+    missing = [c for c in TRAIN_LOG_COLUMNS if c not in train_log.columns]
+    if missing:
+        raise ValueError(f"train_log lacks column(s) {missing}: expected the long form of "
+                         f"train_log.csv ({', '.join(TRAIN_LOG_COLUMNS)})")
     if metrics.empty and train_log.empty:
         raise ValueError("nothing to plot: the run has neither evaluations nor a training log")
     method = str(metrics["method"].iloc[0]) if "method" in metrics and len(metrics) else ""
     style = method_style(method)
+    by_name = {name: rows for name, rows in train_log.groupby("name", sort=False)}
     panels: list[tuple[str, str, list[tuple[str, pd.DataFrame]]]] = []  # title, ylabel, lines
     if not metrics.empty:
+        evaluations = metrics.assign(value=metrics["hypervolume"], agent=np.nan, expert=np.nan)
         panels.append(("Evaluation hypervolume", "Hypervolume",
-                       [("hypervolume", _long(metrics["step"], metrics["hypervolume"],
-                                              "hypervolume", "hypervolume"))]))
-    for column, title, ylabel in (("critic_loss", "Critic loss", "TD error² (sum of critics)"),
-                                  ("actor_loss", "Actor loss", "−w·Q (+ entropy term)"),
-                                  ("q_scalarised", "Scalarised Q", "w·Q₁(s, a, w)")):
-        if column in train_log and train_log[column].notna().any():
-            panels.append((title, ylabel, [(column, _long(train_log["step"], train_log[column],
-                                                          column, column))]))
-    entropy = sorted(c for c in train_log.columns if c.startswith("router_entropy_agent"))
-    n_experts = len({c.rsplit("expert", 1)[1] for c in train_log.columns
-                     if c.startswith("expert_util_agent")})
-    if entropy:
-        panels.append(("Router entropy", "Entropy of α (nats)",
-                       [(f"agent {c.removeprefix('router_entropy_agent')}",
-                         _long(train_log["step"], train_log[c], "router_entropy", c))
-                        for c in entropy]))
-    usage = [c for c in train_log.columns if c.startswith("expert_util_agent")]
-    agents = sorted({c.split("_")[2].removeprefix("agent") for c in usage}, key=int)
-    for agent in agents:
-        columns = sorted((c for c in usage if c.split("_")[2] == f"agent{agent}"),
-                         key=lambda c: int(c.rsplit("expert", 1)[1]))
-        panels.append((f"Expert utilisation, agent {agent}", "Mean router weight α",
-                       [(f"expert {c.rsplit('expert', 1)[1]}",
-                         _long(train_log["step"], train_log[c], f"expert_util_agent{agent}", c))
-                        for c in columns]))
+                       [("hypervolume", _line(evaluations, "hypervolume", "hypervolume"))]))
+    for name, title, ylabel in TRAINING_PANELS:
+        rows = by_name.get(name)
+        if rows is not None and rows["value"].notna().any():
+            panels.append((title, ylabel, [(name, _line(rows, name, name))]))
+    entropy = by_name.get("router_entropy")
+    if entropy is not None:
+        lines = []
+        for agent, rows in entropy.groupby("agent", sort=True):
+            label = f"agent {int(agent)}"
+            lines.append((label, _line(rows, "router_entropy", label)))
+        panels.append(("Router entropy", "Entropy of α (nats)", lines))
+    usage = by_name.get("expert_utilisation")
+    n_experts = 0 if usage is None else usage["expert"].nunique()
+    if usage is not None:
+        for agent, per_agent in usage.groupby("agent", sort=True):
+            lines = []
+            for expert, rows in per_agent.groupby("expert", sort=True):
+                label = f"expert {int(expert)}"
+                lines.append((label, _line(rows, "expert_utilisation", label)))
+            panels.append((f"Expert utilisation, agent {int(agent)}", "Mean router weight α",
+                           lines))
 
     n_cols = 2 if len(panels) > 1 else 1
     n_rows = math.ceil(len(panels) / n_cols)
@@ -423,10 +328,10 @@ def plot_training_curves(metrics: pd.DataFrame,
             if title == "Critic loss" and (lines[0][1]["value"] > 0).all():
                 ax.set_yscale("log")
             elif title.startswith("Evaluation"):
-                _sci_axis(ax)
+                sci_axis(ax)
             ax.set_title(title)
             ax.set_ylabel(ylabel)
-            _steps_axis(ax)
+            steps_axis(ax)
         for ax in axes[len(panels):]:
             ax.set_visible(False)
         run = (f"{metrics['env'].iloc[0]} / {style.label} / seed {metrics['seed'].iloc[0]}"
@@ -467,7 +372,7 @@ def plot_router_weights(preferences: Any, alpha: Any,
     x = prefs[order, 0]
     n_agents, n_experts = weights.shape[1:]
     first = objective_names[0]
-    rows = [pd.DataFrame({"agent": i, "expert": m, f"w_{first}": x,
+    rows = [pd.DataFrame({"agent": i, "expert": m, preference_column(first): x,
                           "alpha": weights[order, i, m]})
             for i in range(n_agents) for m in range(n_experts)]
     colours = [EXPERT_COLOURS[m % len(EXPERT_COLOURS)] for m in range(n_experts)]
@@ -479,7 +384,7 @@ def plot_router_weights(preferences: Any, alpha: Any,
                          labels=[f"expert {m}" for m in range(n_experts)])
             ax.set_xlim(x.min(), x.max())
             ax.set_ylim(0.0, 1.0)
-            ax.set_xlabel(f"Preference weight on {first}, w_{first}")
+            ax.set_xlabel(f"Preference weight on {first}, {preference_column(first)}")
             ax.set_title(f"agent {i}")
         axes[0].set_ylabel("Router weight α (stacked)")
         axes[-1].legend(loc="center left", bbox_to_anchor=(1.0, 0.5))
@@ -505,14 +410,15 @@ def plot_sweep(sweep: pd.DataFrame) -> tuple[Figure, pd.DataFrame]:
     method = str(sweep["method"].iloc[0]) if "method" in sweep else ""
     style = method_style(method)
     points = front_points(sweep, objectives)
-    by_w = points.sort_values(f"w_{objectives[0]}")
+    weight = preference_column(objectives[0])
+    by_w = points.sort_values(weight)
     with paper_style():
         fig = Figure(figsize=(WIDE_WIDTH_IN, 2.4), layout="constrained")
         axes = fig.subplots(1, 3).ravel()
         for ax, objective in zip(axes[:2], objectives, strict=True):
-            ax.plot(by_w[f"w_{objectives[0]}"], by_w[f"return_{objective}"], color=style.colour,
+            ax.plot(by_w[weight], by_w[return_column(objective)], color=style.colour,
                     marker=style.marker, linestyle=style.linestyle)
-            ax.set_xlabel(f"Preference weight on {objectives[0]}, w_{objectives[0]}")
+            ax.set_xlabel(f"Preference weight on {objectives[0]}, {weight}")
             ax.set_ylabel(objective_axis_label(objective).split(" (")[0])
             ax.set_title(f"{objective} return vs preference")
         n_front = int(points["non_dominated"].sum())
@@ -529,25 +435,6 @@ def plot_sweep(sweep: pd.DataFrame) -> tuple[Figure, pd.DataFrame]:
 
 
 # --- files -----------------------------------------------------------------------------------
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Replace ``path`` with ``data`` atomically (temporary file in the same folder, fsync,
-    ``os.replace``), as :func:`e2m2.runs.atomic_write_text` does for text."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def save_figure(fig: Figure, stem: str | os.PathLike) -> dict[str, Path]:
     """Write ``<stem>.png`` (:data:`PNG_DPI`) and ``<stem>.pdf`` atomically; reproducible bytes
     (no creation date in the metadata). Returns ``{"png": path, "pdf": path}``."""
@@ -563,139 +450,3 @@ def save_figure(fig: Figure, stem: str | os.PathLike) -> dict[str, Path]:
     return written
 
 
-def _reference_point(run_dirs: Sequence[str]) -> tuple[float, ...]:
-    """The one reference point of these runs (read from their ``config.json``)."""
-    points = {}
-    for run_dir in run_dirs:
-        with open(Path(run_dir) / results.CONFIG_FILE, encoding="utf-8") as handle:
-            points[run_dir] = tuple(float(x) for x in json.load(handle)["config"]
-                                    ["reference_point"])
-    distinct = sorted(set(points.values()))
-    if len(distinct) != 1:
-        raise ValueError(f"the runs use different hypervolume reference points {distinct}; "
-                         "their hypervolumes cannot be compared in one figure")
-    return distinct[0]
-
-
-def summary_document(summary: pd.DataFrame, profile: str, reference_point: Sequence[float],
-                     n_preferences: int | None = None,
-                     sweep_summary: pd.DataFrame | None = None,
-                     sweep_preferences: int | None = None) -> str:
-    """``summary.md``: a heading, :func:`e2m2.runs.summary_markdown`'s table of the runs'
-    last training evaluation and, when every run has one, a second table of the final
-    policies' own sweeps (``sweep.csv``, the data of Figure 2)."""
-    prefs = f", {n_preferences} preferences" if n_preferences else ""
-    text = (f"# Summary: profile `{profile}`\n\n"
-            f"Hypervolume reference point {format_point(reference_point)}; "
-            f"improvement of {method_style(CANDIDATE).label} over "
-            f"{method_style(BASELINE).label}.\n\n"
-            f"## Last training evaluation (Figure 1's last point{prefs})\n\n"
-            + results.summary_markdown(summary))
-    if sweep_summary is not None:
-        text += (f"\n## Final policies' sweeps (`sweep.csv`, {sweep_preferences} preferences; "
-                 "Figure 2)\n\n" + results.summary_markdown(sweep_summary))
-    return text
-
-
-def sweep_metrics_frame(sweeps: pd.DataFrame, reference_point: Sequence[float]) -> pd.DataFrame:
-    """``metrics.csv``-like rows (one per run) scored from the runs' ``sweep.csv`` rows."""
-    from e2m2.metrics import sweep_metrics
-
-    rows = []
-    for (env_name, method, seed, step), run in sweeps.groupby(["env", "method", "seed", "step"]):
-        objectives = _objectives(run)
-        scores = sweep_metrics(run[[f"return_{o}" for o in objectives]].to_numpy(),
-                               run[[f"w_{o}" for o in objectives]].to_numpy(), reference_point)
-        rows.append({"env": env_name, "method": method, "seed": seed, "step": step, **scores,
-                     "wall_time_s": float("nan")})
-    return pd.DataFrame(rows)
-
-
-def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None = None,
-                 seed: int | None = None) -> dict[str, Path]:
-    """Draw Figures 1 and 2 and write the summary table of ``<results_dir>/<profile>/``.
-
-    Reads only the complete runs (those with ``run.json``) under ``<results_dir>/<profile>/``
-    and writes, each file atomically:
-
-    - ``figures/figure1_hypervolume.{png,pdf}`` (:func:`figure1_hypervolume`),
-    - ``figures/figure2_pareto_fronts.{png,pdf}`` (:func:`figure2_pareto_fronts`, the smallest
-      seed that every method has unless ``seed`` is given), from the final policies' sweeps
-      (``sweep.csv``) when every run has one, else from their last training evaluation,
-    - ``summary.csv`` and ``summary.md`` (:func:`e2m2.runs.summarize` and
-      :func:`e2m2.runs.summary_markdown`: final metrics per method, E2M2's relative
-      hypervolume improvement over MOMA-TD3 with its bootstrap interval over seeds).
-
-    Args:
-        env: the scenario; None when the profile folder holds one only.
-
-    Returns:
-        ``{"figure1_png", "figure1_pdf", "figure2_png", "figure2_pdf", "summary_csv",
-        "summary_md"}`` -> written path.
-
-    Raises:
-        ValueError: no complete run, several envs without ``env``, or runs that cannot be
-            compared (different steps or reference points).
-    """
-    from e2m2.config import PROFILES, ConfigError
-
-    if profile not in PROFILES:
-        raise ConfigError(f"profile={profile!r} is not allowed: one of {', '.join(PROFILES)}")
-    root = Path(results_dir) / profile
-    if not root.is_dir():
-        raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} does "
-                          "not exist (train some runs first, e.g. `make reproduce "
-                          f"PROFILE={profile}`)")
-    metrics, evaluations = results.load_results(root, complete_only=True)
-    if metrics.empty:
-        raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} "
-                          "holds no complete run (no run folder with run.json)")
-    metrics = _only(metrics, "env", env, f"runs under {root}")
-    evaluations = evaluations[evaluations["env"].isin(metrics["env"].unique())]
-    reference_point = _reference_point(sorted(metrics["run_dir"].unique()))
-    if seed is None:
-        seeds_per_method = [set(rows["seed"]) for _, rows in metrics.groupby("method")]
-        shared = set.intersection(*seeds_per_method)
-        if not shared:
-            raise ValueError(f"no seed was run by every method under {root}; pass seed=...")
-        seed = int(min(shared))
-
-    figures_dir = root / FIGURES_DIR
-    written: dict[str, Path] = {}
-    fig1, _ = figure1_hypervolume(metrics, reference_point)
-    for fmt, path in save_figure(fig1, figures_dir / FIGURE1_STEM).items():
-        written[f"figure1_{fmt}"] = path
-    # Figure 2 shows the final policies' own sweeps (sweep.csv, the paper's 100 preferences)
-    # when every run has one; otherwise the last training evaluation
-    final = evaluations[evaluations["step"] == evaluations["step"].max()]
-    n_preferences = int(final.groupby(["method", "seed"])["pref_index"].nunique().max())
-    sweep_files = [Path(d) / results.SWEEP_FILE for d in sorted(metrics["run_dir"].unique())]
-    sweeps = None
-    if all(f.exists() for f in sweep_files):
-        sweeps = pd.concat([pd.read_csv(f) for f in sweep_files], ignore_index=True)
-        evaluations = sweeps
-    fig2, _ = figure2_pareto_fronts(evaluations, seed=seed, reference_point=reference_point)
-    for fmt, path in save_figure(fig2, figures_dir / FIGURE2_STEM).items():
-        written[f"figure2_{fmt}"] = path
-
-    summary = results.summarize(metrics.drop(columns="run_dir"), baseline=BASELINE,
-                                candidate=CANDIDATE)
-    written["summary_csv"] = root / SUMMARY_CSV
-    results.atomic_write_text(written["summary_csv"],
-                              summary.to_csv(index=False, lineterminator="\n"))
-    written["summary_md"] = root / SUMMARY_MD
-    sweep_summary, sweep_preferences = None, None
-    if sweeps is not None:
-        sweep_summary = results.summarize(sweep_metrics_frame(sweeps, reference_point),
-                                          baseline=BASELINE, candidate=CANDIDATE)
-        sweep_preferences = int(sweeps.groupby(["method", "seed"])["pref_index"].nunique().max())
-    results.atomic_write_text(written["summary_md"],
-                              summary_document(summary, profile, reference_point,
-                                               n_preferences, sweep_summary, sweep_preferences))
-    return written
-
-
-def written_paths_table(written: Mapping[str, Path]) -> pd.DataFrame:
-    """The files :func:`make_figures` wrote, with their sizes (for a notebook to show)."""
-    return pd.DataFrame([{"file": str(path), "bytes": Path(path).stat().st_size}
-                         for path in written.values()])

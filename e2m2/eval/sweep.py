@@ -21,6 +21,7 @@ import pandas as pd
 
 from e2m2.envs import get_scenario, make_batched
 from e2m2.preferences import validate_preferences
+from e2m2.runs import objective_columns
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -70,10 +71,7 @@ class SweepResult:
         """One row per preference: ``pref_index, w_<obj>..., return_<obj>..., episode_length,
         terminated`` (means over the preference's episodes)."""
         cols: dict[str, np.ndarray] = {"pref_index": np.arange(len(self.preferences))}
-        for k, name in enumerate(self.objective_names):
-            cols[f"w_{name}"] = self.preferences[:, k]
-        for k, name in enumerate(self.objective_names):
-            cols[f"return_{name}"] = self.returns[:, k]
+        cols.update(objective_columns(self.objective_names, self.preferences, self.returns))
         cols["episode_length"] = self.episode_lengths.mean(axis=1)
         cols["terminated"] = self.terminated.mean(axis=1)
         return pd.DataFrame(cols)

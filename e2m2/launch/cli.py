@@ -59,9 +59,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from e2m2 import runs as results
     from e2m2.eval.sweep import SweepEvaluator, random_policy, zero_policy
     from e2m2.preferences import evaluation_sweep
+    from e2m2.runs import IncompleteRunError, RunDir
 
     if (args.policy is None) == (args.run_dir is None):
         raise BadInput("give exactly one of --policy {random,zero} or --run-dir RUN")
@@ -73,16 +73,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.eval_seed < 0:
         raise BadInput(f"--eval-seed={args.eval_seed} is not allowed: an integer >= 0")
     if args.run_dir is not None:
-        from e2m2.learn.loop import sweep_trained_run
+        trained = RunDir(args.run_dir)
+        try:
+            trained.require_complete(policy=True, what="--run-dir")
+        except IncompleteRunError as err:
+            raise BadInput(str(err)) from None
+        from e2m2.learn.policy import sweep_trained_run
 
-        if not results.is_complete(args.run_dir) or not os.path.exists(
-                os.path.join(args.run_dir, results.POLICY_FILE)):
-            raise BadInput(f"--run-dir={args.run_dir!r} is not a complete, locally trained run "
-                           f"(it needs {results.RUN_FILE} and {results.POLICY_FILE})")
-        _, row = sweep_trained_run(args.run_dir, args.n_preferences,
+        _, row = sweep_trained_run(trained.path, args.n_preferences,
                                    args.episodes_per_preference, progress=True)
-        print(f"wrote {os.path.join(args.run_dir, results.SWEEP_FILE)}: hypervolume "
-              f"{row['hypervolume']:.6g}, eum {row['eum']:.6g}, cardinality {row['cardinality']}")
+        print(f"wrote {trained.sweep}: hypervolume {row['hypervolume']:.6g}, eum "
+              f"{row['eum']:.6g}, cardinality {row['cardinality']}")
         return EXIT_OK
 
     scenario = _batched_scenario(args.env)
@@ -97,26 +98,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     t0 = time.time()
     sweep = evaluator.run(policy, progress=True)
     wall = time.time() - t0
-    run_dir = os.path.join(args.results_dir, "reference", args.env, args.policy)
-    os.makedirs(run_dir, exist_ok=True)
+    run = RunDir(os.path.join(args.results_dir, "reference", args.env, args.policy))
     method = f"{args.policy}-policy"
-    results.write_config(run_dir, {"env": args.env, "policy": args.policy,
-                                   "n_preferences": args.n_preferences,
-                                   "episodes_per_preference": args.episodes_per_preference,
-                                   "eval_seed": args.eval_seed, "reference_point": list(ref)})
-    for stale in (results.METRICS_FILE, results.EVALUATIONS_FILE):  # a re-run replaces them
-        if os.path.exists(os.path.join(run_dir, stale)):
-            os.remove(os.path.join(run_dir, stale))
-    row = results.record_sweep(run_dir, sweep, env=args.env, method=method,
-                               seed=args.eval_seed, step=0, reference_point=ref,
-                               wall_time_s=wall)
-    results.write_run_json(run_dir, {"env": args.env, "policy": args.policy,
-                                     "env_steps": sweep.env_steps, "wall_time_s": wall})
+    run.write_config({"env": args.env, "policy": args.policy,
+                      "n_preferences": args.n_preferences,
+                      "episodes_per_preference": args.episodes_per_preference,
+                      "eval_seed": args.eval_seed, "reference_point": list(ref)})
+    run.clear_outputs()  # a re-run replaces the files of the previous one
+    row = run.record_sweep(sweep, env=args.env, method=method, seed=args.eval_seed, step=0,
+                           reference_point=ref, wall_time_s=wall)
+    run.write_run_json({"env": args.env, "policy": args.policy,
+                        "env_steps": sweep.env_steps, "wall_time_s": wall})
     mean = np.round(sweep.returns.mean(axis=0), 2)
     print(f"{args.policy} policy on {args.env}, {args.n_preferences} preferences x "
           f"{args.episodes_per_preference}: hypervolume {row['hypervolume']:.6g}, eum "
           f"{row['eum']:.6g}, mean return {dict(zip(sweep.objective_names, mean, strict=True))}"
-          f", {sweep.env_steps} env steps in {wall:.1f} s -> {run_dir}")
+          f", {sweep.env_steps} env steps in {wall:.1f} s -> {run.path}")
     return EXIT_OK
 
 
@@ -128,8 +125,8 @@ def _batched_scenario(name: str):
         scenario = get_scenario(name)
     except ValueError as err:
         raise BadInput(str(err)) from None
-    if not scenario.complete:
-        done = ", ".join(n for n, s in SCENARIOS.items() if s.complete)
+    if not scenario.has_batched_stepper:
+        done = ", ".join(n for n, s in SCENARIOS.items() if s.has_batched_stepper)
         raise BadInput(f"--env={name!r} is not allowed here: its batched stepper is not written"
                        f" yet; use one of {done}")
     return scenario
@@ -144,7 +141,7 @@ def _reference_point(text: str | None, scenario) -> tuple[float, ...]:
 
 
 def cmd_figures(args: argparse.Namespace) -> int:
-    from e2m2.analysis.plots import make_figures
+    from e2m2.analysis.report import make_figures
 
     paths = make_figures(args.results_dir, args.profile)
     for p in paths.values() if isinstance(paths, dict) else paths:
@@ -155,13 +152,14 @@ def cmd_figures(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     import pandas as pd
 
-    from e2m2.bench import env as bench
+    from e2m2.bench import benchmarks
 
     pd.set_option("display.width", 160)
     pd.set_option("display.max_columns", 20)
-    which = ["env", "eval", "train"] if args.what == "all" else [args.what]
+    registry = benchmarks()
+    which = list(registry) if args.what == "all" else [args.what]
     for what in which:
-        df = getattr(bench, f"bench_{what}")()
+        df = registry[what]()
         print(f"\n== bench {what} (one core) -> results/bench/{what}.csv")
         print(df.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
     return EXIT_OK
@@ -170,16 +168,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_info(args: argparse.Namespace) -> int:
     from e2m2.config import METHODS, PROFILE_DEFAULTS, PROFILE_SEEDS, build_config
     from e2m2.envs import SCENARIOS, make_batched
+    from e2m2.envs.dims import Dims
     from e2m2.learn.networks import build_actor
-    from e2m2.learn.loop import env_dims
 
     print("scenarios:")
     for s in SCENARIOS.values():
         objectives = ", ".join(f"{o.name} ({o.description})" for o in s.objectives)
-        note = "" if s.complete else "  [ParallelEnv only; batched stepper not written yet]"
+        note = ("" if s.has_batched_stepper
+                else "  [ParallelEnv only; batched stepper not written yet]")
         print(f"  {s.name}: {objectives}{note}")
     _batched_scenario(args.env)
-    dims = env_dims(make_batched(args.env, 1))
+    dims = Dims.of(make_batched(args.env, 1))
     print(f"\nactors on {args.env} ({dims}):")
     for method in METHODS:
         cfg = build_config(args.profile, env=args.env, method=method)

@@ -25,8 +25,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from e2m2 import runs as results
 from e2m2.config import METHODS, PROFILE_SEEDS, PROFILES, ConfigError, RunConfig, build_config
+from e2m2.runs import POLICY_FILE, RUN_FILE, SWEEP_FILE, RunDir, check_profile
 
 SWEEP_PREFERENCES = {"smoke": 10, "quick": 100, "paper": 100}
 """Preferences of the final-policy sweep (``02``) that ``make reproduce`` runs per profile:
@@ -70,8 +70,9 @@ class RunPlan:
     """``sweep.csv`` exists."""
 
     @property
-    def run_dir(self) -> Path:
-        return Path(self.config.run_dir())
+    def run(self) -> RunDir:
+        """The run's folder."""
+        return RunDir(self.config.run_dir())
 
 
 def parse_words(text: str | Sequence[str]) -> list[str]:
@@ -104,18 +105,13 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
         for seed in seeds:
             cfg = build_config(profile, env=env, method=method, seed=seed,
                                results_dir=results_dir)
-            run_dir = Path(cfg.run_dir())
-            complete = results.is_complete(run_dir)
+            run = RunDir(cfg.run_dir())
+            complete = run.is_complete()
             resume = 0
-            checkpoint = run_dir / "checkpoint" / "latest.pt"
-            metrics_path = run_dir / results.METRICS_FILE
-            if not complete and checkpoint.is_file() and metrics_path.is_file():
-                import pandas as pd
-
-                steps = pd.read_csv(metrics_path)["step"]
+            if not complete and run.has_checkpoint():
+                steps = run.read_metrics()["step"]
                 resume = int(steps.max()) if len(steps) else 0
-            plans.append(RunPlan(method, int(seed), cfg, complete, resume,
-                                 (run_dir / results.SWEEP_FILE).is_file()))
+            plans.append(RunPlan(method, int(seed), cfg, complete, resume, run.has_sweep()))
     return plans
 
 
@@ -124,17 +120,17 @@ def calibrate(cfg: RunConfig) -> Calibration:
     import numpy as np
     import torch
 
-    from e2m2.learn.learner import Learner
     from e2m2.envs import make_batched
-    from e2m2.preferences import sample_simplex
+    from e2m2.envs.dims import Dims
+    from e2m2.learn.learner import Learner
     from e2m2.learn.replay import ReplayBuffer
-    from e2m2.learn.loop import env_dims
+    from e2m2.preferences import sample_simplex
 
     torch.set_num_threads(cfg.torch_threads)
     algo = cfg.algorithm
     rng = np.random.default_rng(0)
     env = make_batched(cfg.env, 1)
-    dims = env_dims(env)
+    dims = Dims.of(env)
     learner = Learner(algo, dims, seed=0)
     n_steps = max(CALIBRATION_ENV_STEPS, 2 * algo.batch_size)
     replay = ReplayBuffer(n_steps, dims, seed=0)
@@ -225,15 +221,13 @@ def format_duration(seconds: float) -> str:
 
 
 def _figures_state(results_dir: str, profile: str, plans: Sequence[RunPlan]) -> str:
-    from e2m2.analysis.plots import FIGURE1_STEM, FIGURE2_STEM, FIGURES_DIR, SUMMARY_CSV, SUMMARY_MD
+    from e2m2.analysis.report import REPORT_FILES  # matplotlib: only when a plan is printed
 
     root = Path(results_dir) / profile
-    files = [root / FIGURES_DIR / f"{stem}.{fmt}" for stem in (FIGURE1_STEM, FIGURE2_STEM)
-             for fmt in ("png", "pdf")] + [root / SUMMARY_CSV, root / SUMMARY_MD]
+    files = [root / name for name in REPORT_FILES]
     if not all(f.is_file() for f in files):
         return "to do"
-    inputs = [p.run_dir / name for p in plans
-              for name in (results.RUN_FILE, results.SWEEP_FILE)]
+    inputs = [path for p in plans for path in (p.run.run_json, p.run.sweep)]
     if all(p.complete and p.swept for p in plans) and max(
             f.stat().st_mtime for f in inputs) <= min(f.stat().st_mtime for f in files):
         return "done"
@@ -253,15 +247,14 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     Raises:
         ConfigError: an unknown profile, env, method or a bad seed (nothing is printed).
     """
-    if profile not in PROFILES:
-        raise ConfigError(f"profile={profile!r} is not allowed: one of {', '.join(PROFILES)}")
+    check_profile(profile)
     sweep_n = SWEEP_PREFERENCES[profile] if sweep_preferences is None else sweep_preferences
     plans = plan_runs(profile, env, methods, seeds, results_dir)
     print(f"make reproduce: profile {profile}, env {env}, methods {' '.join(methods)}, "
           f"seeds {' '.join(str(s) for s in seeds)} -> {Path(results_dir) / profile}")
 
     todo = [p for p in plans if not (p.complete and p.swept)
-            and (not p.complete or (p.run_dir / results.POLICY_FILE).is_file())]
+            and (not p.complete or p.run.has_policy())]
     calibrations: dict[str, Calibration] = {}
     started = time.perf_counter()
     for plan in todo:
@@ -274,11 +267,12 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     for plan in plans:
         name = f"  {plan.method:<{width}}  seed {plan.seed:<3}"
         if plan.complete and plan.swept:
-            print(f"{name} done (run.json, sweep.csv)")
+            print(f"{name} done ({RUN_FILE}, {SWEEP_FILE})")
             continue
-        if plan.complete and not (plan.run_dir / results.POLICY_FILE).is_file():
-            print(f"{name} trained elsewhere (run.json, no policy.pt): its sweep cannot run "
-                  "here; ship sweep.csv with the run, or retrain it in another RESULTS folder")
+        if plan.complete and not plan.run.has_policy():
+            print(f"{name} trained elsewhere ({RUN_FILE}, no {POLICY_FILE}): its sweep cannot "
+                  f"run here; ship {SWEEP_FILE} with the run, or retrain it in another RESULTS "
+                  "folder")
             continue
         if plan.complete:
             work = f"trained; sweep {sweep_n} preferences"
@@ -291,8 +285,10 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         seconds = estimate_run_s(plan, calibrations[plan.method], sweep_n)
         estimates.append(seconds)
         print(f"{name} to do: {work}  ~{format_duration(seconds)}")
+    from e2m2.analysis.report import FIGURES_DIR, SUMMARY_CSV, SUMMARY_MD
+
     print(f"  figures + summary        {_figures_state(results_dir, profile, plans)} "
-          f"({Path(results_dir) / profile / 'figures'}, summary.csv, summary.md)")
+          f"({Path(results_dir) / profile / FIGURES_DIR}, {SUMMARY_CSV}, {SUMMARY_MD})")
 
     figures_s = NOTEBOOK_START_S + 5.0
     if not estimates:

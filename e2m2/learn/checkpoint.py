@@ -22,7 +22,6 @@ from __future__ import annotations
 import hashlib
 import json
 import pickle
-import re
 import sys
 import time
 from collections.abc import Mapping
@@ -36,6 +35,7 @@ import torch
 from e2m2.config import ConfigError, RunConfig
 from e2m2.io import atomic_torch_save, atomic_write_json
 from e2m2.learn.learner import LogKey
+from e2m2.runs import CHECKPOINT_MANIFEST, RunDir, checkpoint_name, checkpoint_step
 
 CHECKPOINT_FORMAT = 2
 """Version of the checkpoint layout; a checkpoint of another version is refused clearly."""
@@ -44,11 +44,9 @@ KEPT_CHECKPOINTS = 2
 """Checkpoints kept per run: the newest and the one before it (the way back if the newest is
 damaged)."""
 
-MANIFEST = "manifest.json"
+MANIFEST = CHECKPOINT_MANIFEST
 """The checkpoint folder's index: ``{"format", "checkpoints": [{"file", "step", "bytes",
 "sha256"}, ...]}``, newest first."""
-
-_SLOT = re.compile(r"step-(\d+)\.pt")
 
 
 class CheckpointError(ConfigError):
@@ -152,13 +150,6 @@ def _comparable(flat: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in flat.items() if k not in VOLATILE_FIELDS}
 
 
-def has_checkpoint(folder: str | Path) -> bool:
-    """True when ``folder`` holds a checkpoint (usable or not): a manifest or a slot file."""
-    folder = Path(folder)
-    return (folder / MANIFEST).is_file() or any(_SLOT.fullmatch(p.name)
-                                                 for p in folder.glob("step-*.pt"))
-
-
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
@@ -173,11 +164,11 @@ def _manifest_entries(folder: Path) -> list[dict[str, Any]]:
     try:
         with open(folder / MANIFEST, encoding="utf-8") as handle:
             entries = json.load(handle)["checkpoints"]
-        return [dict(e) for e in entries if isinstance(e, dict) and _SLOT.fullmatch(e["file"])]
+        return [dict(e) for e in entries
+                if isinstance(e, dict) and checkpoint_step(str(e["file"])) is not None]
     except (OSError, ValueError, KeyError, TypeError):
-        slots = [(int(m[1]), p.name) for p in folder.glob("step-*.pt")
-                 if (m := _SLOT.fullmatch(p.name))]
-        return [{"file": name, "step": step} for step, name in sorted(slots, reverse=True)]
+        return [{"file": p.name, "step": checkpoint_step(p.name)}
+                for p in RunDir(folder.parent).checkpoint_files()]
 
 
 def save_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stateful],
@@ -195,7 +186,7 @@ def save_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stat
     payload = {name: _to_tensors(part.state_dict()) for name, part in parts.items()}
     payload.update(format=CHECKPOINT_FORMAT, config_json=json.dumps(cfg.flat_json()),
                    torch_rng=torch.get_rng_state())
-    path = folder / f"step-{step:010d}.pt"
+    path = folder / checkpoint_name(step)
     atomic_torch_save(payload, path)
     entry = {"file": path.name, "step": int(step), "bytes": path.stat().st_size,
              "sha256": _sha256(path)}
@@ -204,7 +195,7 @@ def save_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stat
     kept = [entry, *previous][:KEPT_CHECKPOINTS]
     atomic_write_json(folder / MANIFEST, {"format": CHECKPOINT_FORMAT, "checkpoints": kept})
     names = {e["file"] for e in kept}
-    for stale in folder.glob("step-*.pt"):
+    for stale in RunDir(folder.parent).checkpoint_files():
         if stale.name not in names:
             stale.unlink(missing_ok=True)
     return path

@@ -38,8 +38,8 @@ from e2m2.config import RunConfig
 from e2m2.envs import make_batched
 from e2m2.envs.dims import Dims
 from e2m2.eval.sweep import SweepEvaluator
-from e2m2.io import atomic_torch_save
-from e2m2.learn.checkpoint import LoopState, has_checkpoint, load_checkpoint, save_checkpoint
+from e2m2.io import atomic_torch_save, remove_stale_temporaries
+from e2m2.learn.checkpoint import LoopState, load_checkpoint, save_checkpoint
 from e2m2.learn.collector import Collector, Episode
 from e2m2.learn.learner import Learner, NonFiniteError
 from e2m2.learn.replay import ReplayBuffer
@@ -164,6 +164,8 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
     torch.set_num_threads(cfg.torch_threads)
     algo = cfg.algorithm
     checkpoint = run.checkpoint_dir
+    for folder in (run.path, checkpoint):  # files of writers killed mid-write (we hold the lock)
+        remove_stale_temporaries(folder)
 
     # --- seeding: independent streams for every consumer of randomness ---
     learner_seed, replay_seed, env_seed, data_seed = (
@@ -181,7 +183,7 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
                                cfg.episodes_per_preference, cfg.eval_seed, env_options)
     loop = LoopState()
     parts = {"learner": learner, "replay": replay, "collector": collector, "loop": loop}
-    resumed = has_checkpoint(checkpoint)
+    resumed = run.has_checkpoint()
     if resumed:
         load_checkpoint(checkpoint, cfg, parts)
     else:  # a fresh start: rows of an earlier, abandoned attempt must not survive in this run

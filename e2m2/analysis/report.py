@@ -1,0 +1,248 @@
+"""The report of a profile: Figures 1 and 2 and the summary table, from the results folder.
+
+:func:`make_figures` reads the complete runs under ``results/<profile>/`` and writes
+``figures/figure1_hypervolume.{png,pdf}``, ``figures/figure2_pareto_fronts.{png,pdf}``,
+``summary.csv`` (:func:`e2m2.analysis.stats.summarize`) and ``summary.md``
+(:func:`summary_document`, whose tables are :func:`summary_markdown`'s), each atomically.
+Never imports torch.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from e2m2.analysis import plots
+from e2m2.analysis.stats import summarize
+from e2m2.analysis.style import format_point
+from e2m2.config import ConfigError
+from e2m2.io import atomic_write_text
+from e2m2.methods import BASELINE, CANDIDATE, method_style
+from e2m2.metrics import sweep_metrics
+from e2m2.runs import (
+    METRIC_NAMES,
+    RunDir,
+    load_results,
+    objectives_of,
+    preference_column,
+    profile_dir,
+    return_column,
+)
+
+FIGURES_DIR = "figures"
+"""Folder of the figure files, under ``results/<profile>/``."""
+FIGURE1_STEM = "figure1_hypervolume"
+"""File name (without ``.png`` / ``.pdf``) of Figure 1."""
+FIGURE2_STEM = "figure2_pareto_fronts"
+"""File name (without ``.png`` / ``.pdf``) of Figure 2."""
+SUMMARY_CSV = "summary.csv"
+"""The summary table (:data:`e2m2.analysis.stats.SUMMARY_COLUMNS`), under
+``results/<profile>/``."""
+SUMMARY_MD = "summary.md"
+"""The summary as Markdown (:func:`summary_document`), under ``results/<profile>/``."""
+REPORT_FILES = (*(f"{FIGURES_DIR}/{stem}.{fmt}" for stem in (FIGURE1_STEM, FIGURE2_STEM)
+                  for fmt in ("png", "pdf")), SUMMARY_CSV, SUMMARY_MD)
+"""Every file :func:`make_figures` writes, relative to ``results/<profile>/``."""
+
+
+# --- the summary table -----------------------------------------------------------------------
+def _format_number(value: float, magnitude: float) -> str:
+    """One format for a mean and its SEM, chosen from the mean's magnitude so they align."""
+    size = abs(magnitude) if math.isfinite(magnitude) else 0.0
+    if size >= 1000:
+        return f"{value:,.0f}"
+    if size >= 10:
+        return f"{value:.1f}"
+    if size >= 1:
+        return f"{value:.2f}"
+    return f"{value:.3g}"
+
+
+def _mean_pm_sem(mean: float, sem: float) -> str:
+    if not math.isfinite(mean):
+        return "n/a"
+    text = _format_number(mean, mean)
+    return f"{text} ± {_format_number(sem, mean)}" if math.isfinite(sem) else text
+
+
+def _percent(value: float, signed: bool = True) -> str:
+    return f"{value * 100:+.1f}%" if signed else f"{value * 100:.1f}%"
+
+
+def _improvement_text(row: Mapping[str, Any]) -> str:
+    """E.g. "+22.0% vs moma-td3 (paired +21.5% ± 3.1%, n=5; 95% CI [+10.2%, +35.0%])"."""
+    value = row.get("hv_improvement")
+    if value is None or not math.isfinite(float(value)):
+        return "–"
+    against = row.get("baseline")
+    head = _percent(float(value)) + (f" vs {against}" if isinstance(against, str) else "")
+    details = []
+    paired, paired_sem = row.get("hv_improvement_paired_mean"), row.get(
+        "hv_improvement_paired_sem")
+    if paired is not None and math.isfinite(float(paired)):
+        spread = (f" ± {_percent(float(paired_sem), signed=False)}"
+                  if math.isfinite(float(paired_sem)) else "")
+        details.append(f"paired {_percent(float(paired))}{spread}, "
+                       f"n={int(row['n_paired_seeds'])}")
+    low, high = row.get("hv_improvement_ci_low"), row.get("hv_improvement_ci_high")
+    if low is not None and math.isfinite(float(low)) and math.isfinite(float(high)):
+        details.append(f"95% CI [{_percent(float(low))}, {_percent(float(high))}]")
+    return head + (f" ({'; '.join(details)})" if details else "")
+
+
+def summary_markdown(summary: pd.DataFrame) -> str:
+    """A Markdown table of :func:`e2m2.analysis.stats.summarize`'s output: "mean ± SEM" across
+    seeds per metric.
+
+    The last column is the candidate's relative hypervolume improvement over the baseline,
+    with the paired per-seed mean ± SEM and the bootstrap 95% interval when available.
+    """
+    header = ["env", "method", "seeds", "final step", "hypervolume", "EUM", "cardinality",
+              "sparsity", "HV vs baseline"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    for row in summary.to_dict("records"):
+        improvement = _improvement_text(row)
+        cells = [str(row["env"]), str(row["method"]), str(int(row["n_seeds"])),
+                 f"{int(row['final_step']):,}",
+                 *(_mean_pm_sem(float(row[f"{name}_mean"]), float(row[f"{name}_sem"]))
+                   for name in METRIC_NAMES),
+                 improvement]
+        lines.append("| " + " | ".join(cells) + " |")
+    notes = ("Final evaluation of each run; mean ± SEM (ddof=1) across seeds. HV vs baseline: "
+             "(mean_candidate - mean_baseline) / |mean_baseline|; paired: mean ± SEM of the "
+             "per-seed ratios; 95% CI: percentile bootstrap over seeds.")
+    return "\n".join(lines) + "\n\n" + notes + "\n"
+
+
+def summary_document(summary: pd.DataFrame, profile: str, reference_point: Sequence[float],
+                     n_preferences: int | None = None,
+                     sweep_summary: pd.DataFrame | None = None,
+                     sweep_preferences: int | None = None) -> str:
+    """``summary.md``: a heading, :func:`summary_markdown`'s table of the runs' last training
+    evaluation and, when every run has one, a second table of the final policies' own sweeps
+    (``sweep.csv``, the data of Figure 2)."""
+    prefs = f", {n_preferences} preferences" if n_preferences else ""
+    text = (f"# Summary: profile `{profile}`\n\n"
+            f"Hypervolume reference point {format_point(reference_point)}; "
+            f"improvement of {method_style(CANDIDATE).label} over "
+            f"{method_style(BASELINE).label}.\n\n"
+            f"## Last training evaluation (Figure 1's last point{prefs})\n\n"
+            + summary_markdown(summary))
+    if sweep_summary is not None:
+        text += (f"\n## Final policies' sweeps (`sweep.csv`, {sweep_preferences} preferences; "
+                 "Figure 2)\n\n" + summary_markdown(sweep_summary))
+    return text
+
+
+def sweep_metrics_frame(sweeps: pd.DataFrame, reference_point: Sequence[float]) -> pd.DataFrame:
+    """``metrics.csv``-like rows (one per run) scored from the runs' ``sweep.csv`` rows."""
+    rows = []
+    for (env_name, method, seed, step), run in sweeps.groupby(["env", "method", "seed", "step"]):
+        objectives = objectives_of(run)
+        scores = sweep_metrics(run[[return_column(o) for o in objectives]].to_numpy(),
+                               run[[preference_column(o) for o in objectives]].to_numpy(),
+                               reference_point)
+        rows.append({"env": env_name, "method": method, "seed": seed, "step": step, **scores,
+                     "wall_time_s": float("nan")})
+    return pd.DataFrame(rows)
+
+
+# --- the files of a profile ------------------------------------------------------------------
+def _reference_point(runs: Sequence[RunDir]) -> tuple[float, ...]:
+    """The one reference point of these runs (read from their ``config.json``)."""
+    points = {run.path: tuple(float(x) for x in run.read_config()["config"]["reference_point"])
+              for run in runs}
+    distinct = sorted(set(points.values()))
+    if len(distinct) != 1:
+        raise ValueError(f"the runs use different hypervolume reference points {distinct}; "
+                         "their hypervolumes cannot be compared in one figure")
+    return distinct[0]
+
+
+def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None = None,
+                 seed: int | None = None) -> dict[str, Path]:
+    """Draw Figures 1 and 2 and write the summary table of ``<results_dir>/<profile>/``.
+
+    Reads only the complete runs (those with ``run.json``) under ``<results_dir>/<profile>/``
+    and writes, each file atomically:
+
+    - ``figures/figure1_hypervolume.{png,pdf}`` (:func:`e2m2.analysis.plots.figure1_hypervolume`),
+    - ``figures/figure2_pareto_fronts.{png,pdf}``
+      (:func:`e2m2.analysis.plots.figure2_pareto_fronts`, the smallest seed that every method
+      has unless ``seed`` is given), from the final policies' sweeps (``sweep.csv``) when every
+      run has one, else from their last training evaluation,
+    - ``summary.csv`` and ``summary.md`` (:func:`e2m2.analysis.stats.summarize` and
+      :func:`summary_document`: final metrics per method, E2M2's relative hypervolume
+      improvement over MOMA-TD3 with its bootstrap interval over seeds).
+
+    Args:
+        env: the scenario; None when the profile folder holds one only.
+
+    Returns:
+        ``{"figure1_png", "figure1_pdf", "figure2_png", "figure2_pdf", "summary_csv",
+        "summary_md"}`` -> written path.
+
+    Raises:
+        ConfigError: an unknown profile, no such folder, or no complete run in it.
+        ValueError: several envs without ``env``, or runs that cannot be compared (different
+            steps or reference points).
+    """
+    root = profile_dir(results_dir, profile)
+    metrics, evaluations = load_results(root, complete_only=True)
+    if metrics.empty:
+        raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} "
+                          "holds no complete run (no run folder with run.json)")
+    metrics = plots.select(metrics, "env", env, f"runs under {root}")
+    evaluations = evaluations[evaluations["env"].isin(metrics["env"].unique())]
+    runs = [RunDir(d) for d in sorted(metrics["run_dir"].unique())]
+    reference_point = _reference_point(runs)
+    if seed is None:
+        seeds_per_method = [set(rows["seed"]) for _, rows in metrics.groupby("method")]
+        shared = set.intersection(*seeds_per_method)
+        if not shared:
+            raise ValueError(f"no seed was run by every method under {root}; pass seed=...")
+        seed = int(min(shared))
+
+    figures_dir = root / FIGURES_DIR
+    written: dict[str, Path] = {}
+    fig1, _ = plots.figure1_hypervolume(metrics, reference_point)
+    for fmt, path in plots.save_figure(fig1, figures_dir / FIGURE1_STEM).items():
+        written[f"figure1_{fmt}"] = path
+    # Figure 2 shows the final policies' own sweeps (sweep.csv, the paper's 100 preferences)
+    # when every run has one; otherwise the last training evaluation
+    final = evaluations[evaluations["step"] == evaluations["step"].max()]
+    n_preferences = int(final.groupby(["method", "seed"])["pref_index"].nunique().max())
+    sweeps = None
+    if all(run.has_sweep() for run in runs):
+        sweeps = pd.concat([run.read_sweep() for run in runs], ignore_index=True)
+        evaluations = sweeps
+    fig2, _ = plots.figure2_pareto_fronts(evaluations, seed=seed,
+                                          reference_point=reference_point)
+    for fmt, path in plots.save_figure(fig2, figures_dir / FIGURE2_STEM).items():
+        written[f"figure2_{fmt}"] = path
+
+    summary = summarize(metrics.drop(columns="run_dir"), baseline=BASELINE,
+                        candidate=CANDIDATE)
+    written["summary_csv"] = root / SUMMARY_CSV
+    atomic_write_text(written["summary_csv"], summary.to_csv(index=False, lineterminator="\n"))
+    written["summary_md"] = root / SUMMARY_MD
+    sweep_summary, sweep_preferences = None, None
+    if sweeps is not None:
+        sweep_summary = summarize(sweep_metrics_frame(sweeps, reference_point),
+                                  baseline=BASELINE, candidate=CANDIDATE)
+        sweep_preferences = int(sweeps.groupby(["method", "seed"])["pref_index"].nunique().max())
+    atomic_write_text(written["summary_md"],
+                      summary_document(summary, profile, reference_point, n_preferences,
+                                       sweep_summary, sweep_preferences))
+    return written
+
+
+def written_paths_table(written: Mapping[str, Path]) -> pd.DataFrame:
+    """The files :func:`make_figures` wrote, with their sizes (for a notebook to show)."""
+    return pd.DataFrame([{"file": str(path), "bytes": Path(path).stat().st_size}
+                         for path in written.values()])

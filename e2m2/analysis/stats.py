@@ -1,0 +1,209 @@
+"""Statistics over runs: mean +- SEM across seeds, final-step summaries and the bootstrap.
+
+Aggregation follows the paper's Figure 1 (mean +- SEM across seeds on a common step grid) and
+its headline number (the relative hypervolume improvement of E2M2 over the parameter-matched
+MOMA-AC baseline, "22%"), reported here with its spread across seeds and a bootstrap interval.
+Inputs are tidy ``metrics.csv`` frames (:func:`e2m2.runs.load_results`).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from e2m2.methods import BASELINE, CANDIDATE
+from e2m2.runs import METRIC_NAMES, RUN_KEY
+
+
+def _require_columns(frame: pd.DataFrame, columns: Sequence[str]) -> None:
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise ValueError(f"metrics lack column(s) {missing}; got {list(frame.columns)}")
+
+
+def _run_name(env: Any, method: Any, seed: Any) -> str:
+    return f"{env}/{method}/seed{seed}"
+
+
+def _check_unique(metrics: pd.DataFrame) -> None:
+    """One row per (env, method, seed, step): otherwise two result sets are mixed."""
+    repeated = metrics[metrics.duplicated([*RUN_KEY, "step"], keep=False)]
+    if not repeated.empty:
+        first = repeated.iloc[0]
+        raise ValueError(
+            f"{len(repeated)} metrics rows repeat an (env, method, seed, step), e.g. "
+            f"{_run_name(first['env'], first['method'], first['seed'])} step {first['step']}; "
+            "are several profiles or results folders mixed? Load one profile's folder")
+
+
+def aggregate(metrics: pd.DataFrame, metric: str = "hypervolume") -> pd.DataFrame:
+    """Mean and standard error of ``metric`` across seeds at every evaluation step.
+
+    The paper's Figure 1 statistic: for each (env, method, step), ``mean`` over the seeds and
+    ``sem = std(ddof=1) / sqrt(n_seeds)`` (NaN for a single seed).
+
+    Every seed of an (env, method) must have been evaluated at the same steps; a seed that
+    misses a step of the others (an unfinished or differently configured run) would bias the
+    mean at that step, so it is an error rather than silently averaged over fewer seeds.
+
+    Returns:
+        columns ``env, method, step, mean, sem, n_seeds``, sorted by env, method, step.
+
+    Raises:
+        ValueError: naming the run (env/method/seed) and its missing steps, or repeated rows.
+    """
+    _require_columns(metrics, (*RUN_KEY, "step", metric))
+    columns = ["env", "method", "step", "mean", "sem", "n_seeds"]
+    if metrics.empty:
+        return pd.DataFrame(columns=columns)
+    _check_unique(metrics)
+    problems = []
+    for (env, method), group in metrics.groupby(["env", "method"], sort=True):
+        grid = set(group["step"].tolist())
+        for seed, run in group.groupby("seed", sort=True):
+            missing = sorted(grid - set(run["step"].tolist()))
+            if missing:
+                shown = ", ".join(str(s) for s in missing[:20])
+                more = f" and {len(missing) - 20} more" if len(missing) > 20 else ""
+                problems.append(f"{_run_name(env, method, seed)} lacks step(s) {shown}{more}")
+            bad = run[~np.isfinite(run[metric].to_numpy(dtype=np.float64))]
+            if not bad.empty:
+                problems.append(f"{_run_name(env, method, seed)} has a non-finite {metric} at "
+                                f"step(s) {bad['step'].tolist()}")
+    if problems:
+        raise ValueError(f"cannot aggregate {metric} across seeds on a common step grid: "
+                         + "; ".join(problems))
+    stats = metrics.groupby(["env", "method", "step"], sort=True)[metric].agg(
+        ["mean", "sem", "count"])
+    out = stats.reset_index().rename(columns={"count": "n_seeds"})
+    out["mean"] = out["mean"].astype(np.float64)
+    out["sem"] = out["sem"].astype(np.float64)
+    return out[columns]
+
+
+def mean_sem(values: np.ndarray) -> tuple[float, float]:
+    """Mean and SEM (ddof=1) of a 1-D sample; SEM is NaN below 2 values."""
+    if values.size == 0:
+        return math.nan, math.nan
+    sem = float(np.std(values, ddof=1) / math.sqrt(values.size)) if values.size > 1 else math.nan
+    return float(np.mean(values)), sem
+
+
+def relative_change(candidate: np.ndarray | float, baseline: np.ndarray | float) -> Any:
+    """``(c - b) / |b|``; NaN where the baseline is 0 (a relative change is undefined)."""
+    c, b = np.asarray(candidate, dtype=np.float64), np.asarray(baseline, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(b != 0, (c - b) / np.abs(b), np.nan)
+    return float(out) if out.ndim == 0 else out
+
+
+def bootstrap_ci(candidate: np.ndarray, baseline: np.ndarray, n_bootstrap: int,
+                 rng: np.random.Generator) -> tuple[float, float]:
+    """Percentile bootstrap 95% interval of ``(mean_c - mean_b) / |mean_b|``.
+
+    The seeds of each method are resampled independently with replacement (Efron and
+    Tibshirani, 1993, ch. 13). Fewer than 2 seeds in either method gives NaNs: a single seed
+    has no spread to resample, and a degenerate interval would look like certainty.
+    """
+    if candidate.size < 2 or baseline.size < 2:
+        return math.nan, math.nan
+    cand = candidate[rng.integers(0, candidate.size, size=(n_bootstrap, candidate.size))]
+    base = baseline[rng.integers(0, baseline.size, size=(n_bootstrap, baseline.size))]
+    ratios = relative_change(cand.mean(axis=1), base.mean(axis=1))
+    ratios = ratios[np.isfinite(ratios)]
+    if ratios.size == 0:
+        return math.nan, math.nan
+    low, high = np.percentile(ratios, [2.5, 97.5])
+    return float(low), float(high)
+
+
+SUMMARY_COLUMNS = (
+    "env", "method", "n_seeds", "final_step",
+    *(f"{name}_{stat}" for name in METRIC_NAMES for stat in ("mean", "sem")),
+    "baseline", "hv_improvement", "hv_improvement_paired_mean", "hv_improvement_paired_sem",
+    "n_paired_seeds", "hv_improvement_ci_low", "hv_improvement_ci_high",
+)
+"""Columns of :func:`summarize` (and of ``results/<profile>/summary.csv``)."""
+
+
+def summarize(metrics: pd.DataFrame, baseline: str = BASELINE, candidate: str = CANDIDATE,
+              n_bootstrap: int = 10_000, seed: int = 0) -> pd.DataFrame:
+    """Final-step metrics per (env, method) and the candidate's hypervolume improvement.
+
+    For each run the last evaluation (largest step) is its final result; all seeds of an
+    (env, method), and the candidate and baseline of an env, must end at the same step.
+
+    Columns (:data:`SUMMARY_COLUMNS`): ``<metric>_mean`` / ``<metric>_sem`` across seeds
+    (SEM with ddof=1, NaN for one seed) for hypervolume, eum, cardinality, sparsity; then, on
+    the candidate's rows only (NaN elsewhere), against ``baseline`` of the same env:
+
+    - ``hv_improvement``: ``(mean_c - mean_b) / |mean_b|`` of the final hypervolume (the
+      paper's "22% higher"), a fraction;
+    - ``hv_improvement_paired_mean`` / ``_sem``: mean and SEM of the per-seed improvements
+      ``(hv_c[s] - hv_b[s]) / |hv_b[s]|`` over the ``n_paired_seeds`` seeds present in both;
+    - ``hv_improvement_ci_low`` / ``_high``: percentile bootstrap 95% interval of the ratio of
+      means, resampling each method's seeds independently (``n_bootstrap`` resamples from
+      ``np.random.default_rng(seed)``, fresh per env); NaN with fewer than 2 seeds each.
+
+    A baseline mean (or seed) of exactly 0 makes the relative improvement NaN.
+    """
+    _require_columns(metrics, (*RUN_KEY, "step", *METRIC_NAMES))
+    if not isinstance(n_bootstrap, numbers.Integral) or n_bootstrap < 1:
+        raise ValueError(f"n_bootstrap={n_bootstrap!r} is not allowed: an integer >= 1")
+    if metrics.empty:
+        return pd.DataFrame(columns=list(SUMMARY_COLUMNS))
+    _check_unique(metrics)
+    table = metrics.reset_index(drop=True)
+    final = table.loc[table.groupby(list(RUN_KEY), sort=True)["step"].idxmax()]
+
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    finals: dict[tuple[str, str], pd.DataFrame] = {}
+    for (env, method), runs in final.groupby(["env", "method"], sort=True):
+        steps = sorted(set(runs["step"].tolist()))
+        if len(steps) > 1:
+            last = max(steps)
+            short = runs[runs["step"] != last]
+            names = ", ".join(f"{_run_name(env, method, r.seed)} (step {r.step})"
+                              for r in short.itertuples())
+            raise ValueError(f"seeds of {env}/{method} end at different steps: {names} vs "
+                             f"{last}; final metrics must compare equal budgets")
+        row: dict[str, Any] = {"env": env, "method": method, "n_seeds": len(runs),
+                               "final_step": steps[0]}
+        for name in METRIC_NAMES:
+            row[f"{name}_mean"], row[f"{name}_sem"] = mean_sem(
+                runs[name].to_numpy(dtype=np.float64))
+        rows[(env, method)] = row
+        finals[(env, method)] = runs.set_index("seed")
+
+    for (env, method), row in rows.items():
+        if method != candidate or (env, baseline) not in rows:
+            continue
+        cand_runs, base_runs = finals[(env, candidate)], finals[(env, baseline)]
+        if row["final_step"] != rows[(env, baseline)]["final_step"]:
+            raise ValueError(
+                f"{env}: {candidate} ends at step {row['final_step']} but {baseline} at step "
+                f"{rows[(env, baseline)]['final_step']}; the improvement needs equal budgets")
+        cand_hv = cand_runs["hypervolume"].to_numpy(dtype=np.float64)
+        base_hv = base_runs["hypervolume"].to_numpy(dtype=np.float64)
+        paired = cand_runs.index.intersection(base_runs.index)
+        per_seed = relative_change(
+            cand_runs.loc[paired, "hypervolume"].to_numpy(dtype=np.float64),
+            base_runs.loc[paired, "hypervolume"].to_numpy(dtype=np.float64))
+        per_seed = np.asarray(per_seed, dtype=np.float64)
+        per_seed = per_seed[np.isfinite(per_seed)]
+        paired_mean, paired_sem = mean_sem(per_seed)
+        low, high = bootstrap_ci(cand_hv, base_hv, int(n_bootstrap),
+                                 np.random.default_rng(seed))
+        row.update(baseline=baseline,
+                   hv_improvement=relative_change(row["hypervolume_mean"],
+                                                  rows[(env, baseline)]["hypervolume_mean"]),
+                   hv_improvement_paired_mean=paired_mean, hv_improvement_paired_sem=paired_sem,
+                   n_paired_seeds=per_seed.size, hv_improvement_ci_low=low,
+                   hv_improvement_ci_high=high)
+    return pd.DataFrame(list(rows.values())).reindex(columns=list(SUMMARY_COLUMNS))
+

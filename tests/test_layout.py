@@ -1,0 +1,48 @@
+"""The package layout: the pure modules and the analysis never load the training stack, and the
+names of a run's files live in e2m2/runs.py only (everything else goes through RunDir)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "e2m2"
+LIGHT_MODULES = (
+    "e2m2.analysis.stats", "e2m2.analysis.report", "e2m2.analysis.plots",
+    "e2m2.analysis.style", "e2m2.runs", "e2m2.io", "e2m2.methods", "e2m2.config",
+    "e2m2.metrics", "e2m2.preferences",
+)
+"""Modules that must import without torch, mujoco or gymnasium."""
+HEAVY = ("torch", "mujoco", "gymnasium")
+DOWNSTREAM = ("e2m2.envs", "e2m2.eval", "e2m2.learn", "e2m2.launch", "e2m2.bench")
+"""Subpackages that the pure modules and the analysis never import (the import rule)."""
+RUN_FILE_NAMES = ("metrics.csv", "evaluations.csv", "sweep.csv", "policy.pt", "run.json",
+                  "config.json", "train_log.csv", "episodes.csv")
+"""File names of a run folder that only e2m2/runs.py may spell out."""
+
+
+@pytest.mark.parametrize("module", LIGHT_MODULES)
+def test_module_loads_no_training_stack(module):
+    code = (f"import sys\nimport {module}\n"
+            f"heavy = sorted(m for m in {HEAVY!r} if m in sys.modules)\n"
+            "assert not heavy, heavy\n"
+            f"downstream = sorted(m for m in sys.modules if m.startswith({DOWNSTREAM!r}))\n"
+            "assert not downstream, downstream\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_run_file_names_live_in_runs_only():
+    offenders = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path == PACKAGE / "runs.py":
+            continue
+        text = path.read_text(encoding="utf-8")
+        offenders += [f"{path.relative_to(PACKAGE.parent)}: {quote}{name}{quote}"
+                      for name in RUN_FILE_NAMES for quote in ('"', "'")
+                      if f"{quote}{name}{quote}" in text]
+    assert not offenders, "use e2m2.runs.RunDir instead of:\n" + "\n".join(offenders)
