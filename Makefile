@@ -12,11 +12,12 @@ PROFILE     ?= paper
 RESULTS     ?= results
 ENV_NAME    ?= Ant-2x4
 METHODS     ?= e2m2 moma-td3
-# The profile's seeds and final-sweep size come from the package (e2m2.config.PROFILE_SEEDS,
-# e2m2.launch.plan.SWEEP_PREFERENCES), read with the venv's Python (python3 before it exists).
+# The profile's seeds and final-sweep size come from e2m2/config.py (PROFILE_SEEDS,
+# PROFILE_SWEEP_PREFERENCES), which imports only the standard library: make reads them at parse
+# time with the venv's Python, or with python3 before .venv exists (a fresh clone).
 PROFILE_PY  := $(firstword $(wildcard $(PY)) $(PYTHON_BASE))
 PROFILE_SEEDS := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILE_SEEDS as s; print(*s.get("$(PROFILE)", ()))' 2>/dev/null)
-PROFILE_SWEEP := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.launch.plan import SWEEP_PREFERENCES as s; print(s.get("$(PROFILE)", 100))' 2>/dev/null)
+PROFILE_SWEEP := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILE_SWEEP_PREFERENCES as s; print(s.get("$(PROFILE)", 100))' 2>/dev/null)
 SEEDS       ?= $(PROFILE_SEEDS)
 SWEEP_PREFERENCES ?= $(PROFILE_SWEEP)
 

@@ -274,6 +274,11 @@ PROFILE_DEFAULTS: dict[str, dict[str, Any]] = {
 PROFILE_SEEDS = {"smoke": (0,), "quick": (0, 1), "paper": (0, 1, 2, 3, 4)}
 """Seeds that ``make reproduce`` runs per profile (``SEEDS=...`` overrides)."""
 
+PROFILE_SWEEP_PREFERENCES = {"smoke": 10, "quick": 100, "paper": 100}
+"""Preferences of each final policy's sweep (``sweep.csv``) per profile; the paper's 100 for
+every real profile. The Makefile reads this and :data:`PROFILE_SEEDS` before ``.venv``
+exists, so this module imports nothing outside the standard library at import time."""
+
 
 def flat_fields() -> dict[str, dataclasses.Field]:
     """Every overridable field by name (RunConfig's then AlgorithmConfig's)."""

@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from e2m2 import runs
-from e2m2.config import PROFILE_SEEDS, build_config
+from e2m2.config import PROFILE_SEEDS, PROFILE_SWEEP_PREFERENCES, build_config
 from e2m2.launch import plan
 
 REPO = Path(__file__).resolve().parent.parent
@@ -73,7 +73,7 @@ def test_pipeline_writes_every_file_with_its_schema(pipeline):
             "return_speed", "return_efficiency", "episode_length", "terminated"]
         sweep = pd.read_csv(run_dir / "sweep.csv")
         assert list(sweep.columns) == list(evaluations.columns)
-        assert len(sweep) == plan.SWEEP_PREFERENCES["smoke"]
+        assert len(sweep) == PROFILE_SWEEP_PREFERENCES["smoke"]
         assert set(sweep["method"]) == {method} and set(sweep["step"]) == {cfg.total_steps}
         executed = results_dir / "smoke" / "executed"
         assert (executed / f"01_train_{method}_seed0.ipynb").is_file()
@@ -183,7 +183,21 @@ def test_plan_resumes_a_run_whose_checkpoint_folder_holds_a_checkpoint(tmp_path)
     [state] = plan.plan_runs("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
     assert (state.complete, state.resume_step, state.swept) == (False, 0, False)
     run.checkpoint_dir.mkdir()
-    (run.checkpoint_dir / "latest.pt").write_bytes(b"")
+    (run.checkpoint_dir / runs.checkpoint_name(250)).write_bytes(b"")
     [state] = plan.plan_runs("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
     assert (state.complete, state.resume_step) == (False, 1500)
     assert state.run.path == run.path
+
+
+@pytest.mark.parametrize("profile", ["smoke", "quick", "paper"])
+def test_make_variables_need_no_packages_before_the_venv_exists(tmp_path, profile):
+    """A fresh clone has no .venv: make reads the profile's seeds and sweep size with a stock
+    python3 (``-S``: no site-packages, so no numpy or pandas), and they must not come out empty."""
+    import sys
+
+    done = _make("-n", "reproduce", f"PROFILE={profile}", f"RESULTS={tmp_path}",
+                 "PY=/no/venv/python", f"PYTHON_BASE={sys.executable} -S")
+    assert done.returncode == 0, done.stderr[-2000:]
+    seeds = " ".join(str(s) for s in PROFILE_SEEDS[profile])
+    assert f"--seeds \"{seeds}\"" in done.stdout
+    assert f"-p n_preferences {PROFILE_SWEEP_PREFERENCES[profile]} " in done.stdout

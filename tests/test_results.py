@@ -107,7 +107,7 @@ def test_run_dir_state_and_reading(tmp_path):
     # resumable only when checkpoint/ holds a checkpoint file
     run.checkpoint_dir.mkdir()
     assert not run.has_checkpoint()
-    (run.checkpoint_dir / "latest.pt").write_bytes(b"")
+    (run.checkpoint_dir / runs.checkpoint_name(250)).write_bytes(b"")
     assert run.has_checkpoint()
     run.write_sweep(run.read_evaluations())
     assert run.has_sweep() and run.read_sweep().equals(run.read_evaluations())

@@ -25,12 +25,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from e2m2.config import METHODS, PROFILE_SEEDS, PROFILES, ConfigError, RunConfig, build_config
+from e2m2.config import (
+    METHODS,
+    PROFILE_SEEDS,
+    PROFILE_SWEEP_PREFERENCES,
+    PROFILES,
+    ConfigError,
+    RunConfig,
+    build_config,
+)
 from e2m2.runs import POLICY_FILE, RUN_FILE, SWEEP_FILE, RunDir, check_profile
 
-SWEEP_PREFERENCES = {"smoke": 10, "quick": 100, "paper": 100}
-"""Preferences of the final-policy sweep (``02``) that ``make reproduce`` runs per profile:
-the paper's 100, fewer for the smoke test (a 100-preference Ant sweep takes ~40 s)."""
 NOTEBOOK_START_S = 5.0
 """Assumed start-up cost of one papermill notebook: kernel start and package imports."""
 CALIBRATION_ENV_STEPS = 300
@@ -122,6 +127,7 @@ def calibrate(cfg: RunConfig) -> Calibration:
 
     from e2m2.envs import make_batched
     from e2m2.envs.dims import Dims
+    from e2m2.learn.collector import Collector
     from e2m2.learn.learner import Learner
     from e2m2.learn.replay import ReplayBuffer
     from e2m2.preferences import sample_simplex
@@ -134,26 +140,15 @@ def calibrate(cfg: RunConfig) -> Calibration:
     learner = Learner(algo, dims, seed=0)
     n_steps = max(CALIBRATION_ENV_STEPS, 2 * algo.batch_size)
     replay = ReplayBuffer(n_steps, dims, seed=0)
-    obs, info = env.reset(seed=0)
-    w = sample_simplex(rng, 1, dims.n_objectives)
+    collector = Collector(env, [rng], exploration_noise=cfg.exploration_noise)
+    collector.reset(seed=0)
     durations = {"random": 0.0, "policy": 0.0}
     counts = {"random": 0, "policy": 0}
-    for step in range(n_steps):
+    for step in range(n_steps):  # the training loop's collect-and-store, timed per kind
         kind = "random" if step < n_steps // 2 else "policy"
         start = time.perf_counter()
-        if kind == "random":
-            actions = rng.uniform(-1.0, 1.0, (1, dims.n_agents, dims.action_dim))
-        else:
-            actions = learner.act(obs, w).astype(np.float64)
-            actions = np.clip(actions + rng.normal(0.0, cfg.exploration_noise, actions.shape),
-                              -1.0, 1.0)
-        next_obs, rewards, terminated, truncated, info_next = env.step(actions)
-        done = bool(terminated[0] or truncated[0])
-        replay.add(obs, info["state"], actions, rewards,
-                   info_next["final_obs"] if done else next_obs,
-                   info_next["final_state"] if done else info_next["state"],
-                   terminated.astype(np.float32), w)
-        obs, info = next_obs, info_next
+        transitions, _ = collector.step(None if kind == "random" else learner.act)
+        replay.add(*transitions.replay_rows())
         durations[kind] += time.perf_counter() - start
         counts[kind] += 1
     for _ in range(3):  # untimed: first calls allocate
@@ -241,14 +236,15 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     Args:
         profile, env, methods, seeds, results_dir: the reproduction (``make``'s PROFILE,
             ENV_NAME, METHODS, SEEDS, RESULTS).
-        sweep_preferences: preferences of each final sweep; None = :data:`SWEEP_PREFERENCES`.
+        sweep_preferences: preferences of each final sweep; None = the profile's
+            :data:`e2m2.config.PROFILE_SWEEP_PREFERENCES`.
         jobs: also estimate the wall time of ``make -j<jobs>`` (runs are single-threaded).
 
     Raises:
         ConfigError: an unknown profile, env, method or a bad seed (nothing is printed).
     """
     check_profile(profile)
-    sweep_n = SWEEP_PREFERENCES[profile] if sweep_preferences is None else sweep_preferences
+    sweep_n = PROFILE_SWEEP_PREFERENCES[profile] if sweep_preferences is None else sweep_preferences
     plans = plan_runs(profile, env, methods, seeds, results_dir)
     print(f"make reproduce: profile {profile}, env {env}, methods {' '.join(methods)}, "
           f"seeds {' '.join(str(s) for s in seeds)} -> {Path(results_dir) / profile}")
