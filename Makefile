@@ -21,7 +21,7 @@ PROFILE_SWEEP := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import 
 SEEDS       ?= $(PROFILE_SEEDS)
 SWEEP_PREFERENCES ?= $(PROFILE_SWEEP)
 
-.PHONY: help setup test lint lab bench lock clean-venv reproduce plan figures
+.PHONY: help setup test test-faults lint lab bench lock clean-venv reproduce plan figures
 # a recipe that fails removes the target it was making (never a half-made result)
 .DELETE_ON_ERROR:
 
@@ -45,9 +45,12 @@ setup: $(STAMP) $(KERNEL) ## build .venv from environment.lock and register the 
 lint: setup ## ruff check
 	$(VENV)/bin/ruff check e2m2 tests
 
-test: setup ## setup + ruff + pytest
+test: setup ## setup + ruff + pytest (the slow fault battery excluded: make test-faults)
 	$(VENV)/bin/ruff check e2m2 tests
-	$(VENV)/bin/python -m pytest -q tests
+	$(VENV)/bin/python -m pytest -q tests -m "not slow"
+
+test-faults: setup ## the full fault-injection battery: 12 SIGKILLs, killed kernels, two makes at once
+	E2M2_FAULT_KILLS=12 $(VENV)/bin/python -m pytest -q tests/test_faults.py tests/test_pipeline_faults.py
 
 lab: setup ## open JupyterLab on notebooks/ with the e2m2 kernel
 	$(VENV)/bin/jupyter lab notebooks/
@@ -64,7 +67,9 @@ bench: setup ## benchmarks (one core): env, eval, train -> results/bench/*.csv
 # $(RESULTS)/$(PROFILE)/executed/ as a log): a failed notebook removes its target and stops make
 # with a non-zero status. run.json has no file prerequisites, so results that are shipped (or
 # were made before) count as done whatever their timestamps; a run that is (re)trained drops its
-# old sweep.csv first, so the sweep only needs run.json to exist. Rules are per file, with no
+# old sweep.csv first (unless another make completed the run meanwhile), so the sweep only needs
+# run.json to exist. Two makes at once on one RESULTS train each run once: 01_train waits for
+# the run's lock, then finds it complete. Rules are per file, with no
 # shared temporary files, so `make -j2` trains two runs at once (one per core).
 RUN_ROOT      := $(RESULTS)/$(PROFILE)/$(ENV_NAME)
 EXECUTED      := $(RESULTS)/$(PROFILE)/executed
@@ -88,7 +93,7 @@ plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and
 
 $(RUN_ROOT)/%/run.json: | plan $(STAMP) $(KERNEL)
 	@mkdir -p $(EXECUTED)
-	@rm -f $(@D)/sweep.csv
+	@test -f $@ || rm -f $(@D)/sweep.csv
 	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(run_method)_seed$(run_seed).ipynb -p method $(run_method) -p seed $(run_seed) -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) || { rm -f $@; exit 1; }
 	@test -f $@ || { echo "01_train finished without writing $@" >&2; exit 1; }
 

@@ -25,6 +25,7 @@ import json
 import os
 import shutil
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -68,8 +69,12 @@ class TrainResult:
 
 
 @contextlib.contextmanager
-def run_lock(run: RunDir):
-    """An exclusive ``flock`` on the run folder, released by the kernel if the process dies."""
+def run_lock(run: RunDir, wait: bool = False):
+    """An exclusive ``flock`` on the run folder, released by the kernel if the process dies.
+
+    Another live holder is :class:`RunLockedError`, or with ``wait`` a line on stderr and a
+    wait until it is done (two ``make reproduce`` at once then train each run once).
+    """
     run.path.mkdir(parents=True, exist_ok=True)
     handle = open(run.lock, "a+")  # noqa: SIM115 - held for the whole run
     try:
@@ -77,9 +82,13 @@ def run_lock(run: RunDir):
     except BlockingIOError:
         handle.seek(0)
         owner = handle.read().strip() or "unknown"
-        handle.close()
-        raise RunLockedError(f"{run.path} is being written by another live process "
-                             f"(pid {owner}); wait for it or stop it first") from None
+        if not wait:
+            handle.close()
+            raise RunLockedError(f"{run.path} is being written by another live process "
+                                 f"(pid {owner}); wait for it or stop it first") from None
+        print(f"waiting for pid {owner}, which is writing {run.path}", file=sys.stderr,
+              flush=True)
+        fcntl.flock(handle, fcntl.LOCK_EX)
     handle.seek(0)
     handle.truncate()
     handle.write(str(os.getpid()))
@@ -137,16 +146,18 @@ class _Clock:
 
 
 def train(cfg: RunConfig, progress: bool = True, stop_at_step: int | None = None,
-          env_options: dict | None = None) -> TrainResult:
+          env_options: dict | None = None, wait: bool = False) -> TrainResult:
     """Train (or resume, or leave alone) the run of ``cfg``; see the module docstring.
 
     ``stop_at_step`` stops after that many env steps as if interrupted (checkpoint written,
     :class:`TrainingInterrupted` raised): the tests' way of killing a run at a known step.
+    ``wait``: when another process is writing the run, wait for it (then usually find the run
+    complete) instead of raising :class:`RunLockedError`.
     """
     run = RunDir(cfg.run_dir())
     if run.is_complete():
         return TrainResult(str(run.path), "already complete", run.read_metrics())
-    with interrupt_flag() as interrupt, run_lock(run):
+    with interrupt_flag() as interrupt, run_lock(run, wait):
         if run.is_complete():  # another process finished it while we waited
             return TrainResult(str(run.path), "already complete", run.read_metrics())
         return _train_locked(cfg, run, progress, stop_at_step, env_options or {}, interrupt)

@@ -1,0 +1,85 @@
+"""Faults of the whole pipeline (``make reproduce``): a notebook kernel killed mid-training, and
+two reproductions at once on one results folder. Slow (minutes): CI runs them with
+``make test-faults``; ``make test`` skips them."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from e2m2.runs import RunDir
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parent.parent
+KEEP_VENV = ["-o", ".venv/.installed", "-o", ".venv/share/jupyter/kernels/e2m2/kernel.json"]
+ONE_RUN = ["PROFILE=smoke", "METHODS=e2m2", "SEEDS=0"]
+
+
+def _make_command(results: Path, *extra: str) -> list[str]:
+    return ["make", "--no-print-directory", "-C", str(REPO), *KEEP_VENV, "reproduce",
+            f"RESULTS={results}", *extra]
+
+
+def _env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if not k.startswith(("MAKE", "MFLAGS"))}
+
+
+def _kernel_pids() -> set[int]:
+    """Live Jupyter kernels started from this repository's venv."""
+    out = subprocess.run(["pgrep", "-f", "ipykernel_launcher"], capture_output=True, text=True,
+                         check=False).stdout
+    return {int(p) for p in out.split()}
+
+
+def test_a_killed_kernel_stops_make_and_the_next_make_resumes_the_run(tmp_path):
+    run = RunDir(tmp_path / "smoke" / "Ant-2x4" / "e2m2" / "seed0")
+    before = _kernel_pids()
+    make = subprocess.Popen(_make_command(tmp_path, *ONE_RUN), env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 300
+    while not run.has_checkpoint():  # the first checkpoint (step 1,500 of 3,000)
+        assert make.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
+        time.sleep(0.1)
+    kernels = _kernel_pids() - before
+    assert kernels, "no kernel to kill"
+    for pid in kernels:
+        os.kill(pid, signal.SIGKILL)
+    output = make.communicate(timeout=300)[0]
+    assert make.returncode != 0, output[-3000:]
+    assert not run.run_json.exists() and run.has_checkpoint()  # target removed, work kept
+
+    again = subprocess.run(_make_command(tmp_path, *ONE_RUN), env=_env(), capture_output=True,
+                           text=True, timeout=600, check=False)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    config = json.loads(run.config.read_text())
+    assert config["resumed_from_step"] >= 1500  # continued from the checkpoint, not from 0
+    assert run.is_complete() and run.has_sweep()
+    assert (tmp_path / "smoke" / "figures" / "figure1_hypervolume.png").stat().st_size > 1000
+
+
+def test_two_reproductions_at_once_train_each_run_once(tmp_path):
+    makes = [subprocess.Popen(_make_command(tmp_path, "PROFILE=smoke", "SEEDS=0"), env=_env(),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for _ in range(2)]
+    outputs = [m.communicate(timeout=900)[0] for m in makes]
+    assert [m.returncode for m in makes] == [0, 0], [o[-3000:] for o in outputs]
+    root = tmp_path / "smoke"
+    for method in ("e2m2", "moma-td3"):
+        run = RunDir(root / "Ant-2x4" / method / "seed0")
+        assert run.is_complete() and run.has_sweep()
+        metrics = run.read_metrics()
+        assert metrics["step"].tolist() == [0, 1500, 3000]  # one training, no repeated rows
+        assert json.loads(run.config.read_text())["resumed_from_step"] is None
+    summary = pd.read_csv(root / "summary.csv")
+    assert sorted(summary["method"]) == ["e2m2", "moma-td3"]
+    for stem in ("figure1_hypervolume", "figure2_pareto_fronts"):
+        for fmt in ("png", "pdf"):
+            assert (root / "figures" / f"{stem}.{fmt}").stat().st_size > 1000
