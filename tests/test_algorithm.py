@@ -39,7 +39,7 @@ def make_batch(dims: Dims = DIMS, b: int = 8, seed: int = 0) -> Batch:
                  next_obs=torch.randn(b, dims.n_agents, dims.obs_dim, generator=g),
                  next_state=torch.randn(b, dims.state_dim, generator=g),
                  terminated=(torch.arange(b) % 3 == 0).float(),
-                 weights=w / w.sum(1, keepdim=True))
+                 preferences=w / w.sum(1, keepdim=True))
 
 
 # --- critic target ------------------------------------------------------------------------
@@ -90,7 +90,8 @@ def test_td3_target_uses_per_sample_critic_choice_termination_and_clipped_noise(
     learner = Learner(config("moma-td3", gamma=0.9), DIMS, seed=0)
     learner.critic_targets = FixedCritics(q)
     learner.actor_target = ConstantActor(0.9, DIMS)
-    batch = make_batch(b=3)._replace(weights=w, rewards=torch.tensor([[1.0, 0], [0, 1], [2, 2]]),
+    batch = make_batch(b=3)._replace(preferences=w,
+                                     rewards=torch.tensor([[1.0, 0], [0, 1], [2, 2]]),
                                      terminated=torch.tensor([0.0, 1.0, 0.0]))
     y = learner.critic_target(batch)
     expected = batch.rewards + 0.9 * torch.tensor([[1.0], [0.0], [1.0]]) * chosen
@@ -121,24 +122,24 @@ def test_critic_loss_is_the_sum_over_critics_of_the_mean_squared_error():
     batch = make_batch()
     with torch.no_grad():
         y = twin.critic_target(batch)
-        q = twin.critics(batch.state, batch.actions, batch.weights)
+        q = twin.critics(batch.state, batch.actions, batch.preferences)
     expected = sum(((q[j] - y) ** 2).mean() for j in range(2))
     logs = learner.update(batch)
     assert logs[LogKey("critic_loss")] == pytest.approx(expected.item(), rel=1e-5)
-    q_scalarised = (q[0] * batch.weights).sum(1).mean().item()
+    q_scalarised = (q[0] * batch.preferences).sum(1).mean().item()
     assert logs[LogKey("q_scalarised")] == pytest.approx(q_scalarised, rel=1e-5)
 
 
 # --- actor loss ---------------------------------------------------------------------------
 def naive_actor_loss(learner: Learner, batch: Batch) -> torch.Tensor:
     """Agent by agent: replace only agent i's action, score it with w . Q_1, sum."""
-    policy = learner.actor(batch.obs, batch.weights)
+    policy = learner.actor(batch.obs, batch.preferences)
     loss = 0
     for i in range(learner.dims.n_agents):
         joint = batch.actions.clone()
         joint[:, i] = policy[:, i]
-        q1 = learner.critics(batch.state, joint, batch.weights)[0]
-        loss = loss - (q1 * batch.weights).sum(1).mean()
+        q1 = learner.critics(batch.state, joint, batch.preferences)[0]
+        loss = loss - (q1 * batch.preferences).sum(1).mean()
     return loss
 
 
@@ -168,11 +169,11 @@ def test_actor_loss_leaves_critic_gradients_alone():
 def test_actor_loss_keeps_the_other_agents_buffer_actions():
     learner = Learner(config("moma-td3"), DIMS, seed=4)
     batch = make_batch()
-    policy = learner.actor(batch.obs, batch.weights).detach()
+    policy = learner.actor(batch.obs, batch.preferences).detach()
     # with the buffer joint action equal to pi, every variant is Q_1(s, pi, w)
     same, _ = learner.actor_loss(batch._replace(actions=policy))
-    q1 = learner.critics(batch.state, policy, batch.weights)[0]
-    torch.testing.assert_close(same, -DIMS.n_agents * (q1 * batch.weights).sum(1).mean())
+    q1 = learner.critics(batch.state, policy, batch.preferences)[0]
+    torch.testing.assert_close(same, -DIMS.n_agents * (q1 * batch.preferences).sum(1).mean())
     # and the other agents' buffer actions do enter: changing them changes the loss
     other, _ = learner.actor_loss(batch._replace(actions=-batch.actions))
     base, _ = learner.actor_loss(batch)
@@ -198,7 +199,7 @@ def test_entropy_term_gradient_raises_router_entropy():
     with torch.no_grad():  # a peaked router, far from uniform
         actor.router_weight.mul_(8.0)
         actor.router_bias.mul_(8.0)
-    w = make_batch(b=32).weights
+    w = make_batch(b=32).preferences
     before = -router_negative_entropy(actor.route(w), 1e-8).detach()
     optim = torch.optim.SGD([actor.router_weight, actor.router_bias], lr=0.5)
     loss = 0.1 * router_negative_entropy(actor.route(w), 1e-8).sum()
@@ -264,12 +265,12 @@ def test_grad_clip_zero_still_logs_the_norm():
 def test_act_is_deterministic_numpy_in_bounds():
     learner = Learner(config("e2m2"), DIMS, seed=11)
     batch = make_batch()
-    a1 = learner.act(batch.obs.numpy(), batch.weights.numpy())
-    a2 = learner.act(batch.obs.numpy(), batch.weights.numpy())
+    a1 = learner.act(batch.obs.numpy(), batch.preferences.numpy())
+    a2 = learner.act(batch.obs.numpy(), batch.preferences.numpy())
     assert a1.shape == (8, 3, 2) and a1.dtype.name == "float32"
     assert (a1 == a2).all() and abs(a1).max() <= 1
     with pytest.raises(ValueError, match="obs"):
-        learner.act(batch.obs[0].numpy(), batch.weights.numpy())
+        learner.act(batch.obs[0].numpy(), batch.preferences.numpy())
 
 
 def params_of(learner: Learner) -> list[torch.Tensor]:

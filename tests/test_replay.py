@@ -25,7 +25,7 @@ def transitions(start: int, n: int) -> dict[str, np.ndarray]:
     return dict(obs=fill(a, o), state=fill(s, offset=0.1), actions=fill(a, act, offset=0.2),
                 rewards=fill(d, offset=0.3), next_obs=fill(a, o, offset=0.4),
                 next_state=fill(s, offset=0.5), terminated=(k % 3 == 0).astype(np.float64),
-                weights=np.stack([k / 100, 1 - k / 100], axis=1))
+                preferences=np.stack([k / 100, 1 - k / 100], axis=1))
 
 
 def test_add_len_and_ring_wrap_around():
@@ -78,7 +78,7 @@ def test_sample_is_a_batch_of_float32_rows():
     # rows stay whole: every field of sample j comes from the same transition
     k = batch.obs[:, 0, 0]
     torch.testing.assert_close(batch.next_state[:, 0], k + 0.5)
-    torch.testing.assert_close(batch.weights[:, 0], k / 100)
+    torch.testing.assert_close(batch.preferences[:, 0], k / 100)
     assert set(k.tolist()) <= set(range(20))
 
 

@@ -44,7 +44,7 @@ def synthetic_batch(dims: Dims, batch_size: int, seed: int = 0) -> Batch:
         next_obs=torch.randn(b, a, dims.obs_dim, generator=g),
         next_state=torch.randn(b, dims.state_dim, generator=g),
         terminated=(torch.rand(b, generator=g) < 0.01).float(),
-        weights=w / w.sum(dim=1, keepdim=True),
+        preferences=w / w.sum(dim=1, keepdim=True),
     )
 
 

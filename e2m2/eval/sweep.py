@@ -91,7 +91,8 @@ class SweepEvaluator:
         copies = len(self.preferences) * episodes_per_preference
         self.env = make_batched(env_name, copies, autoreset=False, **(env_options or {}))
         self.eval_seed = int(eval_seed)
-        self._weights = np.tile(self.preferences, (episodes_per_preference, 1))  # copy c -> w
+        # env copy c runs preference c % n
+        self._copy_preferences = np.tile(self.preferences, (episodes_per_preference, 1))
 
     def run(self, policy: Policy, progress: bool = False) -> SweepResult:
         """Run every (preference, episode) to its end; see the module docstring."""
@@ -112,7 +113,7 @@ class SweepEvaluator:
         while active.any():
             idx = np.flatnonzero(active)
             actions[:] = 0.0
-            actions[idx] = policy(obs[idx], self._weights[idx])
+            actions[idx] = policy(obs[idx], self._copy_preferences[idx])
             obs, rewards, term, trunc, _ = env.step(actions, active=active)
             returns[idx] += rewards[idx]
             lengths[idx] += 1

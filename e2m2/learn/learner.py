@@ -133,13 +133,13 @@ class Learner:
         """TD target ``y [B, d]`` (MOMA-AC critic update, steps 1-3)."""
         cfg = self.cfg
         with torch.no_grad():
-            next_actions = self.actor_target(batch.next_obs, batch.weights)
+            next_actions = self.actor_target(batch.next_obs, batch.preferences)
             if cfg.spec.is_td3:
                 noise = torch.randn(next_actions.shape, generator=self.generator)
                 noise = noise.mul_(cfg.policy_noise).clamp_(-cfg.noise_clip, cfg.noise_clip)
                 next_actions = (next_actions + noise).clamp_(-1.0, 1.0)
-            q_next = self.critic_targets(batch.next_state, next_actions, batch.weights)
-            q_next = pessimistic_target(q_next, batch.weights)
+            q_next = self.critic_targets(batch.next_state, next_actions, batch.preferences)
+            q_next = pessimistic_target(q_next, batch.preferences)
             # terminated is 1 only for true terminations: truncated steps still bootstrap
             not_done = (1.0 - batch.terminated).unsqueeze(-1)
             return batch.rewards + cfg.gamma * not_done * q_next
@@ -155,15 +155,15 @@ class Learner:
         cfg, n_agents = self.cfg, self.dims.n_agents
         alpha = None
         if cfg.spec.has_experts:
-            policy, alpha = self.actor.forward_with_routing(batch.obs, batch.weights)
+            policy, alpha = self.actor.forward_with_routing(batch.obs, batch.preferences)
         else:
-            policy = self.actor(batch.obs, batch.weights)
+            policy = self.actor(batch.obs, batch.preferences)
         batch_size = policy.shape[0]
         # [A, B, A, act]: variant i = buffer joint action with agent i's component from pi
         joint = torch.where(self._own_agent, policy.unsqueeze(0), batch.actions.unsqueeze(0))
-        q1 = self.critics.first_critic(batch.state, batch.weights,
+        q1 = self.critics.first_critic(batch.state, batch.preferences,
                                        joint.reshape(n_agents, batch_size, -1))  # [A, B, d]
-        loss = -(q1 * batch.weights).sum(dim=-1).mean(dim=1).sum()
+        loss = -(q1 * batch.preferences).sum(dim=-1).mean(dim=1).sum()
         if alpha is not None and cfg.router_entropy_coef > 0:
             neg_entropy = router_negative_entropy(alpha, cfg.router_log_eps)  # [A]
             loss = loss + cfg.router_entropy_coef * neg_entropy.sum()
@@ -188,7 +188,7 @@ class Learner:
         # CleanRL's TD3 qf1_loss + qf2_loss); the sum keeps each critic's gradient that of its
         # own MSE
         target = self.critic_target(batch)
-        q = self.critics(batch.state, batch.actions, batch.weights)  # [n, B, d]
+        q = self.critics(batch.state, batch.actions, batch.preferences)  # [n, B, d]
         critic_loss = (q - target).square().mean(dim=(1, 2)).sum()
         self.critic_optim.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -196,7 +196,7 @@ class Learner:
         self._check_finite(critic_loss=critic_loss, critic_grad_norm=critic_norm)
         self.critic_optim.step()
         names += [LogKey("critic_loss"), LogKey("q_scalarised"), LogKey("critic_grad_norm")]
-        values += [critic_loss.detach(), (q[0].detach() * batch.weights).sum(-1).mean(),
+        values += [critic_loss.detach(), (q[0].detach() * batch.preferences).sum(-1).mean(),
                    critic_norm]
         self.updates += 1
 

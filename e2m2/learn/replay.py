@@ -35,7 +35,7 @@ class Batch(NamedTuple):
     """``[B, S]``."""
     terminated: Tensor
     """``[B]`` 1.0 for a true termination, 0.0 otherwise (truncation included)."""
-    weights: Tensor
+    preferences: Tensor
     """``[B, d]`` the preference w the transition was collected under."""
 
 
@@ -59,7 +59,7 @@ class ReplayBuffer:
         self._shapes: dict[str, tuple[int, ...]] = {
             "obs": (a, o), "state": (s,), "actions": (a, dims.action_dim),
             "rewards": (dims.n_objectives,), "next_obs": (a, o), "next_state": (s,),
-            "terminated": (), "weights": (dims.n_objectives,)}
+            "terminated": (), "preferences": (dims.n_objectives,)}
         self._storage = {name: torch.zeros((capacity, *shape), dtype=torch.float32)
                          for name, shape in self._shapes.items()}
         self._ptr = 0  # next row to write
@@ -71,14 +71,14 @@ class ReplayBuffer:
 
     def add(self, obs: np.ndarray, state: np.ndarray, actions: np.ndarray,
             rewards: np.ndarray, next_obs: np.ndarray, next_state: np.ndarray,
-            terminated: np.ndarray, weights: np.ndarray) -> None:
+            terminated: np.ndarray, preferences: np.ndarray) -> None:
         """Append N transitions (every argument has leading dimension N >= 1).
 
         The oldest rows are overwritten once the buffer is full; if N exceeds the capacity
         only the last ``capacity`` transitions are kept.
         """
         values = dict(obs=obs, state=state, actions=actions, rewards=rewards, next_obs=next_obs,
-                      next_state=next_state, terminated=terminated, weights=weights)
+                      next_state=next_state, terminated=terminated, preferences=preferences)
         arrays: dict[str, Tensor] = {}
         n = None
         for name, value in values.items():
