@@ -170,33 +170,56 @@ def episode_row(episode: Episode, step: int, objectives: tuple[str, ...]) -> dic
                                                           episode.returns).items()}}
 
 
-def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int | None,
-                  env_options: dict, interrupt: dict) -> TrainResult:
-    torch.set_num_threads(cfg.torch_threads)
-    algo = cfg.algorithm
-    checkpoint = run.checkpoint_dir
-    for folder in (run.path, checkpoint):  # files of writers killed mid-write (we hold the lock)
-        remove_stale_temporaries(folder)
+@dataclass
+class RunParts:
+    """Everything one training run is made of; :meth:`stateful` is what a checkpoint holds."""
 
-    # --- seeding: independent streams for every consumer of randomness ---
+    env: Any
+    """The batched training env (one copy)."""
+    learner: Learner
+    """Actor, critics, targets, optimisers."""
+    replay: ReplayBuffer
+    """The replay buffer."""
+    collector: Collector
+    """Steps the env with the run's preferences, warm-up actions and exploration noise."""
+    evaluator: SweepEvaluator
+    """The evaluation sweep (its own env, its own seeds)."""
+    loop: LoopState
+    """Step, logs, episodes, wall time."""
+
+    def stateful(self) -> dict[str, Any]:
+        return {"learner": self.learner, "replay": self.replay, "collector": self.collector,
+                "loop": self.loop}
+
+
+def build_run(cfg: RunConfig, env_options: dict | None = None) -> RunParts:
+    """The pieces of ``cfg``'s run at step 0, every consumer of randomness on its own stream
+    derived from ``cfg.seed`` (the run is a function of its seed)."""
     learner_seed, replay_seed, env_seed, data_seed = (
         int(s) for s in np.random.SeedSequence(cfg.seed).generate_state(4))
-
-    # --- environment, learner, replay, collector, evaluator ---
-    env = make_batched(cfg.env, 1, **env_options)
+    env = make_batched(cfg.env, 1, **(env_options or {}))
     dims = Dims.of(env)
-    learner = Learner(algo, dims, learner_seed)
+    learner = Learner(cfg.algorithm, dims, learner_seed)
     replay = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), dims, replay_seed)
     collector = Collector(env, [np.random.default_rng(data_seed)],
                           exploration_noise=cfg.exploration_noise)
     collector.reset(seed=env_seed)
     evaluator = SweepEvaluator(cfg.env, evaluation_sweep(cfg.n_eval_preferences, dims.n_objectives),
                                cfg.episodes_per_preference, cfg.eval_seed, env_options)
-    loop = LoopState()
-    parts = {"learner": learner, "replay": replay, "collector": collector, "loop": loop}
+    return RunParts(env, learner, replay, collector, evaluator, LoopState())
+
+
+def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int | None,
+                  env_options: dict, interrupt: dict) -> TrainResult:
+    torch.set_num_threads(cfg.torch_threads)
+    batch_size, checkpoint = cfg.algorithm.batch_size, run.checkpoint_dir
+    for folder in (run.path, checkpoint):  # files of writers killed mid-write (we hold the lock)
+        remove_stale_temporaries(folder)
+    parts = build_run(cfg, env_options)
+    learner, replay, collector, loop = parts.learner, parts.replay, parts.collector, parts.loop
     resumed = run.has_checkpoint()
     if resumed:
-        load_checkpoint(checkpoint, cfg, parts)
+        load_checkpoint(checkpoint, cfg, parts.stateful())
     else:  # a fresh start: rows of an earlier, abandoned attempt must not survive in this run
         run.clear_outputs()
     run.write_config(cfg.to_dict(), extra={
@@ -208,7 +231,7 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
     def evaluate() -> dict[str, Any]:
         learner.check_finite_parameters()
         started = time.perf_counter()
-        sweep = evaluator.run(learner.act)
+        sweep = parts.evaluator.run(learner.act)
         clock.eval_s += time.perf_counter() - started
         clock.restart()
         return run.record_sweep(sweep, env=cfg.env, method=cfg.method, seed=cfg.seed,
@@ -217,7 +240,7 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
 
     def save() -> None:
         learner.check_finite_parameters()  # never overwrite a good checkpoint with a bad one
-        save_checkpoint(checkpoint, cfg, parts, loop.step)
+        save_checkpoint(checkpoint, cfg, parts.stateful(), loop.step)
         run.write_train_log(loop.train_log)
         run.write_episodes(loop.episodes)
         clock.restart()
@@ -234,13 +257,14 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
                 raise NonFiniteError(f"step {loop.step + 1}: {err}") from None
             replay.add(*transitions.replay_rows())
             loop.step += 1
-            loop.episodes += [episode_row(e, loop.step, env.objective_names) for e in finished]
+            loop.episodes += [episode_row(e, loop.step, parts.env.objective_names)
+                              for e in finished]
 
             # --- learn: one update per environment step after the warm-up ---
-            if loop.step >= cfg.start_steps and len(replay) >= algo.batch_size:
+            if loop.step >= cfg.start_steps and len(replay) >= batch_size:
                 started = time.perf_counter()
                 try:
-                    loop.log_update(learner.update(replay.sample(algo.batch_size)))
+                    loop.log_update(learner.update(replay.sample(batch_size)))
                 except NonFiniteError as err:
                     raise NonFiniteError(f"step {loop.step}: {err}") from None
                 clock.learned(time.perf_counter() - started)
@@ -263,23 +287,29 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
                     "rerun the same command to resume")
     except NonFiniteError as err:
         raise NonFiniteError(f"{err}. Training stopped; the last good checkpoint (if any) "
-                             f"is kept at {checkpoint}") from None
+                             f"is kept in {checkpoint}/") from None
     finally:
         if bar is not None:
             bar.close()
+    _finish(cfg, run, parts, last_eval, clock)
+    return TrainResult(str(run.path), "resumed" if resumed else "trained", run.read_metrics())
 
-    # --- done: logs, the final policy, then run.json last (the Make target) ---
-    run.write_train_log(loop.train_log)
-    run.write_episodes(loop.episodes)
-    atomic_torch_save({"config_json": json.dumps(cfg.flat_json()), "dims": dims.as_list(),
+
+def _finish(cfg: RunConfig, run: RunDir, parts: RunParts, last_eval: dict[str, Any],
+            clock: _Clock) -> None:
+    """Logs, the final policy, then ``run.json`` last (the Make target); the checkpoints go."""
+    run.write_train_log(parts.loop.train_log)
+    run.write_episodes(parts.loop.episodes)
+    learner = parts.learner
+    atomic_torch_save({"config_json": json.dumps(cfg.flat_json()),
+                       "dims": learner.dims.as_list(),
                        "actor": learner.actor.state_dict()}, run.policy)
     run.write_run_json({
-        "env": cfg.env, "method": cfg.method, "seed": cfg.seed, "total_steps": loop.step,
+        "env": cfg.env, "method": cfg.method, "seed": cfg.seed, "total_steps": parts.loop.step,
         "final": {k: last_eval[k] for k in ("hypervolume", "eum", "cardinality", "sparsity")},
-        "wall_time_s": loop.wall_time_s, "updates": learner.updates, "timing": clock.report(),
-        "actor_parameters": learner.actor_info.get("actor_parameters")})
-    shutil.rmtree(checkpoint, ignore_errors=True)  # complete: resuming needs nothing more
-    return TrainResult(str(run.path), "resumed" if resumed else "trained", run.read_metrics())
+        "wall_time_s": parts.loop.wall_time_s, "updates": learner.updates,
+        "timing": clock.report(), "actor_parameters": learner.actor_info.get("actor_parameters")})
+    shutil.rmtree(run.checkpoint_dir, ignore_errors=True)  # complete: resuming needs nothing
 
 
 def _progress_bar(cfg: RunConfig, step: int, last_eval: dict[str, Any]):
