@@ -17,6 +17,7 @@ rejected, with a message naming it and what is allowed, before any work starts.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from dataclasses import dataclass, field, fields
@@ -289,15 +290,23 @@ def flat_fields() -> dict[str, dataclasses.Field]:
 
 def field_doc(name: str) -> str:
     """The docstring of a field (read from the source), for ``--help``."""
+    return _field_docs().get(name, "")
+
+
+@functools.cache
+def _field_docs() -> dict[str, str]:
+    """Every field's docstring, read from the source once (``--help`` of each command)."""
     import inspect
     import re
 
+    docs: dict[str, str] = {}
     for cls in (RunConfig, AlgorithmConfig):
         src = inspect.getsource(cls)
-        m = re.search(rf"^\s+{name}: [^\n]*\n\s+\"\"\"(.*?)\"\"\"", src, re.S | re.M)
-        if m:
-            return " ".join(m.group(1).split())
-    return ""
+        for name in (f.name for f in fields(cls)):
+            m = re.search(rf"^\s+{name}: [^\n]*\n\s+\"\"\"(.*?)\"\"\"", src, re.S | re.M)
+            if m:
+                docs.setdefault(name, " ".join(m.group(1).split()))
+    return docs
 
 
 def build_config(profile: str = "paper", **overrides: Any) -> RunConfig:
@@ -327,11 +336,24 @@ def _coerce(cls, data: dict[str, Any]) -> dict[str, Any]:
     return {k: _coerce_value(names[k], k, v) for k, v in data.items()}
 
 
+def _allowed(kind: str) -> str:
+    """What a value of a field of type ``kind`` (its annotation) looks like, for messages."""
+    if kind.startswith("tuple"):
+        return ("a list of integers such as [64, 64] ([] for none)" if "int" in kind else
+                "a list of numbers such as [0, -3000]")
+    return {"bool": "true or false", "int": "an integer", "float": "a number"}.get(kind,
+                                                                                   "a value")
+
+
 def _coerce_value(f: dataclasses.Field, name: str, value: Any) -> Any:
-    """Turn strings and lists (from JSON, YAML, papermill, argparse) into the field's type."""
+    """Turn strings and lists (from JSON, YAML, papermill, argparse) into the field's type.
+
+    An empty string is never a value of a non-string field (``[]`` is the empty list)."""
     kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
     if isinstance(value, str):
         text = value.strip()
+        if kind != "str":
+            _check(text != "", name, value, _allowed(kind))
         if kind == "bool":
             low = text.lower()
             _check(low in ("true", "false", "1", "0", "yes", "no"), name, value, "true or false")
@@ -340,13 +362,12 @@ def _coerce_value(f: dataclasses.Field, name: str, value: Any) -> Any:
             try:
                 value = json.loads(text if text.startswith("[") else f"[{text}]")
             except json.JSONDecodeError:
-                raise ConfigError(f"{name}={value!r} is not allowed: a list of numbers such as "
-                                  f"[0, -3000]") from None
+                raise ConfigError(f"{name}={value!r} is not allowed: {_allowed(kind)}") from None
         elif kind in ("int", "float"):
             try:
                 num = float(text)
             except ValueError:
-                raise ConfigError(f"{name}={value!r} is not allowed: a {kind}") from None
+                raise ConfigError(f"{name}={value!r} is not allowed: {_allowed(kind)}") from None
             if kind == "int":
                 _check(num.is_integer(), name, value, "an integer")
                 return int(num)

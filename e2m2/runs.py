@@ -18,19 +18,25 @@ One run lives in ``results/<profile>/<env>/<method>/seed<k>/``::
 :class:`RunDir` is the one place that knows these names; every other module goes through it.
 Every file is replaced atomically (:mod:`e2m2.io`), so a process killed at any moment leaves
 either the old or the new file, never a truncated one. The CSV files are plain:
-``pd.read_csv(path)`` with no options reads them back. Statistics over runs are in
-:mod:`e2m2.analysis.stats`.
+``pd.read_csv(path)`` with no options reads them back. Every reader here checks what it reads
+against the file's :class:`CsvSchema` (or, for JSON, that it is one object): a file that is
+cut off, empty, lacking a column, holding a value that is not a number where one is due, or
+holding another run's rows is a :class:`ResultsFileError`, one line naming the file, the line
+or column, and what was expected. Statistics over runs are in :mod:`e2m2.analysis.stats`.
 
 This module never imports torch; callers add torch threads / GPU to the provenance themselves.
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import numbers
 import os
 import re
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +55,24 @@ SWEEP_FILE = "sweep.csv"
 POLICY_FILE = "policy.pt"
 """The final actor of a run trained here (never shipped with results)."""
 
+
+@dataclass(frozen=True)
+class CsvSchema:
+    """What one CSV file of a run must hold; :func:`read_results_csv` checks it."""
+
+    required: tuple[str, ...]
+    """Columns every such file has (extra columns may follow)."""
+    numeric: tuple[str, ...] = ()
+    """Columns whose cells are numbers (``True`` / ``False`` count); empty cells are allowed."""
+    filled: tuple[str, ...] = ()
+    """Columns that no row leaves empty."""
+    per_objective: bool = False
+    """The file also has one numeric ``w_<objective>`` and ``return_<objective>`` column per
+    objective (:func:`objectives_of`)."""
+    one_run: bool = False
+    """The rows carry :data:`RUN_KEY` and all belong to the run of their folder."""
+
+
 RUN_KEY = ("env", "method", "seed")
 """Columns that identify a run (one run folder holds one value of each)."""
 METRIC_NAMES = ("hypervolume", "eum", "cardinality", "sparsity")
@@ -59,6 +83,13 @@ EVALUATION_KEY_COLUMNS = (*RUN_KEY, "step", "pref_index")
 """Leading columns of ``evaluations.csv``; then ``w_*``, ``return_*`` and the tail columns."""
 EVALUATION_TAIL_COLUMNS = ("episode_length", "terminated")
 """Required columns of ``evaluations.csv`` after the per-objective ones."""
+METRICS_SCHEMA = CsvSchema(METRICS_COLUMNS, numeric=METRICS_COLUMNS[2:],
+                           filled=(*RUN_KEY, "step"), one_run=True)
+"""``metrics.csv``: everything but env and method is a number."""
+EVALUATIONS_SCHEMA = CsvSchema((*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMNS),
+                               numeric=(*EVALUATION_KEY_COLUMNS[2:], *EVALUATION_TAIL_COLUMNS),
+                               filled=EVALUATION_KEY_COLUMNS, per_objective=True, one_run=True)
+"""``evaluations.csv`` and ``sweep.csv``: numbers but for env and method."""
 
 
 TRAIN_LOG_FILE = "train_log.csv"
@@ -66,8 +97,16 @@ TRAIN_LOG_FILE = "train_log.csv"
 TRAIN_LOG_COLUMNS = ("step", "name", "agent", "expert", "value")
 """Columns of ``train_log.csv``: ``agent`` / ``expert`` are empty for team-wide statistics
 (losses, gradient norms) and set for per-agent ones (router entropy, expert utilisation)."""
+TRAIN_LOG_SCHEMA = CsvSchema(TRAIN_LOG_COLUMNS, numeric=("step", "agent", "expert", "value"),
+                             filled=("step", "name"))
+"""``train_log.csv``: numbers but for the statistic's name."""
 EPISODES_FILE = "episodes.csv"
 """Training episodes: step at the end, length, terminated, ``w_*`` and ``return_*``."""
+EPISODES_COLUMNS = ("step", "length", "terminated")
+"""Required columns of ``episodes.csv`` before the per-objective ones."""
+EPISODES_SCHEMA = CsvSchema(EPISODES_COLUMNS, numeric=EPISODES_COLUMNS, filled=("step",),
+                            per_objective=True)
+"""``episodes.csv``: numbers only."""
 CHECKPOINT_DIR = "checkpoint"
 """Folder of what resuming needs (removed when the run completes)."""
 CHECKPOINT_MANIFEST = "manifest.json"
@@ -94,6 +133,13 @@ OUTPUT_FILES = (METRICS_FILE, EVALUATIONS_FILE, TRAIN_LOG_FILE, EPISODES_FILE, S
 
 class IncompleteRunError(FileNotFoundError):
     """A run folder lacks what the caller needs (``run.json``, ``policy.pt``, ...)."""
+
+
+class ResultsFileError(ConfigError):
+    """A run's file cannot be used as it is: cut off, empty, lacking a column, holding a value
+    that is not a number where one is due, another run's rows, or invalid JSON. The message is
+    one line naming the file, its line or column, and what was expected; a
+    :class:`e2m2.config.ConfigError`, so the command line exits 2 with it."""
 
 
 # --- objective columns -----------------------------------------------------------------------
@@ -218,21 +264,49 @@ def _ordered(columns: Iterable[str], leading: Sequence[str]) -> list[str]:
     return [*leading, *(c for c in columns if c not in leading)]
 
 
+def _describe_run(key: Mapping[str, Any]) -> str:
+    if all(col in key for col in RUN_KEY):
+        return f"{key['env']}/{key['method']}/seed{key['seed']}"
+    return ", ".join(f"{col}={key[col]!r}" for col in RUN_KEY if col in key)
+
+
+def _cell(value: Any) -> Any:
+    """A cell of a frame as a plain Python value (for messages)."""
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _other_run(frame: pd.DataFrame, key: Mapping[str, Any]) -> tuple[str, int] | None:
+    """``(column, position)`` of the first row of ``frame`` whose :data:`RUN_KEY` value
+    differs from ``key``'s (the columns ``key`` lacks: from the first row's), or None."""
+    if frame.empty:
+        return None
+    for col in RUN_KEY:
+        expected = key.get(col, frame[col].iloc[0])
+        values = frame[col]
+        if col == "seed":
+            wrong = pd.to_numeric(values, errors="coerce") != pd.to_numeric(
+                pd.Series([expected]), errors="coerce")[0]
+        else:
+            wrong = values.astype(str) != str(expected)
+        if wrong.any():
+            return col, int(np.argmax(wrong.to_numpy()))
+    return None
+
+
 def _same_run(frame: pd.DataFrame, key: Mapping[str, Any], where: str) -> None:
     """Every row of ``frame`` belongs to the run ``key`` (a run folder holds one run)."""
-    for col in RUN_KEY:
-        wrong = frame[col] != key[col]
-        if wrong.any():
-            raise ValueError(f"{where} has {col}={frame.loc[wrong, col].iloc[0]!r}, but this "
-                             f"run is {key['env']}/{key['method']}/seed{key['seed']}")
+    found = _other_run(frame, key)
+    if found:
+        col, position = found
+        raise ValueError(f"{where} has {col}={_cell(frame[col].iloc[position])!r}, but this run is "
+                         f"{_describe_run(key)}")
 
 
-def _replace_step(path: Path, new: pd.DataFrame, key: Mapping[str, Any],
+def _replace_step(path: Path, new: pd.DataFrame, key: Mapping[str, Any], schema: CsvSchema,
                   sort_by: Sequence[str]) -> None:
     """Write ``path`` = its rows of other steps + ``new`` (re-evaluating a step replaces it)."""
     if path.is_file():
-        old = pd.read_csv(path)
-        _same_run(old, key, str(path))
+        old = read_results_csv(path, schema, key, "the rows being written")
         old = old[old["step"] != key["step"]]
         columns = [*old.columns, *(c for c in new.columns if c not in old.columns)]
         frames = [f for f in (old, new) if not f.empty]
@@ -263,6 +337,7 @@ def append_evaluation(run_dir: str | os.PathLike, metrics_row: Mapping[str, Any]
     Raises:
         ValueError: on a missing column, rows of another run or step, or a repeated
             pref_index.
+        ResultsFileError: a stored file is damaged or holds another run's rows.
     """
     run_dir = Path(run_dir)
     row = dict(metrics_row)
@@ -289,8 +364,9 @@ def append_evaluation(run_dir: str | os.PathLike, metrics_row: Mapping[str, Any]
     leading = [*EVALUATION_KEY_COLUMNS, *weights, *returns, *EVALUATION_TAIL_COLUMNS]
     evaluations = evaluation_rows[_ordered(evaluation_rows.columns, leading)]
     metrics = pd.DataFrame([row], columns=_ordered(row, METRICS_COLUMNS))
-    _replace_step(run_dir / EVALUATIONS_FILE, evaluations, row, ("step", "pref_index"))
-    _replace_step(run_dir / METRICS_FILE, metrics, row, ("step",))
+    _replace_step(run_dir / EVALUATIONS_FILE, evaluations, row, EVALUATIONS_SCHEMA,
+                  ("step", "pref_index"))
+    _replace_step(run_dir / METRICS_FILE, metrics, row, METRICS_SCHEMA, ("step",))
 
 
 def write_run_json(run_dir: str | os.PathLike, info: Mapping[str, Any]) -> None:
@@ -310,8 +386,144 @@ def is_complete(run_dir: str | os.PathLike) -> bool:
 
 
 # --- reading ---------------------------------------------------------------------------------
-def _read_csv(path: Path, columns: Sequence[str]) -> pd.DataFrame:
-    return pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(columns))
+def _fail(path: Path, what: str) -> ResultsFileError:
+    """The one-line error about ``path`` (line breaks inside names or values escaped)."""
+    message = f"{path} {what}"
+    return ResultsFileError(message.replace("\r", "\\r").replace("\n", "\\n"))
+
+
+def _text_of(path: Path, expected: str) -> str:
+    """The UTF-8 text of ``path``; a ResultsFileError when it is empty or not text."""
+    data = path.read_bytes()
+    if not data:
+        raise _fail(path, f"is empty (0 bytes); expected {expected}")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise _fail(path, f"is not UTF-8 text (byte {err.start}); expected {expected}") from None
+
+
+def _record_lines(path: Path, text: str) -> list[int]:
+    """The file line of each data row; a ResultsFileError at the first row whose number of
+    fields is not the header's (a file cut off mid-row, or a stray line), or when the last
+    row does not end with a newline (every writer here ends each row with one)."""
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next(reader)
+        lines = []
+        for row in reader:
+            if len(row) != len(header):
+                got = ("is empty" if not row else f"has {len(row)} fields" +
+                       (" (cut off?)" if len(row) < len(header) else ""))
+                raise _fail(path, f"line {reader.line_num} {got}; expected the header's "
+                                  f"{len(header)} comma-separated fields")
+            lines.append(reader.line_num)
+    except csv.Error as err:
+        raise _fail(path, f"line {reader.line_num} is not CSV ({err}); expected rows of "
+                          "comma-separated fields") from None
+    if not text.endswith("\n"):
+        raise _fail(path, f"line {text.count(chr(10)) + 1} does not end with a newline (cut "
+                          "off?); expected whole rows, each ending with one")
+    return lines
+
+
+def _not_numbers(column: pd.Series) -> pd.Series:
+    """Mask of the cells of ``column`` that hold something other than a number (``True`` and
+    ``False`` count as numbers; empty cells pass)."""
+    if pd.api.types.is_numeric_dtype(column) or pd.api.types.is_bool_dtype(column):
+        return pd.Series(False, index=column.index)
+    words = column.astype(str).str.strip().str.lower().isin(("true", "false"))
+    numbers = pd.to_numeric(column.where(~words), errors="coerce")
+    return column.notna() & ~words & numbers.isna()
+
+
+def read_results_csv(path: str | os.PathLike, schema: CsvSchema,
+                     run: Mapping[str, Any] | None = None, source: str = "") -> pd.DataFrame:
+    """Read one CSV file of a run with pandas and check it against ``schema``.
+
+    Args:
+        run: the :data:`RUN_KEY` values (all or some) of the run the rows must belong to, for
+            a ``one_run`` schema (the rows must agree among themselves in any case).
+        source: where ``run`` comes from, for the message (e.g. the folder's config.json).
+
+    Returns:
+        What ``pd.read_csv(path)`` returns; with the schema's columns and no rows when the
+        file does not exist (nothing was written yet).
+
+    Raises:
+        ResultsFileError: one line naming the file and the line or column: an empty file, a
+            row with more or fewer fields than the header (a cut-off file), a missing column, a
+            value that is not a number in a numeric column, an empty cell in a filled column,
+            or a row of another run.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return pd.DataFrame(columns=list(schema.required))
+    columns = ", ".join(schema.required) + (
+        " and a w_<objective>, return_<objective> pair per objective" if schema.per_objective
+        else "")
+    text = _text_of(path, f"a CSV header with the columns {columns}")
+    lines = _record_lines(path, text)
+    try:
+        frame = pd.read_csv(io.StringIO(text))
+    except (pd.errors.ParserError, ValueError) as err:
+        raise _fail(path, f"cannot be read as CSV: {' '.join(str(err).split())}") from None
+    missing = [c for c in schema.required if c not in frame.columns]
+    if missing:
+        raise _fail(path, f"lacks the column(s) {', '.join(missing)}; expected the columns "
+                          f"{columns} (its header: "
+                          f"{', '.join(map(str, frame.columns))})")
+    numeric = list(schema.numeric)
+    if schema.per_objective:
+        try:
+            weights, returns = _objective_columns(frame)
+        except ValueError:
+            raise _fail(path, "lacks its objective columns: expected one w_<objective> and one "
+                              "return_<objective> column per objective, in the same order (its "
+                              f"header: {', '.join(map(str, frame.columns))})") from None
+        numeric += [*weights, *returns]
+    for col in numeric:
+        bad = _not_numbers(frame[col]).to_numpy()
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise _fail(path, f"line {lines[row]}: column {col!r} holds "
+                              f"{_cell(frame[col].iloc[row])!r}; expected a number")
+    for col in schema.filled:
+        empty = frame[col].isna().to_numpy()
+        if empty.any():
+            raise _fail(path, f"line {lines[int(np.argmax(empty))]}: column {col!r} is empty; "
+                              "expected a value in every row")
+    if schema.one_run:
+        key = dict(run or {})
+        found = _other_run(frame, key)
+        if found:
+            col, row = found
+            expected = (f"this run is {_describe_run(key)}{f' ({source})' if source else ''}"
+                        if col in key else
+                        f"line {lines[0]} has {col}={_cell(frame[col].iloc[0])!r} (a run's file "
+                        "holds one run)")
+            raise _fail(path, f"line {lines[row]}: {col}={_cell(frame[col].iloc[row])!r}, but "
+                              f"{expected}: are another run's rows in this file?")
+    return frame
+
+
+def read_results_json(path: str | os.PathLike) -> dict[str, Any]:
+    """A JSON object written by this module (``config.json``, ``run.json``).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ResultsFileError: an empty file, invalid JSON or not an object (one line).
+    """
+    path = Path(path)
+    text = _text_of(path, "a JSON object")
+    try:
+        document = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise _fail(path, f"is not valid JSON (line {err.lineno} column {err.colno}: "
+                          f"{err.msg}); expected a JSON object") from None
+    if not isinstance(document, dict):
+        raise _fail(path, f"holds a JSON {type(document).__name__}; expected a JSON object")
+    return document
 
 
 def read_config(run_dir: str | os.PathLike) -> dict[str, Any]:
@@ -320,13 +532,17 @@ def read_config(run_dir: str | os.PathLike) -> dict[str, Any]:
 
     Raises:
         FileNotFoundError: when ``config.json`` is missing (not a run folder).
+        ResultsFileError: it is not a JSON object with a ``"config"`` object.
     """
     run_dir = Path(run_dir)
     config_path = run_dir / CONFIG_FILE
     if not config_path.is_file():
         raise FileNotFoundError(f"{config_path} not found: {run_dir} is not a run folder")
-    with open(config_path, encoding="utf-8") as handle:
-        return json.load(handle)
+    document = read_results_json(config_path)
+    if not isinstance(document.get("config"), dict):
+        raise _fail(config_path, 'has no "config" object; expected {"config": {...}, '
+                                 '"provenance": {...}, ...} as training writes it')
+    return document
 
 
 def read_run(run_dir: str | os.PathLike) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
@@ -339,45 +555,51 @@ def read_run(run_dir: str | os.PathLike) -> tuple[dict[str, Any], pd.DataFrame, 
 
     Raises:
         FileNotFoundError: when ``config.json`` is missing (not a run folder).
+        ResultsFileError: a damaged file, or another run's rows (:func:`read_results_csv`).
     """
-    run_dir = Path(run_dir)
-    document = read_config(run_dir)
-    metrics = _read_csv(run_dir / METRICS_FILE, METRICS_COLUMNS)
-    evaluations = _read_csv(run_dir / EVALUATIONS_FILE,
-                            (*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMNS))
-    return document, metrics, evaluations
+    run = RunDir(run_dir)
+    return run.read_config(), run.read_metrics(), run.read_evaluations()
 
 
 def load_results(results_dir: str | os.PathLike,
                  complete_only: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
     """All runs under ``results_dir`` (any depth) as two tidy frames: metrics, evaluations.
 
-    Every folder holding a ``metrics.csv`` is a run; its ``evaluations.csv`` is read when
-    present. Both frames get a ``run_dir`` column (the folder, as a path usable with
-    :func:`read_run`). Pass one profile's folder (``results/<profile>``) so that runs of
-    different profiles are not mixed (:func:`e2m2.analysis.stats.aggregate` rejects such
-    mixtures).
+    Every folder holding a ``metrics.csv`` (or a ``run.json``) is a run; its
+    ``evaluations.csv`` is read when present. Both frames get a ``run_dir`` column (the
+    folder, as a path usable with :func:`read_run`). Pass one profile's folder
+    (``results/<profile>``) so that runs of different profiles are not mixed
+    (:func:`e2m2.analysis.stats.aggregate` rejects such mixtures).
 
     Args:
         complete_only: keep only runs whose ``run.json`` exists (finished runs).
+
+    Raises:
+        FileNotFoundError: no such folder.
+        ResultsFileError: a damaged file of a run read (a ``run.json`` included), a complete
+            run without ``metrics.csv``, or another run's rows.
     """
     root = Path(results_dir)
     if not root.is_dir():
         raise FileNotFoundError(f"results folder {root} not found")
     metric_frames, evaluation_frames = [], []
-    for metrics_path in sorted(root.rglob(METRICS_FILE)):
-        run_dir = metrics_path.parent
-        if complete_only and not is_complete(run_dir):
-            continue
-        metric_frames.append(pd.read_csv(metrics_path).assign(run_dir=str(run_dir)))
-        if (run_dir / EVALUATIONS_FILE).is_file():
-            evaluations = pd.read_csv(run_dir / EVALUATIONS_FILE)
-            evaluation_frames.append(evaluations.assign(run_dir=str(run_dir)))
+    folders = {p.parent for name in (METRICS_FILE, RUN_FILE) for p in root.rglob(name)}
+    for run_dir in sorted(folders):
+        run = RunDir(run_dir)
+        if complete_only:
+            if not run.run_json.is_file():
+                continue
+            run.read_run_json()
+        if not run.metrics.is_file():
+            raise _fail(run.metrics, f"not found, but {run.run_json.name} is there; expected "
+                                     "the run's evaluations (is the folder damaged?)")
+        metric_frames.append(run.read_metrics().assign(run_dir=str(run_dir)))
+        if run.evaluations.is_file():
+            evaluation_frames.append(run.read_evaluations().assign(run_dir=str(run_dir)))
     metrics = (pd.concat(metric_frames, ignore_index=True) if metric_frames else
                pd.DataFrame(columns=[*METRICS_COLUMNS, "run_dir"]))
     evaluations = (pd.concat(evaluation_frames, ignore_index=True) if evaluation_frames else
-                   pd.DataFrame(columns=[*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMNS,
-                                         "run_dir"]))
+                   pd.DataFrame(columns=[*EVALUATIONS_SCHEMA.required, "run_dir"]))
     return metrics, evaluations
 
 
@@ -394,8 +616,11 @@ def profile_dir(results_dir: str | os.PathLike, profile: Any) -> Path:
     reads for the figures).
 
     Raises:
-        ConfigError: an unknown profile, or no such folder (nothing was trained there yet).
+        ConfigError: an unknown profile, an empty path, or no such folder (nothing was trained
+            there yet).
     """
+    if not isinstance(results_dir, str | os.PathLike) or os.fspath(results_dir) == "":
+        raise ConfigError(f"results_dir={results_dir!r} is not allowed: a non-empty path")
     root = Path(results_dir) / check_profile(profile)
     if not root.is_dir():
         raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} does "
@@ -531,30 +756,61 @@ class RunDir:
         """The whole ``config.json`` document (the configuration is its ``"config"``)."""
         return read_config(self.path)
 
+    def _config_scopes(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """``config.json``'s configuration and its ``algorithm`` part (fields live in one)."""
+        config = self.read_config()["config"]
+        algorithm = config.get("algorithm")
+        return config, algorithm if isinstance(algorithm, dict) else {}
+
+    def run_key(self) -> dict[str, Any]:
+        """The :data:`RUN_KEY` values that ``config.json`` names (top level or under
+        ``algorithm``): the run that this folder's rows belong to; empty without a config."""
+        key: dict[str, Any] = {}
+        for scope in reversed(self._config_scopes() if self.is_run() else ()):
+            key.update({col: scope[col] for col in RUN_KEY if scope.get(col) is not None})
+        return key
+
+    def config_field(self, name: str) -> Any:
+        """One field of the configuration in ``config.json`` (top level or under
+        ``algorithm``); a ResultsFileError when it is in neither."""
+        for scope in self._config_scopes():
+            if name in scope:
+                return scope[name]
+        raise _fail(self.config, f"has no {name!r} in its \"config\"; expected every field "
+                                 "of the run's configuration")
+
+    def _read(self, path: Path, schema: CsvSchema) -> pd.DataFrame:
+        return read_results_csv(path, schema, self.run_key() if schema.one_run else None,
+                                str(self.config))
+
     def read_metrics(self) -> pd.DataFrame:
-        """``metrics.csv`` (empty, with its columns, before the first evaluation)."""
-        return _read_csv(self.metrics, METRICS_COLUMNS)
+        """``metrics.csv`` (empty, with its columns, before the first evaluation); checked
+        (:data:`METRICS_SCHEMA`, rows of this folder's run)."""
+        return self._read(self.metrics, METRICS_SCHEMA)
 
     def read_evaluations(self) -> pd.DataFrame:
-        """``evaluations.csv`` (empty, with its key columns, before the first evaluation)."""
-        return _read_csv(self.evaluations, (*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMNS))
+        """``evaluations.csv`` (empty, with its key columns, before the first evaluation);
+        checked (:data:`EVALUATIONS_SCHEMA`, rows of this folder's run)."""
+        return self._read(self.evaluations, EVALUATIONS_SCHEMA)
 
     def read_train_log(self) -> pd.DataFrame:
-        """``train_log.csv`` in long form (empty before the first log row)."""
-        return _read_csv(self.train_log, TRAIN_LOG_COLUMNS)
+        """``train_log.csv`` in long form (empty before the first log row); checked
+        (:data:`TRAIN_LOG_SCHEMA`)."""
+        return self._read(self.train_log, TRAIN_LOG_SCHEMA)
 
     def read_episodes(self) -> pd.DataFrame:
-        """``episodes.csv`` (empty before the first finished episode)."""
-        return _read_csv(self.episodes, ("step", "length", "terminated"))
+        """``episodes.csv`` (empty before the first finished episode); checked
+        (:data:`EPISODES_SCHEMA`)."""
+        return self._read(self.episodes, EPISODES_SCHEMA)
 
     def read_sweep(self) -> pd.DataFrame:
-        """``sweep.csv``; FileNotFoundError when the final policy was not swept yet."""
+        """``sweep.csv``; FileNotFoundError when the final policy was not swept yet. Checked
+        (:data:`EVALUATIONS_SCHEMA`, rows of this folder's run)."""
         if not self.sweep.is_file():
             raise FileNotFoundError(f"{self.sweep} not found: the run's final sweep is not made")
-        return pd.read_csv(self.sweep)
+        return self._read(self.sweep, EVALUATIONS_SCHEMA)
 
     def read_run_json(self) -> dict[str, Any]:
-        """``run.json`` (what the finished run reported)."""
-        with open(self.run_json, encoding="utf-8") as handle:
-            return json.load(handle)
+        """``run.json`` (what the finished run reported); checked (:func:`read_results_json`)."""
+        return read_results_json(self.run_json)
 

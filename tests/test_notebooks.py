@@ -130,6 +130,31 @@ def test_bad_parameter_fails_in_the_first_cell(tmp_path, notebook_name, paramete
     assert _failing_cell_id(output) == first_code.id  # nothing ran past the checks
 
 
+def test_figures_notebook_stops_in_its_first_cell_on_a_damaged_results_file(tmp_path):
+    """A results file cut off mid-row: 03 fails in the cell after its parameters with the one
+    line of a ResultsFileError (a ConfigError) naming the file and line; nothing is drawn."""
+    import shutil
+
+    from e2m2.config import ConfigError
+    from e2m2.runs import ResultsFileError, RunDir
+
+    assert issubclass(ResultsFileError, ConfigError)
+    results_dir = tmp_path / "results"
+    shutil.copytree(REPO / "results" / "quick" / "Ant-2x4", results_dir / "quick" / "Ant-2x4")
+    metrics = RunDir(results_dir / "quick" / "Ant-2x4" / "e2m2" / "seed0").metrics
+    lines = metrics.read_text().splitlines(keepends=True)
+    metrics.write_text("".join(lines[:-1]) + lines[-1][:20])
+    output = tmp_path / "out.ipynb"
+    done = _papermill("03_figures.ipynb", output, "-p", "results_dir", str(results_dir),
+                      "-p", "profile", "quick")
+    assert done.returncode != 0
+    message = f"ResultsFileError: {metrics} line {len(lines)} has 4 fields (cut off?)"
+    assert message in done.stderr, done.stderr[-2000:]
+    nb = nbformat.read(NOTEBOOKS / "03_figures.ipynb", as_version=4)
+    assert _failing_cell_id(output) == nb.cells[nb.cells.index(_parameters_cell(nb)) + 1].id
+    assert not (results_dir / "quick" / "figures").exists()
+
+
 def test_notebooks_run_end_to_end_on_the_analytic_task(tmp_path):
     results_dir = tmp_path / "results"
     executed = tmp_path / "executed"

@@ -26,6 +26,7 @@ from e2m2.methods import BASELINE, CANDIDATE, method_style
 from e2m2.metrics import sweep_metrics
 from e2m2.runs import (
     METRIC_NAMES,
+    ResultsFileError,
     RunDir,
     load_results,
     objectives_of,
@@ -153,10 +154,19 @@ def sweep_metrics_frame(sweeps: pd.DataFrame, reference_point: Sequence[float]) 
 
 
 # --- the files of a profile ------------------------------------------------------------------
+def _run_reference_point(run: RunDir) -> tuple[float, ...]:
+    """A run's hypervolume reference point (its ``config.json``), as floats."""
+    point = run.config_field("reference_point")
+    if not (isinstance(point, list) and point and all(
+            isinstance(x, int | float) and not isinstance(x, bool) for x in point)):
+        raise ResultsFileError(f"{run.config} has reference_point={point!r}; expected a list "
+                               "of numbers, one per objective")
+    return tuple(float(x) for x in point)
+
+
 def _reference_point(runs: Sequence[RunDir]) -> tuple[float, ...]:
     """The one reference point of these runs (read from their ``config.json``)."""
-    points = {run.path: tuple(float(x) for x in run.read_config()["config"]["reference_point"])
-              for run in runs}
+    points = {run.path: _run_reference_point(run) for run in runs}
     distinct = sorted(set(points.values()))
     if len(distinct) != 1:
         raise ValueError(f"the runs use different hypervolume reference points {distinct}; "
@@ -168,8 +178,8 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
                  seed: int | None = None) -> dict[str, Path]:
     """Draw Figures 1 and 2 and write the summary table of ``<results_dir>/<profile>/``.
 
-    Reads only the complete runs (those with ``run.json``) under ``<results_dir>/<profile>/``
-    and writes, each file atomically:
+    Reads only the complete runs (those with ``run.json``) under ``<results_dir>/<profile>/``,
+    all of them before anything is drawn, and then writes, each file atomically:
 
     - ``figures/figure1_hypervolume.{png,pdf}`` (:func:`e2m2.analysis.plots.figure1_hypervolume`),
     - ``figures/figure2_pareto_fronts.{png,pdf}``
@@ -188,7 +198,10 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
         "summary_md"}`` -> written path.
 
     Raises:
-        ConfigError: an unknown profile, no such folder, or no complete run in it.
+        ConfigError: an unknown profile, no such folder, or no complete run in it; a
+            :class:`e2m2.runs.ResultsFileError` (one line naming the file and the line or
+            column) when a file of a run is damaged or holds another run's rows. Nothing is
+            written then.
         ValueError: several envs without ``env``, or runs that cannot be compared (different
             steps or reference points).
     """
@@ -208,11 +221,6 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
             raise ValueError(f"no seed was run by every method under {root}; pass seed=...")
         seed = int(min(shared))
 
-    figures_dir = root / FIGURES_DIR
-    written: dict[str, Path] = {}
-    fig1, _ = plots.figure1_hypervolume(metrics, reference_point)
-    for fmt, path in plots.save_figure(fig1, figures_dir / FIGURE1_STEM).items():
-        written[f"figure1_{fmt}"] = path
     # Figure 2 shows the final policies' own sweeps (sweep.csv, the paper's 100 preferences)
     # when every run has one; otherwise the last training evaluation
     final = evaluations[evaluations["step"] == evaluations["step"].max()]
@@ -221,24 +229,30 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
     if all(run.has_sweep() for run in runs):
         sweeps = pd.concat([run.read_sweep() for run in runs], ignore_index=True)
         evaluations = sweeps
+    # everything is read and computed before the first file is written: a damaged input
+    # leaves the previous figures and summary as they were
+    fig1, _ = plots.figure1_hypervolume(metrics, reference_point)
     fig2, _ = plots.figure2_pareto_fronts(evaluations, seed=seed,
                                           reference_point=reference_point)
-    for fmt, path in plots.save_figure(fig2, figures_dir / FIGURE2_STEM).items():
-        written[f"figure2_{fmt}"] = path
-
     summary = summarize(metrics.drop(columns="run_dir"), baseline=BASELINE,
                         candidate=CANDIDATE)
-    written["summary_csv"] = root / SUMMARY_CSV
-    atomic_write_text(written["summary_csv"], summary.to_csv(index=False, lineterminator="\n"))
-    written["summary_md"] = root / SUMMARY_MD
     sweep_summary, sweep_preferences = None, None
     if sweeps is not None:
         sweep_summary = summarize(sweep_metrics_frame(sweeps, reference_point),
                                   baseline=BASELINE, candidate=CANDIDATE)
         sweep_preferences = int(sweeps.groupby(["method", "seed"])["pref_index"].nunique().max())
-    atomic_write_text(written["summary_md"],
-                      summary_document(summary, profile, reference_point, n_preferences,
-                                       sweep_summary, sweep_preferences))
+    document = summary_document(summary, profile, reference_point, n_preferences, sweep_summary,
+                                sweep_preferences)
+
+    figures_dir = root / FIGURES_DIR
+    written: dict[str, Path] = {}
+    for name, fig, stem in (("figure1", fig1, FIGURE1_STEM), ("figure2", fig2, FIGURE2_STEM)):
+        for fmt, path in plots.save_figure(fig, figures_dir / stem).items():
+            written[f"{name}_{fmt}"] = path
+    written["summary_csv"] = root / SUMMARY_CSV
+    atomic_write_text(written["summary_csv"], summary.to_csv(index=False, lineterminator="\n"))
+    written["summary_md"] = root / SUMMARY_MD
+    atomic_write_text(written["summary_md"], document)
     return written
 
 

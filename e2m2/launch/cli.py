@@ -18,6 +18,16 @@ class BadInput(ValueError):
     """A user-given value is not allowed (exit code 2)."""
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one ``error: ...`` line naming the flag
+    (argparse's own print the usage first), then exit 2 like argparse; its subcommands'
+    parsers are of this class too."""
+
+    def error(self, message: str):
+        print(f"error: {' '.join(message.split())} (see `{self.prog} --help`)", file=sys.stderr)
+        self.exit(EXIT_BAD_INPUT)
+
+
 def _add_config_flags(parser: argparse.ArgumentParser) -> None:
     """One ``--field-name`` flag per config field; values are coerced and validated later."""
     from e2m2.config import METHODS, PROFILES, field_doc, flat_fields
@@ -72,6 +82,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                        "allowed: an integer >= 1")
     if args.eval_seed < 0:
         raise BadInput(f"--eval-seed={args.eval_seed} is not allowed: an integer >= 0")
+    if not args.results_dir:
+        raise BadInput(f"--results-dir={args.results_dir!r} is not allowed: a non-empty path")
     if args.run_dir is not None:
         trained = RunDir(args.run_dir)
         try:
@@ -124,7 +136,7 @@ def _batched_scenario(name: str):
     try:
         scenario = get_scenario(name)
     except ValueError as err:
-        raise BadInput(str(err)) from None
+        raise BadInput(f"--env={name!r} is not allowed: {err}") from None
     if not scenario.has_batched_stepper:
         done = ", ".join(n for n, s in SCENARIOS.items() if s.has_batched_stepper)
         raise BadInput(f"--env={name!r} is not allowed here: its batched stepper is not written"
@@ -202,7 +214,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from e2m2.config import PROFILES
 
-    parser = argparse.ArgumentParser(prog="python -m e2m2", description=__doc__.split("\n")[0])
+    parser = OneLineParser(prog="python -m e2m2", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("train", help="train or resume one (env, method, seed) run")

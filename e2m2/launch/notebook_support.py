@@ -48,16 +48,17 @@ FIGURES_PARAMETERS = ("results_dir", "profile")
 """Parameters of ``03_figures.ipynb``."""
 
 
-def project_path(path: str | os.PathLike) -> Path:
+def project_path(path: str | os.PathLike, name: str = "path") -> Path:
     """``path`` as the notebooks mean it: relative paths are relative to the repository root.
 
     papermill (``make reproduce``) runs kernels in the caller's folder, the repository root,
     while JupyterLab runs them in ``notebooks/``; resolving against the root there too means
     ``results_dir="results"`` is the same folder either way. Elsewhere a relative path is
-    relative to the working directory; absolute paths are returned unchanged.
+    relative to the working directory; absolute paths are returned unchanged. A ConfigError
+    names the parameter ``name`` when ``path`` is not a non-empty path.
     """
     if not isinstance(path, str | os.PathLike) or os.fspath(path) == "":
-        raise ConfigError(f"path={path!r} is not allowed: a non-empty path")
+        raise ConfigError(f"{name}={path!r} is not allowed: a non-empty path")
     candidate = Path(path).expanduser()
     if candidate.is_absolute():
         return candidate
@@ -138,7 +139,7 @@ def train_config(**parameters: Any) -> RunConfig:
                           "give it once")
     values.update(extra)
     if values.get("results_dir") is not None:
-        values["results_dir"] = os.fspath(project_path(values["results_dir"]))
+        values["results_dir"] = os.fspath(project_path(values["results_dir"], "results_dir"))
     return build_config(profile, **values)
 
 
@@ -198,7 +199,7 @@ def check_sweep_parameters(run_dir: Any, n_preferences: Any,
     """
     n = integer_parameter("n_preferences", n_preferences, 2)
     episodes = integer_parameter("episodes_per_preference", episodes_per_preference, 1)
-    run = RunDir(project_path(run_dir))
+    run = RunDir(project_path(run_dir, "run_dir"))
     try:
         run.require_complete(policy=True, what="run_dir")
     except IncompleteRunError as err:
@@ -227,7 +228,7 @@ def sweep_policy(run_dir: Any, n_preferences: Any = 100, episodes_per_preference
     """
     n = integer_parameter("n_preferences", n_preferences, 2)
     episodes = integer_parameter("episodes_per_preference", episodes_per_preference, 1)
-    run = RunDir(project_path(run_dir))
+    run = RunDir(project_path(run_dir, "run_dir"))
     if run.is_complete() and not run.has_policy() and run.has_sweep() and episodes == 1:
         frame = run.read_sweep()
         if frame["pref_index"].nunique() == n:
@@ -248,6 +249,6 @@ def check_figures_parameters(results_dir: Any, profile: Any) -> Path:
         ConfigError: an unknown profile, or no ``<results_dir>/<profile>`` folder
             (:func:`e2m2.runs.profile_dir`).
     """
-    root = project_path(results_dir)
+    root = project_path(results_dir, "results_dir")
     profile_dir(root, profile)
     return root

@@ -92,7 +92,8 @@ def parse_seeds(text: str | Sequence[int | str]) -> list[int]:
     seeds = []
     for word in parse_words([str(s) for s in text] if not isinstance(text, str) else text):
         if not word.isdigit():
-            raise ConfigError(f"seed {word!r} is not allowed: a non-negative integer")
+            raise ConfigError(f"seeds={text!r} is not allowed: {word!r} is not a non-negative "
+                              "integer")
         seeds.append(int(word))
     return seeds
 
@@ -105,6 +106,10 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
                           f"{', '.join(METHODS)}")
     if not seeds:
         raise ConfigError(f"seeds={list(seeds)!r} is not allowed: at least one seed")
+    for method in methods:
+        if method not in METHODS:
+            raise ConfigError(f"method={method!r} is not allowed in methods="
+                              f"{' '.join(methods)!r}: one of {', '.join(METHODS)}")
     plans = []
     for method in methods:
         for seed in seeds:
@@ -241,9 +246,15 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         jobs: also estimate the wall time of ``make -j<jobs>`` (runs are single-threaded).
 
     Raises:
-        ConfigError: an unknown profile, env, method or a bad seed (nothing is printed).
+        ConfigError: an unknown profile, env, method, a bad seed or count (nothing is printed).
     """
     check_profile(profile)
+    if sweep_preferences is not None and not (
+            isinstance(sweep_preferences, int) and sweep_preferences >= 2):
+        raise ConfigError(f"sweep_preferences={sweep_preferences!r} is not allowed: an integer "
+                          ">= 2")
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ConfigError(f"jobs={jobs!r} is not allowed: an integer >= 1")
     sweep_n = PROFILE_SWEEP_PREFERENCES[profile] if sweep_preferences is None else sweep_preferences
     plans = plan_runs(profile, env, methods, seeds, results_dir)
     print(f"make reproduce: profile {profile}, env {env}, methods {' '.join(methods)}, "
@@ -326,7 +337,7 @@ def run_plan(args: argparse.Namespace) -> int:
         seeds = (list(PROFILE_SEEDS[args.profile]) if args.seeds in (None, "")
                  else parse_seeds(args.seeds))
         print_plan(args.profile, args.env, parse_words(args.methods), seeds, args.results_dir,
-                   sweep_preferences=args.sweep_preferences, jobs=max(1, args.jobs))
+                   sweep_preferences=args.sweep_preferences, jobs=args.jobs)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -335,7 +346,9 @@ def run_plan(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m e2m2.launch.plan [--profile ...]``: print the plan."""
-    parser = add_plan_arguments(argparse.ArgumentParser(
+    from e2m2.launch.cli import OneLineParser
+
+    parser = add_plan_arguments(OneLineParser(
         prog="python -m e2m2.launch.plan", description=print_plan.__doc__.splitlines()[0]))
     return run_plan(parser.parse_args(argv))
 

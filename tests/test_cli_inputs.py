@@ -1,0 +1,249 @@
+"""Every command-line flag and papermill parameter, wrong in three ways: a wrong type, a value out
+of range, and an empty value. Each is exit 2 with one ``error: ...`` line that names the flag
+or field, before any work starts (nothing is written, no training or sweep begins).
+
+The cases come from the configuration's own field list (:func:`e2m2.config.flat_fields`) and
+each command's own flags; a kind of wrong value that a field accepts is left out, with the
+reason next to it.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import e2m2.eval.sweep
+import e2m2.learn.loop
+from e2m2.config import ConfigError, flat_fields
+from e2m2.launch import notebook_support, plan
+from e2m2.launch.cli import main
+
+FIELDS = flat_fields()
+BOUNDED_ABOVE = {"seed", "start_steps", "batch_size"}
+"""Integer fields with a maximum (seed < 2**31; start_steps < total_steps, batch_size <=
+start_steps): 1e12 is out of range for them. The other integer fields have no maximum in the
+config's validation (1e12 steps is allowed, if impractical), so only -1 is out of range."""
+NAMES = {"env": "Ant-9x9", "method": "sac", "profile": "huge"}
+"""An unknown name: the value out of range of a field that holds one of a list of names."""
+
+
+def _kind(name: str) -> str:
+    """The field's annotation as written (``int``, ``tuple[float, ...]``)."""
+    annotation = FIELDS[name].type
+    return annotation if isinstance(annotation, str) else getattr(annotation, "__name__",
+                                                                  str(annotation))
+
+
+def field_cases(name: str) -> list[tuple[str, str]]:
+    """``(kind, value)`` of the wrong values of config field ``name``, as strings."""
+    kind = _kind(name)
+    if name == "results_dir":
+        # any string is a path: a wrong type or range does not exist; only "" is wrong
+        return [("empty", "")]
+    if kind == "str":  # a name: "[1," is no name at all, an unknown name is out of range
+        return [("type", "[1,"), ("range", NAMES[name]), ("empty", "")]
+    if kind == "bool":  # true or false has no range
+        return [("type", "maybe"), ("empty", "")]
+    if name == "reference_point":
+        return [("type", "[1,"), ("range", "[0, 0, 0]"), ("range", "[0, 1e999]"),
+                ("empty", "")]
+    if kind.startswith("tuple"):  # layer widths: >= 1, no maximum
+        return [("type", "[1,"), ("range", "[0]"), ("range", "[64, -1]"), ("empty", "")]
+    out_of_range = ["-1"] + (["1e12"] if kind == "float" or name in BOUNDED_ABOVE else [])
+    return [("type", "abc"), *(("range", v) for v in out_of_range), ("empty", "")]
+
+
+def _ids(cases):
+    return [f"{name}-{kind}-{value!r}" for name, kind, value in cases]
+
+
+TRAIN_CASES = [(name, kind, value) for name in FIELDS for kind, value in field_cases(name)]
+
+
+@pytest.fixture
+def no_work(monkeypatch, tmp_path):
+    """Work in an empty folder; starting a training, a sweep or the plan's calibration fails."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("work started although a value is wrong")
+
+    monkeypatch.setattr(e2m2.learn.loop, "train", refuse)
+    monkeypatch.setattr(e2m2.eval.sweep, "SweepEvaluator", refuse)
+    monkeypatch.setattr(plan, "calibrate", refuse)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def _one_line_error(capsys, argv: list[str]) -> str:
+    """Run the command line in-process; assert exit 2 and one stderr line; return it."""
+    try:
+        code = main(argv)
+    except SystemExit as exit_:  # argparse's own errors (an unknown choice, not an int)
+        code = exit_.code
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert code == 2, (argv, code, captured.err)
+    assert len(lines) == 1 and lines[0].startswith("error: "), (argv, captured.err)
+    return lines[0]
+
+
+def _names(line: str, name: str) -> bool:
+    return name in line or "--" + name.replace("_", "-") in line
+
+
+@pytest.mark.parametrize("name, kind, value", TRAIN_CASES, ids=_ids(TRAIN_CASES))
+def test_train_flag(no_work, capsys, name, kind, value):
+    line = _one_line_error(capsys, [
+        "train", "--profile", "smoke", "--env", "Analytic-2", "--results-dir", str(no_work),
+        "--" + name.replace("_", "-"), value])
+    assert _names(line, name), line
+    assert not any(no_work.iterdir())
+
+
+# --- the other commands' own flags -----------------------------------------------------------
+REFERENCE = ["evaluate", "--policy", "random", "--env", "Analytic-2"]
+FLAG_CASES = [
+    # evaluate (a reference policy)
+    (REFERENCE, "env", "type", "[1,"), (REFERENCE, "env", "range", "Ant-9x9"),
+    (REFERENCE, "env", "empty", ""),
+    (REFERENCE, "policy", "type", "[1,"), (REFERENCE, "policy", "range", "best"),
+    (REFERENCE, "policy", "empty", ""),
+    (REFERENCE, "n-preferences", "type", "abc"), (REFERENCE, "n-preferences", "range", "1"),
+    (REFERENCE, "n-preferences", "range", "-1"), (REFERENCE, "n-preferences", "empty", ""),
+    (REFERENCE, "episodes-per-preference", "type", "abc"),
+    (REFERENCE, "episodes-per-preference", "range", "0"),
+    (REFERENCE, "episodes-per-preference", "empty", ""),
+    (REFERENCE, "eval-seed", "type", "1.5"), (REFERENCE, "eval-seed", "range", "-1"),
+    (REFERENCE, "eval-seed", "empty", ""),
+    (REFERENCE, "reference-point", "type", "[1,"),
+    (REFERENCE, "reference-point", "range", "[0, 0, 0]"),
+    (REFERENCE, "reference-point", "empty", ""),
+    # --results-dir: any string is a path (no wrong type or range); "" is not
+    (REFERENCE, "results-dir", "empty", ""),
+    # evaluate (a trained run): a folder that is no run; --run-dir takes any path otherwise
+    (["evaluate"], "run-dir", "range", "no/such/run"), (["evaluate"], "run-dir", "empty", ""),
+    # figures
+    (["figures"], "profile", "type", "[1,"), (["figures"], "profile", "range", "huge"),
+    (["figures"], "profile", "empty", ""),
+    (["figures", "--profile", "smoke"], "results-dir", "range", "no/such/folder"),
+    (["figures", "--profile", "smoke"], "results-dir", "empty", ""),
+    # plan
+    (["plan"], "profile", "type", "[1,"), (["plan"], "profile", "range", "huge"),
+    (["plan"], "profile", "empty", ""),
+    (["plan", "--profile", "smoke"], "env", "type", "[1,"),
+    (["plan", "--profile", "smoke"], "env", "range", "Ant-9x9"),
+    (["plan", "--profile", "smoke"], "env", "empty", ""),
+    (["plan", "--profile", "smoke"], "methods", "type", "[1,"),
+    (["plan", "--profile", "smoke"], "methods", "range", "e2m2 sac"),
+    (["plan", "--profile", "smoke"], "methods", "empty", ""),
+    # --seeds "" means the profile's seeds (make passes SEEDS= through): not a wrong value
+    (["plan", "--profile", "smoke"], "seeds", "type", "0 abc"),
+    (["plan", "--profile", "smoke"], "seeds", "range", "-1"),
+    (["plan", "--profile", "smoke"], "seeds", "range", "4294967296"),
+    (["plan", "--profile", "smoke"], "results-dir", "empty", ""),
+    (["plan", "--profile", "smoke"], "sweep-preferences", "type", "abc"),
+    (["plan", "--profile", "smoke"], "sweep-preferences", "range", "1"),
+    (["plan", "--profile", "smoke"], "sweep-preferences", "empty", ""),
+    (["plan", "--profile", "smoke"], "jobs", "type", "abc"),
+    (["plan", "--profile", "smoke"], "jobs", "range", "0"),
+    (["plan", "--profile", "smoke"], "jobs", "empty", ""),
+]
+
+
+@pytest.mark.parametrize("base, flag, kind, value", FLAG_CASES,
+                         ids=[f"{b[0]}-{f}-{k}-{v!r}" for b, f, k, v in FLAG_CASES])
+def test_command_flag(no_work, capsys, base, flag, kind, value):
+    results = [] if flag == "results-dir" else ["--results-dir", str(no_work)]
+    line = _one_line_error(capsys, [*base, *results, f"--{flag}", value])
+    # the plan's --seeds checks each seed: the line names "seed" (or "seeds")
+    assert _names(line, {"seeds": "seed"}.get(flag, flag.replace("-", "_"))), line
+    assert not any(no_work.iterdir())
+
+
+def test_usage_errors_are_one_line_too(no_work, capsys):
+    for argv, flag in [(["train", "--no-such-flag", "1"], "--no-such-flag"),
+                       (["evaluate", "--n-preferences"], "--n-preferences"),
+                       (["nope"], "nope")]:
+        assert flag in _one_line_error(capsys, argv)
+    with pytest.raises(SystemExit) as exit_:
+        plan.main(["--jobs", "x"])
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+# --- papermill parameters --------------------------------------------------------------------
+PARAMETER_CASES = [
+    ("env", "type", 5), ("env", "range", "Ant-9x9"), ("env", "empty", ""),
+    ("method", "type", 5), ("method", "range", "sac"), ("method", "empty", ""),
+    ("seed", "type", "abc"), ("seed", "type", [1]), ("seed", "range", -1),
+    ("seed", "range", 2**31), ("seed", "empty", ""),
+    ("profile", "type", 5), ("profile", "range", "huge"), ("profile", "empty", ""),
+    # results_dir: any string is a path; a number is not one
+    ("results_dir", "type", 5), ("results_dir", "empty", ""),
+    ("total_steps", "type", "abc"), ("total_steps", "type", 2.5), ("total_steps", "range", -1),
+    ("total_steps", "empty", ""),
+    ("eval_every", "type", "abc"), ("eval_every", "range", 0), ("eval_every", "empty", ""),
+    ("n_eval_preferences", "type", "abc"), ("n_eval_preferences", "range", 1),
+    ("n_eval_preferences", "empty", ""),
+    # overrides: "" is no override (its default); an unknown field is out of its range
+    ("overrides", "type", 5), ("overrides", "range", "batch_sise=3"),
+]
+assert {name for name, _, _ in PARAMETER_CASES} == set(notebook_support.TRAIN_PARAMETERS)
+
+
+def _one_line_config_error(call) -> str:
+    with pytest.raises(ConfigError) as info:
+        call()
+    message = str(info.value)
+    assert "\n" not in message and message, message
+    return message
+
+
+@pytest.mark.parametrize("name, kind, value", PARAMETER_CASES,
+                         ids=_ids(PARAMETER_CASES))
+def test_train_notebook_parameter(no_work, name, kind, value):
+    parameters = {"profile": "smoke", "env": "Analytic-2", "results_dir": str(no_work),
+                  name: value}
+    message = _one_line_config_error(lambda: notebook_support.train_config(**parameters))
+    assert name in message or (name == "overrides" and "overrides" in message), message
+
+
+OVERRIDE_CASES = [(name, kind, value) for name in FIELDS for kind, value in field_cases(name)]
+
+
+@pytest.mark.parametrize("name, kind, value", OVERRIDE_CASES, ids=_ids(OVERRIDE_CASES))
+def test_train_notebook_override(no_work, name, kind, value):
+    message = _one_line_config_error(lambda: notebook_support.train_config(
+        profile="smoke", results_dir=str(no_work), overrides=f"{name}={value}"))
+    assert name in message, message
+
+
+SWEEP_CASES = [
+    ("run_dir", "type", 5), ("run_dir", "range", "no/such/run"), ("run_dir", "empty", ""),
+    ("n_preferences", "type", "abc"), ("n_preferences", "range", 1),
+    ("n_preferences", "empty", ""),
+    ("episodes_per_preference", "type", 1.5), ("episodes_per_preference", "range", 0),
+    ("episodes_per_preference", "empty", ""),
+]
+FIGURES_CASES = [
+    ("results_dir", "type", 5), ("results_dir", "range", "no/such/folder"),
+    ("results_dir", "empty", ""),
+    ("profile", "type", 5), ("profile", "range", "huge"), ("profile", "empty", ""),
+]
+assert {n for n, _, _ in SWEEP_CASES} == set(notebook_support.SWEEP_PARAMETERS)
+assert {n for n, _, _ in FIGURES_CASES} == set(notebook_support.FIGURES_PARAMETERS)
+
+
+@pytest.mark.parametrize("name, kind, value", SWEEP_CASES, ids=_ids(SWEEP_CASES))
+def test_sweep_notebook_parameter(no_work, name, kind, value):
+    parameters = {"run_dir": str(no_work), "n_preferences": 4, "episodes_per_preference": 1,
+                  name: value}
+    message = _one_line_config_error(
+        lambda: notebook_support.check_sweep_parameters(**parameters))
+    assert name in message, message
+
+
+@pytest.mark.parametrize("name, kind, value", FIGURES_CASES, ids=_ids(FIGURES_CASES))
+def test_figures_notebook_parameter(no_work, name, kind, value):
+    parameters = {"results_dir": str(no_work), "profile": "smoke", name: value}
+    message = _one_line_config_error(
+        lambda: notebook_support.check_figures_parameters(**parameters))
+    assert name in message, message
