@@ -21,7 +21,7 @@ PROFILE_SWEEP := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import 
 SEEDS       ?= $(PROFILE_SEEDS)
 SWEEP_PREFERENCES ?= $(PROFILE_SWEEP)
 
-.PHONY: help setup test test-faults lint lab bench lock clean-venv reproduce plan figures
+.PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan figures
 # a recipe that fails removes the target it was making (never a half-made result)
 .DELETE_ON_ERROR:
 
@@ -30,10 +30,23 @@ help: ## list the targets
 
 # --- environment -------------------------------------------------------------
 # The venv is rebuilt only when environment.lock (or pyproject.toml) is newer than it.
+# Everything in environment.lock is installed exactly and --no-deps, except torch: its version
+# comes from the lock, but pip resolves its dependencies (the lock constraining those it pins),
+# so PyPI's Linux x86-64 build also gets the nvidia-* CUDA libraries it needs, which the lock
+# (resolved against the CPU wheel) lacks; macOS and CPU wheels need nothing more.
+# `make setup TORCH_INDEX=https://download.pytorch.org/whl/cpu` takes torch from that index
+# instead: a CPU-only Linux box skips the multi-GB CUDA download.
+TORCH_VERSION := $(shell sed -n 's/^torch==\([^ ;#]*\).*/\1/p' environment.lock 2>/dev/null)
+TORCH_INDEX   ?=
+LOCK_NO_TORCH := $(VENV)/.lock-without-torch.txt
 $(STAMP): environment.lock pyproject.toml
+	@test -n "$(TORCH_VERSION)" || { echo "environment.lock pins no torch==<version>" >&2; exit 1; }
 	@test -x $(PY) || $(PYTHON_BASE) -m venv $(VENV)
-	$(PY) -m pip install --quiet --no-deps -r environment.lock
+	@grep -v '^torch==' environment.lock > $(LOCK_NO_TORCH)
+	$(PY) -m pip install --quiet --no-deps -r $(LOCK_NO_TORCH)
+	$(PY) -m pip install --quiet -c $(LOCK_NO_TORCH) $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX)) torch==$(TORCH_VERSION)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m pip check
 	@touch $@
 
 $(KERNEL): $(STAMP)
@@ -45,12 +58,13 @@ setup: $(STAMP) $(KERNEL) ## build .venv from environment.lock and register the 
 lint: setup ## ruff check
 	$(VENV)/bin/ruff check e2m2 tests
 
-test: setup ## setup + ruff + pytest (the slow fault battery excluded: make test-faults)
+test: setup ## setup + ruff + pytest (slow tests excluded: make test-slow)
 	$(VENV)/bin/ruff check e2m2 tests
 	$(VENV)/bin/python -m pytest -q tests -m "not slow"
 
-test-faults: setup ## the full fault-injection battery: 12 SIGKILLs, killed kernels, two makes at once
-	E2M2_FAULT_KILLS=12 $(VENV)/bin/python -m pytest -q tests/test_faults.py tests/test_pipeline_faults.py
+test-slow: setup ## the slow tests (CI): the full fault battery (12 SIGKILLs, killed kernels, two makes at once), packaging
+	E2M2_FAULT_KILLS=12 $(VENV)/bin/python -m pytest -q tests/test_faults.py -k sigkill
+	$(VENV)/bin/python -m pytest -q tests -m slow
 
 lab: setup ## open JupyterLab on notebooks/ with the e2m2 kernel
 	$(VENV)/bin/jupyter lab notebooks/

@@ -100,6 +100,44 @@ TRAIN_LOG_COLUMNS = ("step", "name", "agent", "expert", "value")
 TRAIN_LOG_SCHEMA = CsvSchema(TRAIN_LOG_COLUMNS, numeric=("step", "agent", "expert", "value"),
                              filled=("step", "name"))
 """``train_log.csv``: numbers but for the statistic's name."""
+_WIDE_STATISTIC = re.compile(r"(router_entropy)_agent(\d+)|expert_util_agent(\d+)_expert(\d+)")
+
+
+def _wide_train_log_header(path: Path) -> list[str]:
+    """The header of a first-release (wide) training log, else ``[]``: a wide header starts
+    with ``step`` and has no ``name`` / ``value`` column."""
+    try:
+        with open(path, encoding="utf-8") as handle:
+            header = handle.readline().strip().split(",")
+    except (OSError, UnicodeDecodeError):
+        return []
+    wide = header[:1] == ["step"] and "name" not in header and "value" not in header
+    return header if wide else []
+
+
+def train_log_from_wide(wide: pd.DataFrame) -> pd.DataFrame:
+    """The first release's wide training log as long-form rows (:data:`TRAIN_LOG_COLUMNS`), in
+    the order the training loop writes them: ``router_entropy_agent<i>`` becomes
+    ``(router_entropy, i, -)``, ``expert_util_agent<i>_expert<m>`` ``(expert_utilisation, i,
+    m)``, any other column ``(column, -, -)``; empty cells (no value that interval) are
+    dropped."""
+    rows = []
+    for record in wide.to_dict("records"):
+        for column, value in record.items():
+            if column == "step" or pd.isna(value):
+                continue
+            match = _WIDE_STATISTIC.fullmatch(column)
+            if match and match[1]:
+                key = ("router_entropy", int(match[2]), np.nan)
+            elif match:
+                key = ("expert_utilisation", int(match[3]), int(match[4]))
+            else:
+                key = (column, np.nan, np.nan)
+            rows.append({"step": record["step"], "name": key[0], "agent": key[1],
+                         "expert": key[2], "value": float(value)})
+    return pd.DataFrame(rows, columns=list(TRAIN_LOG_COLUMNS))
+
+
 EPISODES_FILE = "episodes.csv"
 """Training episodes: step at the end, length, terminated, ``w_*`` and ``return_*``."""
 EPISODES_COLUMNS = ("step", "length", "terminated")
@@ -729,10 +767,11 @@ class RunDir:
         return record_sweep(self.path, sweep, **key)
 
     def write_train_log(self, rows: Sequence[Mapping[str, Any]]) -> None:
-        """Write ``train_log.csv`` from long-form rows (:data:`TRAIN_LOG_COLUMNS`)."""
+        """Write ``train_log.csv`` from long-form rows (:data:`TRAIN_LOG_COLUMNS`); agent and
+        expert are whole numbers, empty for team-wide statistics."""
         if rows:
-            _write_csv(self.train_log, pd.DataFrame(list(rows),
-                                                    columns=list(TRAIN_LOG_COLUMNS)))
+            frame = pd.DataFrame(list(rows), columns=list(TRAIN_LOG_COLUMNS))
+            _write_csv(self.train_log, frame.astype({"agent": "Int64", "expert": "Int64"}))
 
     def write_episodes(self, rows: Sequence[Mapping[str, Any]]) -> None:
         """Write ``episodes.csv`` (one row per finished training episode)."""
@@ -795,7 +834,13 @@ class RunDir:
 
     def read_train_log(self) -> pd.DataFrame:
         """``train_log.csv`` in long form (empty before the first log row); checked
-        (:data:`TRAIN_LOG_SCHEMA`)."""
+        (:data:`TRAIN_LOG_SCHEMA`). A log of the first release (wide form, one column per
+        statistic, as in the shipped ``results/quick``) is read and returned in long form
+        (:func:`train_log_from_wide`)."""
+        header = _wide_train_log_header(self.train_log)
+        if header:  # every statistic column is a number
+            return train_log_from_wide(self._read(self.train_log, CsvSchema(
+                ("step",), numeric=tuple(header), filled=("step",))))
         return self._read(self.train_log, TRAIN_LOG_SCHEMA)
 
     def read_episodes(self) -> pd.DataFrame:

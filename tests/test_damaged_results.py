@@ -300,9 +300,18 @@ def test_train_log_and_episodes_are_checked(tmp_path):
     with pytest.raises(ResultsFileError, match=r"train_log\.csv line 3: column 'value' holds "
                                                "'oops'; expected a number"):
         notebook_support.read_training_logs(run.path)
-    # the wide form of an older training log is not the long form the figures draw
-    pd.DataFrame({"step": [10], "critic_loss": [1.5]}).to_csv(run.train_log, index=False)
-    with pytest.raises(ResultsFileError, match="lacks the column.s. name, agent, expert, value"):
+    # the first release's wide form is read into the long form the figures draw...
+    pd.DataFrame({"step": [10, 20], "critic_loss": [1.5, 1.2], "router_entropy_agent1": [
+        None, 0.6], "expert_util_agent1_expert2": [None, 0.25]}).to_csv(run.train_log,
+                                                                        index=False)
+    long = run.read_train_log()
+    assert long["name"].tolist() == ["critic_loss", "critic_loss", "router_entropy",
+                                     "expert_utilisation"]
+    assert long["agent"].tolist()[2:] == [1, 1] and long["expert"].tolist()[3] == 2
+    assert long["value"].tolist() == [1.5, 1.2, 0.6, 0.25]
+    # ...and checked like it
+    _set_cell(run.train_log, 2, "critic_loss", "oops")
+    with pytest.raises(ResultsFileError, match=r"train_log\.csv line 2: column 'critic_loss'"):
         run.read_train_log()
     run.write_episodes([{"step": 5, "length": 5, "terminated": True, "w_x": 0.5, "w_y": 0.5,
                          "return_x": 1.0, "return_y": 2.0}] * 2)

@@ -347,3 +347,32 @@ def test_sigkill_at_a_random_moment_then_resume_loses_nothing(tmp_path, uninterr
     assert_same_outputs(cfg, uninterrupted)
     run = RunDir(cfg.run_dir())
     assert not list(run.path.glob(".*.tmp")) and not run.checkpoint_dir.exists()
+
+
+# --- untrusted files --------------------------------------------------------------------------
+def test_a_damaged_or_pickled_policy_is_one_clear_error(tmp_path, uninterrupted):
+    """policy.pt loads with weights_only=True: a cut-off file or a pickle that would run code
+    is a ConfigError (exit 2) naming the file, and the code never runs."""
+    import shutil
+
+    from e2m2.config import ConfigError
+    from e2m2.learn.policy import load_policy
+
+    run = RunDir(tmp_path / "run")
+    shutil.copytree(uninterrupted.run_dir(), run.path)
+    data = run.policy.read_bytes()
+    run.policy.write_bytes(data[: len(data) // 3])
+    with pytest.raises(ConfigError, match=r"policy\.pt is not a policy this version can load"):
+        load_policy(run.path)
+    marker = tmp_path / "pwned"
+
+    class Payload:
+        def __reduce__(self):
+            return (Path.touch, (marker,))
+
+    buffer = io.BytesIO()
+    torch.save({"config_json": "{}", "actor": Payload()}, buffer, pickle_module=pickle)
+    run.policy.write_bytes(buffer.getvalue())
+    with pytest.raises(ConfigError, match="not a policy this version can load"):
+        load_policy(run.path)
+    assert not marker.exists()

@@ -4,10 +4,10 @@
 and ``train_log.csv`` of ``python -m e2m2 train --profile smoke --env Ant-2x4 --seed 0``
 made by the wave-1 code (commit c0ae55c), before the package was reorganised. The training
 log was then in wide form (one column per statistic); it is compared here after turning it
-into today's long form.
+into today's long form (:func:`e2m2.runs.train_log_from_wide`, which also reads the shipped
+``results/quick`` logs).
 """
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -16,28 +16,9 @@ import pytest
 
 from e2m2.config import build_config
 from e2m2.learn.loop import train
-from e2m2.runs import RunDir
+from e2m2.runs import RunDir, train_log_from_wide
 
 GOLDEN = Path(__file__).parent / "data" / "golden"
-
-
-def wide_to_long(wide: pd.DataFrame) -> pd.DataFrame:
-    """Wave 1's wide training log (``router_entropy_agent0``, ``expert_util_agent0_expert1``,
-    ...) as long-form rows, in the order the loop writes them."""
-    rows = []
-    for record in wide.to_dict("records"):
-        for column, value in record.items():
-            if column == "step" or pd.isna(value):
-                continue
-            if m := re.fullmatch(r"router_entropy_agent(\d+)", column):
-                key = ("router_entropy", int(m[1]), np.nan)
-            elif m := re.fullmatch(r"expert_util_agent(\d+)_expert(\d+)", column):
-                key = ("expert_utilisation", int(m[1]), int(m[2]))
-            else:
-                key = (column, np.nan, np.nan)
-            rows.append({"step": record["step"], "name": key[0], "agent": key[1],
-                         "expert": key[2], "value": value})
-    return pd.DataFrame(rows)
 
 
 @pytest.mark.parametrize("method", ["e2m2", "moma-td3"])
@@ -53,7 +34,7 @@ def test_same_files_as_before_the_redesign(tmp_path, method):
                                   pd.read_csv(golden / "evaluations.csv"))
     pd.testing.assert_frame_equal(run.read_episodes(), pd.read_csv(golden / "episodes.csv"))
     log = run.read_train_log()
-    expected = wide_to_long(pd.read_csv(golden / "train_log.csv"))
+    expected = train_log_from_wide(pd.read_csv(golden / "train_log.csv"))
     assert len(log) == len(expected) > 0
     for column in ("step", "name"):
         assert log[column].tolist() == expected[column].tolist()

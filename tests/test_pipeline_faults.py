@@ -1,6 +1,6 @@
 """Faults of the whole pipeline (``make reproduce``): a notebook kernel killed mid-training, and
 two reproductions at once on one results folder. Slow (minutes): CI runs them with
-``make test-faults``; ``make test`` skips them."""
+``make test-slow``; ``make test`` skips them."""
 
 from __future__ import annotations
 

@@ -202,47 +202,54 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
             :class:`e2m2.runs.ResultsFileError` (one line naming the file and the line or
             column) when a file of a run is damaged or holds another run's rows. Nothing is
             written then.
-        ValueError: several envs without ``env``, or runs that cannot be compared (different
-            steps or reference points).
+        ConfigError: no complete run, damaged files (:class:`e2m2.runs.ResultsFileError`),
+            several envs without ``env``, or runs that cannot be compared (different steps or
+            reference points, no seed shared by every method).
     """
     root = profile_dir(results_dir, profile)
     metrics, evaluations = load_results(root, complete_only=True)
     if metrics.empty:
         raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} "
                           "holds no complete run (no run folder with run.json)")
-    metrics = plots.select(metrics, "env", env, f"runs under {root}")
-    evaluations = evaluations[evaluations["env"].isin(metrics["env"].unique())]
-    runs = [RunDir(d) for d in sorted(metrics["run_dir"].unique())]
-    reference_point = _reference_point(runs)
-    if seed is None:
-        seeds_per_method = [set(rows["seed"]) for _, rows in metrics.groupby("method")]
-        shared = set.intersection(*seeds_per_method)
-        if not shared:
-            raise ValueError(f"no seed was run by every method under {root}; pass seed=...")
-        seed = int(min(shared))
+    try:  # runs that cannot be compared are bad input too: one line, exit 2
+        metrics = plots.select(metrics, "env", env, f"runs under {root}")
+        evaluations = evaluations[evaluations["env"].isin(metrics["env"].unique())]
+        runs = [RunDir(d) for d in sorted(metrics["run_dir"].unique())]
+        reference_point = _reference_point(runs)
+        if seed is None:
+            seeds_per_method = [set(rows["seed"]) for _, rows in metrics.groupby("method")]
+            shared = set.intersection(*seeds_per_method)
+            if not shared:
+                raise ValueError("no seed was run by every method; pass seed=...")
+            seed = int(min(shared))
 
-    # Figure 2 shows the final policies' own sweeps (sweep.csv, the paper's 100 preferences)
-    # when every run has one; otherwise the last training evaluation
-    final = evaluations[evaluations["step"] == evaluations["step"].max()]
-    n_preferences = int(final.groupby(["method", "seed"])["pref_index"].nunique().max())
-    sweeps = None
-    if all(run.has_sweep() for run in runs):
-        sweeps = pd.concat([run.read_sweep() for run in runs], ignore_index=True)
-        evaluations = sweeps
-    # everything is read and computed before the first file is written: a damaged input
-    # leaves the previous figures and summary as they were
-    fig1, _ = plots.figure1_hypervolume(metrics, reference_point)
-    fig2, _ = plots.figure2_pareto_fronts(evaluations, seed=seed,
-                                          reference_point=reference_point)
-    summary = summarize(metrics.drop(columns="run_dir"), baseline=BASELINE,
-                        candidate=CANDIDATE)
-    sweep_summary, sweep_preferences = None, None
-    if sweeps is not None:
-        sweep_summary = summarize(sweep_metrics_frame(sweeps, reference_point),
-                                  baseline=BASELINE, candidate=CANDIDATE)
-        sweep_preferences = int(sweeps.groupby(["method", "seed"])["pref_index"].nunique().max())
-    document = summary_document(summary, profile, reference_point, n_preferences, sweep_summary,
-                                sweep_preferences)
+        # Figure 2 shows the final policies' own sweeps (sweep.csv, the paper's 100
+        # preferences) when every run has one; otherwise the last training evaluation
+        final = evaluations[evaluations["step"] == evaluations["step"].max()]
+        n_preferences = int(final.groupby(["method", "seed"])["pref_index"].nunique().max())
+        sweeps = None
+        if all(run.has_sweep() for run in runs):
+            sweeps = pd.concat([run.read_sweep() for run in runs], ignore_index=True)
+            evaluations = sweeps
+        # everything is read and computed before the first file is written: a damaged input
+        # leaves the previous figures and summary as they were
+        fig1, _ = plots.figure1_hypervolume(metrics, reference_point)
+        fig2, _ = plots.figure2_pareto_fronts(evaluations, seed=seed,
+                                              reference_point=reference_point)
+        summary = summarize(metrics.drop(columns="run_dir"), baseline=BASELINE,
+                            candidate=CANDIDATE)
+        sweep_summary, sweep_preferences = None, None
+        if sweeps is not None:
+            sweep_summary = summarize(sweep_metrics_frame(sweeps, reference_point),
+                                      baseline=BASELINE, candidate=CANDIDATE)
+            sweep_preferences = int(
+                sweeps.groupby(["method", "seed"])["pref_index"].nunique().max())
+        document = summary_document(summary, profile, reference_point, n_preferences,
+                                    sweep_summary, sweep_preferences)
+    except ConfigError:
+        raise
+    except ValueError as err:
+        raise ConfigError(f"the runs under {root} cannot be compared: {err}") from None
 
     figures_dir = root / FIGURES_DIR
     written: dict[str, Path] = {}
