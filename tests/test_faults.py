@@ -258,8 +258,9 @@ def test_a_full_disk_during_a_results_write_loses_nothing(tmp_path, monkeypatch,
 
 
 # --- SIGKILL at seeded random moments ---------------------------------------------------------
-KILL_MOMENTS = int(os.environ.get("E2M2_FAULT_KILLS", "4"))
-"""How many kill-and-resume cases to run (CI's full battery sets E2M2_FAULT_KILLS=12)."""
+KILL_MOMENTS = int(os.environ.get("E2M2_FAULT_KILLS", "1"))
+"""How many kill-and-resume cases to run: one (mid-write) in ``make test``, twelve in CI's
+``make test-slow`` (E2M2_FAULT_KILLS=12)."""
 
 
 def kill_moments(k: int, seed: int = 2026) -> list[tuple[str, int]]:

@@ -21,7 +21,8 @@ from e2m2.runs import RunDir, train_log_from_wide
 GOLDEN = Path(__file__).parent / "data" / "golden"
 
 
-@pytest.mark.parametrize("method", ["e2m2", "moma-td3"])
+@pytest.mark.parametrize("method", [
+    "e2m2", pytest.param("moma-td3", marks=pytest.mark.slow)])  # the second in make test-slow
 def test_same_files_as_before_the_redesign(tmp_path, method):
     cfg = build_config("smoke", env="Ant-2x4", method=method, seed=0,
                        results_dir=str(tmp_path))

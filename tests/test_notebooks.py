@@ -113,7 +113,7 @@ def _failing_cell_id(output: Path) -> str:
 
 @pytest.mark.parametrize("notebook_name, parameters, message", [
     ("01_train.ipynb", ["-p", "total_steps", "-5"], "total_steps=-5 is not allowed"),
-    ("01_train.ipynb", ["-p", "method", "moma"], "method='moma' is not allowed: one of e2m2"),
+    # (every other parameter of every notebook: tests/test_cli_inputs.py, in-process)
     ("02_preference_sweep.ipynb", ["-p", "run_dir", "no/such/run"],
      "run_dir='no/such/run' is not a complete, locally trained run: no such folder"),
     ("02_preference_sweep.ipynb", ["-p", "n_preferences", "1"],
