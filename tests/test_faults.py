@@ -71,6 +71,25 @@ def uninterrupted(tmp_path_factory):
     return cfg
 
 
+def full_disk(monkeypatch, matches, nth: int) -> None:
+    """The disk fills up half-way through the ``nth`` atomic write of a file whose name
+    ``matches`` (OSError ENOSPC from inside the one atomic writer)."""
+    original = e2m2_io.atomic_write
+    calls = {"n": 0}
+
+    def writer(path, write):
+        if matches(Path(path).name):
+            calls["n"] += 1
+            if calls["n"] == nth:
+                def partial(handle):
+                    handle.write(b"half a file")
+                    raise OSError(errno.ENOSPC, "No space left on device")
+                return original(path, partial)
+        return original(path, write)
+
+    monkeypatch.setattr(e2m2_io, "atomic_write", writer)
+
+
 # --- damaged checkpoints ---------------------------------------------------------------------
 def _slots(cfg) -> list[Path]:
     return sorted(RunDir(cfg.run_dir()).checkpoint_dir.glob("step-*.pt"))
@@ -153,20 +172,7 @@ def test_a_pickle_payload_is_refused(tmp_path):
 def test_a_full_disk_during_a_checkpoint_keeps_the_previous_one(tmp_path, uninterrupted,
                                                                 monkeypatch):
     cfg = fault_config(tmp_path)
-    original = e2m2_io.atomic_write
-    calls = {"n": 0}
-
-    def full_disk_on_the_third_checkpoint(path, write):
-        if Path(path).name.startswith("step-"):
-            calls["n"] += 1
-            if calls["n"] == 3:
-                def partial(handle):
-                    handle.write(b"half a checkpoint")
-                    raise OSError(errno.ENOSPC, "No space left on device")
-                return original(path, partial)
-        return original(path, write)
-
-    monkeypatch.setattr(e2m2_io, "atomic_write", full_disk_on_the_third_checkpoint)
+    full_disk(monkeypatch, lambda name: name.startswith("step-"), nth=3)  # the step-300 one
     with pytest.raises(OSError, match="No space left"):
         train(cfg, progress=False)
     folder = RunDir(cfg.run_dir()).checkpoint_dir
@@ -234,20 +240,7 @@ def test_a_non_finite_value_stops_the_run_naming_step_and_tensor(tmp_path, monke
 def test_a_full_disk_during_a_results_write_loses_nothing(tmp_path, monkeypatch, uninterrupted):
     cfg = fault_config(tmp_path)
     run = RunDir(cfg.run_dir())
-    original = e2m2_io.atomic_write
-    writes = {"n": 0}
-
-    def full_disk_on_the_fourth_metrics_write(path, write):
-        if Path(path).name == run.metrics.name:
-            writes["n"] += 1
-            if writes["n"] == 4:  # the evaluation at step 600
-                def partial(handle):
-                    handle.write(b"env,method,se")
-                    raise OSError(errno.ENOSPC, "No space left on device")
-                return original(path, partial)
-        return original(path, write)
-
-    monkeypatch.setattr(e2m2_io, "atomic_write", full_disk_on_the_fourth_metrics_write)
+    full_disk(monkeypatch, lambda name: name == run.metrics.name, nth=4)  # evaluation at 600
     with pytest.raises(OSError, match="No space left"):
         train(cfg, progress=False)
     assert run.read_metrics()["step"].tolist() == [0, 200, 400]  # the previous file, whole
