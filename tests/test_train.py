@@ -132,14 +132,16 @@ def test_resuming_with_other_settings_is_refused_naming_them(tmp_path):
     assert train(_small_ant(tmp_path, checkpoint_every=100), progress=False).status == "resumed"
 
 
-def test_a_fresh_start_drops_the_rows_of_an_abandoned_attempt(tmp_path):
+def test_a_fresh_start_drops_the_rows_of_an_abandoned_attempt(tmp_path, capsys):
     cfg = _small_ant(tmp_path, eval_every=100, total_steps=300, checkpoint_every=10_000)
     with pytest.raises(TrainingInterrupted):
         train(cfg, progress=False, stop_at_step=250)
     import shutil
 
     shutil.rmtree(f"{cfg.run_dir()}/checkpoint")  # as the resume error suggests
+    capsys.readouterr()
     fresh = train(_small_ant(tmp_path, eval_every=150, total_steps=300,
                              checkpoint_every=10_000), progress=False)
+    assert "has results but no checkpoint" in capsys.readouterr().err  # never silently
     assert fresh.metrics.step.tolist() == [0, 150, 300]  # no step-100 row of the old attempt
     assert set(pd.read_csv(f"{fresh.run_dir}/evaluations.csv").step) == {0, 150, 300}

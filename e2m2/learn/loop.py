@@ -221,6 +221,9 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
     if resumed:
         load_checkpoint(checkpoint, cfg, parts.stateful())
     else:  # a fresh start: rows of an earlier, abandoned attempt must not survive in this run
+        if run.metrics.exists():
+            print(f"note: {run.path} has results but no checkpoint (stopped before its first "
+                  "one): starting the run over", file=sys.stderr, flush=True)
         run.clear_outputs()
     run.write_config(cfg.to_dict(), extra={
         "actor": learner.actor_info, "torch": {"version": torch.__version__,
