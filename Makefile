@@ -78,8 +78,8 @@ bench: setup ## benchmarks (one core): env, eval, train -> results/bench/*.csv
 # 01_train once per (method, seed) -> run.json; 02_preference_sweep per run -> sweep.csv;
 # 03_figures -> Figures 1, 2 and the summary. Each target is the file its notebook writes last,
 # never the executed notebook (papermill writes that even when a cell fails, into
-# $(RESULTS)/$(PROFILE)/executed/ as a log): a failed notebook removes its target and stops make
-# with a non-zero status. run.json has no file prerequisites, so results that are shipped (or
+# $(RESULTS)/$(PROFILE)/executed/ as a log): a failed notebook stops make with a non-zero status
+# and leaves no target (run.json exists only when the training completed). run.json has no file prerequisites, so results that are shipped (or
 # were made before) count as done whatever their timestamps; a run that is (re)trained drops its
 # old sweep.csv first (unless another make completed the run meanwhile), so the sweep only needs
 # run.json to exist. Two makes at once on one RESULTS train each run once: 01_train waits for
@@ -105,10 +105,13 @@ plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
 	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS)
 
+# .DELETE_ON_ERROR spares run.json: the training writes it itself, last, once the run is complete;
+# a cell that fails after it (a plot) or a Ctrl-C there must not make the next make retrain it
+.PRECIOUS: $(RUN_ROOT)/%/run.json
 $(RUN_ROOT)/%/run.json: | plan $(STAMP) $(KERNEL)
 	@mkdir -p $(EXECUTED)
 	@test -f $@ || rm -f $(@D)/sweep.csv
-	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(run_method)_seed$(run_seed).ipynb -p method $(run_method) -p seed $(run_seed) -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) || { rm -f $@; exit 1; }
+	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(run_method)_seed$(run_seed).ipynb -p method $(run_method) -p seed $(run_seed) -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) || exit 1
 	@test -f $@ || { echo "01_train finished without writing $@" >&2; exit 1; }
 
 $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json

@@ -370,3 +370,89 @@ def test_a_damaged_or_pickled_policy_is_one_clear_error(tmp_path, uninterrupted)
     with pytest.raises(ConfigError, match="not a policy this version can load"):
         load_policy(run.path)
     assert not marker.exists()
+
+
+# --- review cases: one checkpoint per step, retention after a fallback, leftovers --------------
+class _State:
+    """A stateful part holding one array."""
+
+    def __init__(self, value: float):
+        self.value = np.array([value])
+
+    def state_dict(self):
+        return {"value": self.value}
+
+    def load_state_dict(self, state):
+        self.value = state["value"]
+
+
+def test_a_resave_of_the_same_step_killed_mid_way_leaves_a_usable_checkpoint(tmp_path,
+                                                                              monkeypatch):
+    from e2m2.learn import checkpoint
+
+    cfg = fault_config(tmp_path)
+    folder = RunDir(cfg.run_dir()).checkpoint_dir
+    checkpoint.save_checkpoint(folder, cfg, {"part": _State(1.0)}, 100)
+    checkpoint.save_checkpoint(folder, cfg, {"part": _State(2.0)}, 200)
+
+    def killed(path):
+        raise KeyboardInterrupt  # after the new step-200 bytes, before the manifest
+
+    monkeypatch.setattr(checkpoint, "_sha256", killed)
+    with pytest.raises(KeyboardInterrupt):
+        checkpoint.save_checkpoint(folder, cfg, {"part": _State(3.0)}, 200)
+    monkeypatch.undo()
+    part = _State(0.0)
+    assert checkpoint.load_checkpoint(folder, cfg, {"part": part}) == 100  # never "damaged"
+    assert part.value.tolist() == [1.0]
+
+
+def test_after_a_fallback_a_damaged_later_checkpoint_does_not_outlive_a_good_one(tmp_path):
+    from e2m2.learn import checkpoint
+
+    cfg = fault_config(tmp_path)
+    folder = RunDir(cfg.run_dir()).checkpoint_dir
+    for step in (100, 200):
+        checkpoint.save_checkpoint(folder, cfg, {"part": _State(step)}, step)
+    (folder / "step-0000000200.pt").write_bytes(b"damaged")
+    assert checkpoint.load_checkpoint(folder, cfg, {"part": _State(0)}) == 100
+    checkpoint.save_checkpoint(folder, cfg, {"part": _State(150)}, 150)
+    assert sorted(p.name for p in folder.glob("step-*.pt")) == [
+        "step-0000000100.pt", "step-0000000150.pt"]
+
+
+def test_an_interrupt_at_a_checkpoint_step_writes_one_checkpoint(tmp_path, monkeypatch):
+    from e2m2.learn import loop as loop_module
+
+    cfg = fault_config(tmp_path)
+    saves = []
+    original = loop_module.save_checkpoint
+    monkeypatch.setattr(loop_module, "save_checkpoint",
+                        lambda folder, c, parts, step: saves.append(step) or original(
+                            folder, c, parts, step))
+    with pytest.raises(TrainingInterrupted):
+        train(cfg, progress=False, stop_at_step=200)
+    assert saves == [100, 200]
+
+
+def test_a_complete_run_left_with_checkpoints_is_cleaned_not_retrained(tmp_path, uninterrupted):
+    import shutil
+
+    cfg = fault_config(tmp_path)
+    shutil.copytree(uninterrupted.run_dir(), cfg.run_dir())  # killed after run.json, before
+    run = RunDir(cfg.run_dir())                               # its checkpoints were removed
+    run.checkpoint_dir.mkdir()
+    (run.checkpoint_dir / "step-0000000600.pt").write_bytes(b"left over")
+    assert train(cfg, progress=False).status == "already complete"
+    assert not run.checkpoint_dir.exists()
+
+
+def test_an_os_error_is_one_line_and_exit_1(tmp_path, capsys):
+    from e2m2.launch.cli import main
+
+    not_a_folder = tmp_path / "a_file"
+    not_a_folder.write_text("")
+    code = main(["train", "--profile", "smoke", "--env", "Analytic-2", "--reference-point",
+                 "[0, 0]", "--results-dir", str(not_a_folder)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and err[0].startswith("error: Not a directory")

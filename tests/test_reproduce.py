@@ -201,3 +201,13 @@ def test_make_variables_need_no_packages_before_the_venv_exists(tmp_path, profil
     seeds = " ".join(str(s) for s in PROFILE_SEEDS[profile])
     assert f"--seeds \"{seeds}\"" in done.stdout
     assert f"-p n_preferences {PROFILE_SWEEP_PREFERENCES[profile]} " in done.stdout
+
+
+def test_a_completed_training_is_never_deleted_by_make(tmp_path):
+    """.DELETE_ON_ERROR spares run.json (it is .PRECIOUS): a notebook cell that fails after the
+    training completed, or a Ctrl-C there, must not make the next make retrain the run."""
+    done = _make("-pn", "plan", "PROFILE=smoke", f"RESULTS={tmp_path}")
+    precious = [line for line in done.stdout.splitlines() if line.startswith(".PRECIOUS:")]
+    assert precious and f"{tmp_path}/smoke/Ant-2x4/%/run.json" in precious[0]
+    recipe = done.stdout[done.stdout.index(f"{tmp_path}/smoke/Ant-2x4/%/run.json:"):]
+    assert "rm -f $@" not in recipe.split("\n\n")[0]

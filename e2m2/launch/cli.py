@@ -269,12 +269,17 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as err:  # noqa: BLE001 - one line for the user, the type names it
+        from e2m2.learn.learner import NonFiniteError
         from e2m2.learn.loop import RunLockedError, TrainingInterrupted
 
         if isinstance(err, TrainingInterrupted):
             print(str(err), file=sys.stderr)
             return EXIT_INTERRUPTED
-        if isinstance(err, RunLockedError):
+        if isinstance(err, RunLockedError | NonFiniteError):
             print(f"error: {err}", file=sys.stderr)
+            return EXIT_ERROR
+        if isinstance(err, OSError):  # a full disk, a read-only or missing folder, ...
+            where = f" ({err.filename})" if getattr(err, "filename", None) else ""
+            print(f"error: {err.strerror or err}{where}", file=sys.stderr)
             return EXIT_ERROR
         raise

@@ -238,7 +238,9 @@ def sweep_policy(run_dir: Any, n_preferences: Any = 100, episodes_per_preference
     folder, n, episodes = check_sweep_parameters(run_dir, n_preferences, episodes_per_preference)
     from e2m2.learn.policy import sweep_trained_run
 
-    return sweep_trained_run(folder, n, episodes, progress=progress)[0]
+    frame = sweep_trained_run(folder, n, episodes, progress=progress)[0]
+    print(f"wrote {RunDir(folder).sweep}: {len(frame)} preferences")
+    return frame
 
 
 # --- 03_figures ------------------------------------------------------------------------------

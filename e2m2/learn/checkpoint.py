@@ -187,11 +187,17 @@ def save_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stat
     payload.update(format=CHECKPOINT_FORMAT, config_json=json.dumps(cfg.flat_json()),
                    torch_rng=torch.get_rng_state())
     path = folder / checkpoint_name(step)
+    # only checkpoints from before this step stay (after a fallback, a damaged later one must
+    # not outlive a good earlier one), and one of this very step is unlisted before it is
+    # replaced, so that a kill mid-write never leaves the manifest vouching for other bytes
+    previous = [e for e in _manifest_entries(folder)
+                if int(e["step"]) < step and (folder / e["file"]).is_file()]
+    if any(e["file"] == path.name for e in _manifest_entries(folder)):
+        atomic_write_json(folder / MANIFEST, {"format": CHECKPOINT_FORMAT,
+                                              "checkpoints": previous[:KEPT_CHECKPOINTS]})
     atomic_torch_save(payload, path)
     entry = {"file": path.name, "step": int(step), "bytes": path.stat().st_size,
              "sha256": _sha256(path)}
-    previous = [e for e in _manifest_entries(folder) if e["file"] != path.name
-                and (folder / e["file"]).is_file()]
     kept = [entry, *previous][:KEPT_CHECKPOINTS]
     atomic_write_json(folder / MANIFEST, {"format": CHECKPOINT_FORMAT, "checkpoints": kept})
     names = {e["file"] for e in kept}
@@ -239,8 +245,13 @@ def load_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stat
             problems.append(f"{path} ({err})")
             continue
         _check_same_settings(saved, cfg, folder)
-        for name, part in parts.items():
-            part.load_state_dict(_to_numpy(saved[name]))
+        try:
+            for name, part in parts.items():
+                part.load_state_dict(_to_numpy(saved[name]))
+        except (KeyError, ValueError, RuntimeError) as err:  # made for another run shape
+            raise CheckpointError(f"{path} does not fit this run ({' '.join(str(err).split())}"
+                                  f"); remove the run folder {folder.parent} to start over"
+                                  ) from None
         torch.set_rng_state(saved["torch_rng"])
         step = int(entry["step"])
         if problems:

@@ -155,10 +155,12 @@ def train(cfg: RunConfig, progress: bool = True, stop_at_step: int | None = None
     complete) instead of raising :class:`RunLockedError`.
     """
     run = RunDir(cfg.run_dir())
-    if run.is_complete():
+    if run.is_complete() and not run.checkpoint_dir.exists():
         return TrainResult(str(run.path), "already complete", run.read_metrics())
-    with interrupt_flag() as interrupt, run_lock(run, wait):
-        if run.is_complete():  # another process finished it while we waited
+    # the lock first: Ctrl-C while waiting for it must stop the wait (the default handler)
+    with run_lock(run, wait), interrupt_flag() as interrupt:
+        if run.is_complete():  # finished meanwhile, or killed before removing its checkpoints
+            shutil.rmtree(run.checkpoint_dir, ignore_errors=True)
             return TrainResult(str(run.path), "already complete", run.read_metrics())
         return _train_locked(cfg, run, progress, stop_at_step, env_options or {}, interrupt)
 
@@ -279,12 +281,14 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
                 last_eval = evaluate()
                 if bar is not None:
                     bar.set_postfix(hv=f"{last_eval['hypervolume']:.4g}")
-            if loop.step % cfg.checkpoint_every == 0 and loop.step < cfg.total_steps:
+            saved_now = loop.step % cfg.checkpoint_every == 0 and loop.step < cfg.total_steps
+            if saved_now:
                 save()
             if bar is not None and (loop.step % 100 == 0 or loop.step == cfg.total_steps):
                 bar.update(loop.step - bar.n)
             if interrupt["signal"] is not None or loop.step == stop_at_step:
-                save()
+                if not saved_now:  # one checkpoint per step (it is the same state)
+                    save()
                 raise TrainingInterrupted(
                     f"interrupted at step {loop.step}; checkpoint written to {checkpoint}/; "
                     "rerun the same command to resume")
