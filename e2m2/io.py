@@ -102,6 +102,21 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
     atomic_write(path, lambda handle: torch.save(obj, handle))
 
 
+def torch_load(path: str | os.PathLike) -> Any:
+    """What :func:`atomic_torch_save` wrote, loaded with ``weights_only=True`` so that a pickle
+    that would run code is refused; any file torch cannot read (cut short, not torch's, a
+    forbidden pickle) is a ValueError saying why, in one line."""
+    import pickle
+
+    import torch
+
+    try:
+        return torch.load(path, weights_only=True)
+    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError) as err:
+        reason = " ".join(str(err).split())[:200]
+        raise ValueError(f"torch cannot read it ({reason})") from None
+
+
 def json_default(obj: Any) -> Any:
     """JSON for the numpy scalars/arrays and paths that configs and metrics carry."""
     if isinstance(obj, np.generic):

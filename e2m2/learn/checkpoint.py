@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import pickle
 import sys
 import time
 from collections.abc import Mapping
@@ -33,7 +32,7 @@ import numpy as np
 import torch
 
 from e2m2.config import ConfigError, RunConfig
-from e2m2.io import atomic_torch_save, atomic_write_json
+from e2m2.io import atomic_torch_save, atomic_write_json, torch_load
 from e2m2.learn.learner import LogKey
 from e2m2.runs import CHECKPOINT_MANIFEST, RunDir, checkpoint_name, checkpoint_step
 
@@ -190,9 +189,9 @@ def save_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stat
     # only checkpoints from before this step stay (after a fallback, a damaged later one must
     # not outlive a good earlier one), and one of this very step is unlisted before it is
     # replaced, so that a kill mid-write never leaves the manifest vouching for other bytes
-    previous = [e for e in _manifest_entries(folder)
-                if int(e["step"]) < step and (folder / e["file"]).is_file()]
-    if any(e["file"] == path.name for e in _manifest_entries(folder)):
+    entries = _manifest_entries(folder)
+    previous = [e for e in entries if int(e["step"]) < step and (folder / e["file"]).is_file()]
+    if any(e["file"] == path.name for e in entries):
         atomic_write_json(folder / MANIFEST, {"format": CHECKPOINT_FORMAT,
                                               "checkpoints": previous[:KEPT_CHECKPOINTS]})
     atomic_torch_save(payload, path)
@@ -214,10 +213,7 @@ def _read_verified(path: Path, entry: Mapping[str, Any]) -> dict[str, Any]:
         raise ValueError(f"{path.stat().st_size} bytes, the manifest says {entry['bytes']}")
     if "sha256" in entry and _sha256(path) != entry["sha256"]:
         raise ValueError("its SHA-256 differs from the manifest's")
-    try:
-        saved = torch.load(path, weights_only=True)
-    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError) as err:
-        raise ValueError(f"torch cannot read it ({str(err).splitlines()[0]})") from None
+    saved = torch_load(path)
     if not isinstance(saved, dict) or saved.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"it is not a checkpoint of this version (format "
                          f"{saved.get('format') if isinstance(saved, dict) else '?'}, this "

@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 from typing import Any
 
 import pandas as pd
-import torch
 
 from e2m2.config import ConfigError, RunConfig, build_config
 from e2m2.envs.dims import Dims
 from e2m2.eval.sweep import SweepEvaluator
+from e2m2.io import torch_load
 from e2m2.learn.learner import Learner
 from e2m2.metrics import sweep_metrics
 from e2m2.preferences import evaluation_sweep
@@ -26,15 +25,14 @@ def load_policy(run_dir: str | os.PathLike) -> tuple[Learner, RunConfig]:
     if not run.has_policy():
         raise FileNotFoundError(f"{run.policy} does not exist: {run_dir} is not a complete, "
                                 "locally trained run (policies are not shipped in results/)")
-    try:  # weights_only: a file that would run code is refused like a damaged one
-        saved = torch.load(run.policy, weights_only=True)
+    try:  # a file that would run code is refused like a damaged one
+        saved = torch_load(run.policy)
         flat = json.loads(saved["config_json"])
         cfg = build_config(flat.pop("profile"), **flat)
         dims = Dims(*saved["dims"])
         learner = Learner(cfg.algorithm, dims, seed=0)
         learner.actor.load_state_dict(saved["actor"])
-    except (RuntimeError, EOFError, OSError, ValueError, KeyError, TypeError,
-            pickle.UnpicklingError) as err:
+    except (ValueError, KeyError, TypeError, RuntimeError) as err:  # RuntimeError: shapes
         reason = " ".join(str(err).split())[:200]
         raise ConfigError(f"{run.policy} is not a policy this version can load ({reason}); "
                           "retrain the run, or restore the file from a copy") from None
