@@ -25,6 +25,9 @@ from typing import Any
 
 from e2m2.methods import METHODS, MethodSpec, get_method
 
+PRECISIONS = ("fp32", "bf16")
+"""Matmul precisions of the update (:attr:`AlgorithmConfig.precision`)."""
+
 PROFILES = ("smoke", "quick", "paper")
 
 
@@ -103,7 +106,10 @@ class AlgorithmConfig:
     policy_delay: int = 2
     """Critic updates per actor/target update. DDPG backbones force 1."""
     grad_clip: float = 1.0
-    """Max global gradient norm of the actor and of the critics; 0 disables clipping."""
+    """Max gradient norm of the actor and of the critics, per run; 0 disables clipping."""
+    precision: str = "fp32"
+    """Matmul precision of the update: ``fp32``, or ``bf16`` (bf16 matmuls, fp32 master
+    weights, optimiser state, targets and losses; acting is always fp32)."""
 
     @property
     def spec(self) -> MethodSpec:
@@ -134,6 +140,8 @@ class AlgorithmConfig:
         _real("noise_clip", self.noise_clip, 0.0, 10.0)
         _positive_int("policy_delay", self.policy_delay)
         _real("grad_clip", self.grad_clip, 0.0, 1e6)
+        _check(self.precision in PRECISIONS, "precision", self.precision,
+               f"one of {', '.join(PRECISIONS)}")
 
 
 @dataclass(frozen=True)
@@ -173,6 +181,9 @@ class RunConfig:
     """Hypervolume reference point, one number per objective (paper: [0, -3000])."""
     torch_threads: int = 1
     """Torch intra-op threads; one per process is fastest here (run seeds side by side)."""
+    device: str = "cpu"
+    """Where the networks, the replay and the update live: ``cpu`` or ``cuda`` (or
+    ``cuda:<index>``); env stepping is always on the CPU."""
     algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
     """The learner's configuration."""
 
@@ -208,6 +219,9 @@ class RunConfig:
         _positive_int("checkpoint_every", self.checkpoint_every)
         _positive_int("log_every", self.log_every)
         _positive_int("torch_threads", self.torch_threads)
+        _check(isinstance(self.device, str) and (self.device in ("cpu", "cuda") or (
+            self.device.startswith("cuda:") and self.device[5:].isdigit())), "device",
+            self.device, "cpu, cuda or cuda:<index>")
         _check(isinstance(self.reference_point, tuple) and all(
             _is_number(x) for x in self.reference_point), "reference_point",
             self.reference_point, "a list of finite numbers, one per objective")

@@ -667,6 +667,20 @@ def profile_dir(results_dir: str | os.PathLike, profile: Any) -> Path:
     return root
 
 
+# --- fleets ---------------------------------------------------------------------------------
+FLEET_PREFIX = "fleet-seeds-"
+"""Name prefix of a fleet's folder (its checkpoints and lock), next to its runs' folders."""
+
+
+def fleet_dir(run_dirs: Sequence[str | os.PathLike], seeds: Sequence[int]) -> RunDir:
+    """Where a fleet of runs keeps its checkpoints: the run's own folder for a fleet of one,
+    else ``<results_dir>/<profile>/<env>/<method>/fleet-seeds-<s0>-<s1>-...`` (a checkpoint
+    holds every run of the fleet; each run still writes its own run folder)."""
+    if len(run_dirs) == 1:
+        return RunDir(run_dirs[0])
+    return RunDir(Path(run_dirs[0]).parent / (FLEET_PREFIX + "-".join(str(s) for s in seeds)))
+
+
 # --- one run folder ---------------------------------------------------------------------------
 class RunDir:
     """One run folder: every file name, its reading and writing, and completeness.

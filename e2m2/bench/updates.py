@@ -31,20 +31,21 @@ ANT_2X4 = Dims(n_agents=2, obs_dim=19, state_dim=105, action_dim=4, n_objectives
 """The paper's task: two agents, 19 observations each, 105-number state, 4 actions, 2 objectives."""
 
 
-def synthetic_batch(dims: Dims, batch_size: int, seed: int = 0) -> Batch:
-    """A plausible random minibatch (actions in [-1, 1], w on the simplex, a few terminals)."""
+def synthetic_batch(dims: Dims, batch_size: int, seed: int = 0, runs: int = 1) -> Batch:
+    """A plausible random minibatch per run, ``[runs, batch_size, ...]`` (actions in [-1, 1],
+    w on the simplex, a few terminals)."""
     g = torch.Generator().manual_seed(seed)
-    b, a = batch_size, dims.n_agents
-    w = torch.rand(b, dims.n_objectives, generator=g)
+    r, b, a = runs, batch_size, dims.n_agents
+    w = torch.rand(r, b, dims.n_objectives, generator=g)
     return Batch(
-        obs=torch.randn(b, a, dims.obs_dim, generator=g),
-        state=torch.randn(b, dims.state_dim, generator=g),
-        actions=torch.rand(b, a, dims.action_dim, generator=g) * 2 - 1,
-        rewards=torch.randn(b, dims.n_objectives, generator=g),
-        next_obs=torch.randn(b, a, dims.obs_dim, generator=g),
-        next_state=torch.randn(b, dims.state_dim, generator=g),
-        terminated=(torch.rand(b, generator=g) < 0.01).float(),
-        preferences=w / w.sum(dim=1, keepdim=True),
+        obs=torch.randn(r, b, a, dims.obs_dim, generator=g),
+        state=torch.randn(r, b, dims.state_dim, generator=g),
+        actions=torch.rand(r, b, a, dims.action_dim, generator=g) * 2 - 1,
+        rewards=torch.randn(r, b, dims.n_objectives, generator=g),
+        next_obs=torch.randn(r, b, a, dims.obs_dim, generator=g),
+        next_state=torch.randn(r, b, dims.state_dim, generator=g),
+        terminated=(torch.rand(r, b, generator=g) < 0.01).float(),
+        preferences=w / w.sum(dim=-1, keepdim=True),
     )
 
 
@@ -65,8 +66,10 @@ def matmul_peak_gflops(n: int = 1024, repeats: int = 20, blocks: int = 5) -> flo
 
 def measure_update(cfg: AlgorithmConfig, dims: Dims = ANT_2X4, batch_size: int = 256,
                    iterations: int = 200, warmup: int = 20, blocks: int = 5,
-                   seed: int = 0) -> dict[str, Any]:
-    """Time :meth:`Learner.update` on a fixed synthetic batch of ``batch_size``.
+                   seed: int = 0, runs: int = 1, device: str = "cpu") -> dict[str, Any]:
+    """Time :meth:`Learner.update` of a fleet of ``runs`` on a fixed synthetic batch of
+    ``batch_size`` per run (``cfg.precision`` applies; ``ms_per_update`` is the whole
+    fleet's, ``flops_per_update`` too).
 
     ``iterations`` (rounded up to whole critic+actor cycles) are run in ``blocks`` timed
     blocks; ``ms_per_update`` is the median block's mean, which is robust to other processes
@@ -76,8 +79,10 @@ def measure_update(cfg: AlgorithmConfig, dims: Dims = ANT_2X4, batch_size: int =
     from e2m2.learn.learner import Learner  # here: keep `import e2m2.bench.updates` light
 
     cfg = dataclasses.replace(cfg, batch_size=batch_size)
-    learner = Learner(cfg, dims, seed)
-    batch = synthetic_batch(dims, batch_size, seed)
+    learner = Learner(cfg, dims, list(range(seed, seed + runs)), device=device)
+    batch = synthetic_batch(dims, batch_size, seed, runs)
+    batch = type(batch)(*(t.to(learner.device) for t in batch))
+    sync = torch.cuda.synchronize if learner.device.type == "cuda" else (lambda: None)
     cycle = cfg.effective_policy_delay
     per_block = max(cycle, -(-iterations // blocks // cycle) * cycle)
     for _ in range(-(-warmup // cycle) * cycle):
@@ -85,9 +90,11 @@ def measure_update(cfg: AlgorithmConfig, dims: Dims = ANT_2X4, batch_size: int =
 
     block_ms = []
     for _ in range(blocks):
+        sync()
         start = time.perf_counter()
         for _ in range(per_block):
             learner.update(batch)
+        sync()
         block_ms.append((time.perf_counter() - start) / per_block * 1e3)
 
     # the counter sees the same calls: the cycle starts where the timing left off
@@ -98,6 +105,9 @@ def measure_update(cfg: AlgorithmConfig, dims: Dims = ANT_2X4, batch_size: int =
     ms = statistics.median(block_ms)
     return {
         "method": cfg.method,
+        "runs": runs,
+        "precision": cfg.precision,
+        "device": str(learner.device),
         "batch_size": batch_size,
         "dims": dataclasses.asdict(dims),
         "actor_parameters": learner.actor_info["actor_parameters"],

@@ -166,7 +166,7 @@ def router_figure(cfg: RunConfig, run_dir: str | os.PathLike, n_preferences: int
     learner, _ = load_policy(run.path)
     preferences = evaluation_sweep(n_preferences, learner.dims.n_objectives)
     with torch.no_grad():
-        alpha = learner.actor.route(torch.as_tensor(preferences, dtype=torch.float32)).numpy()
+        alpha = learner.actor.route(torch.as_tensor(preferences, dtype=torch.float32)[None])[0].numpy()
     figure, _ = plot_router_weights(preferences, alpha, get_scenario(cfg.env).objective_names)
     return figure, f"router weights of {cfg.method} seed {cfg.seed} ({run.path})"
 

@@ -142,9 +142,9 @@ def calibrate(cfg: RunConfig) -> Calibration:
     rng = np.random.default_rng(0)
     env = make_batched(cfg.env, 1)
     dims = Dims.of(env)
-    learner = Learner(algo, dims, seed=0)
+    learner = Learner(algo, dims, seeds=0)
     n_steps = max(CALIBRATION_ENV_STEPS, 2 * algo.batch_size)
-    replay = ReplayBuffer(n_steps, dims, seed=0)
+    replay = ReplayBuffer(n_steps, dims, seeds=0)
     collector = Collector(env, [rng], exploration_noise=cfg.exploration_noise)
     collector.reset(seed=0)
     durations = {"random": 0.0, "policy": 0.0}

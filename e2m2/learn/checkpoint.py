@@ -36,7 +36,7 @@ from e2m2.io import atomic_torch_save, atomic_write_json, torch_load
 from e2m2.learn.learner import LogKey
 from e2m2.runs import CHECKPOINT_MANIFEST, RunDir, checkpoint_name, checkpoint_step
 
-CHECKPOINT_FORMAT = 2
+CHECKPOINT_FORMAT = 3
 """Version of the checkpoint layout; a checkpoint of another version is refused clearly."""
 
 KEPT_CHECKPOINTS = 2
@@ -170,8 +170,13 @@ def _manifest_entries(folder: Path) -> list[dict[str, Any]]:
                 for p in RunDir(folder.parent).checkpoint_files()]
 
 
-def save_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stateful],
-                    step: int) -> Path:
+def _settings(cfg: RunConfig | Mapping[str, Any]) -> dict[str, Any]:
+    """The flat JSON settings a checkpoint is made with (a run's config, or a fleet's)."""
+    return dict(cfg) if isinstance(cfg, Mapping) else cfg.flat_json()
+
+
+def save_checkpoint(folder: str | Path, cfg: RunConfig | Mapping[str, Any],
+                    parts: Mapping[str, Stateful], step: int) -> Path:
     """Write every part's ``state_dict()`` (by name), torch's RNG and the config as the newest
     checkpoint of ``folder``, then the manifest, then drop checkpoints beyond the last
     :data:`KEPT_CHECKPOINTS`. Returns the new file.
@@ -183,7 +188,7 @@ def save_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stat
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     payload = {name: _to_tensors(part.state_dict()) for name, part in parts.items()}
-    payload.update(format=CHECKPOINT_FORMAT, config_json=json.dumps(cfg.flat_json()),
+    payload.update(format=CHECKPOINT_FORMAT, config_json=json.dumps(_settings(cfg)),
                    torch_rng=torch.get_rng_state())
     path = folder / checkpoint_name(step)
     # only checkpoints from before this step stay (after a fallback, a damaged later one must
@@ -221,7 +226,8 @@ def _read_verified(path: Path, entry: Mapping[str, Any]) -> dict[str, Any]:
     return saved
 
 
-def load_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stateful]) -> int:
+def load_checkpoint(folder: str | Path, cfg: RunConfig | Mapping[str, Any],
+                    parts: Mapping[str, Stateful]) -> int:
     """Restore the newest usable checkpoint of ``folder`` into ``parts``; returns its step.
 
     A damaged newest checkpoint falls back to the previous one, with one line on stderr naming
@@ -260,8 +266,9 @@ def load_checkpoint(folder: str | Path, cfg: RunConfig, parts: Mapping[str, Stat
         "the run over")
 
 
-def _check_same_settings(saved: Mapping[str, Any], cfg: RunConfig, folder: Path) -> None:
-    before, now = _comparable(json.loads(saved["config_json"])), _comparable(cfg.flat_json())
+def _check_same_settings(saved: Mapping[str, Any], cfg: RunConfig | Mapping[str, Any],
+                         folder: Path) -> None:
+    before, now = _comparable(json.loads(saved["config_json"])), _comparable(_settings(cfg))
     changed = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
     if changed:
         raise ConfigError(f"{folder.parent} holds a checkpoint made with other settings "

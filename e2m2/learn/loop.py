@@ -1,25 +1,31 @@
 """The training loop: one readable function in the CleanRL manner, resumable bit for bit.
 
-``train(cfg)`` trains one (env, method, seed) run into ``cfg.run_dir()``:
+``train_fleet(cfgs)`` trains a *fleet*: S runs of one (env, method) that differ only in their
+seed, stepped and updated together (one env copy per run, one stacked learner, one replay ring
+per run), each into its own ``cfg.run_dir()``; ``train(cfg)`` is the fleet of one run. Per
+step:
 
-1. a preference w is sampled uniformly on the simplex at every episode start and held fixed
-   (:mod:`e2m2.learn.collector`);
+1. a preference w is sampled uniformly on the simplex at every episode start and held fixed,
+   per env copy (:mod:`e2m2.learn.collector`);
 2. the first ``start_steps`` steps take uniform random actions, later ones the actor's plus
    Gaussian noise; every transition (with w and terminated-vs-truncated) goes to the replay;
 3. one update per environment step once the warm-up is done;
 4. an evaluation sweep at step 0, every ``eval_every`` steps and at the end, appended to
    ``metrics.csv`` / ``evaluations.csv``;
-5. a checkpoint every ``checkpoint_every`` steps and on Ctrl-C / SIGTERM (then exit 130)
-   (:mod:`e2m2.learn.checkpoint`). Rerunning the same command resumes; a finished run
-   (``run.json``) is left alone.
+5. a checkpoint of the whole fleet every ``checkpoint_every`` steps and on Ctrl-C / SIGTERM
+   (then exit 130) (:mod:`e2m2.learn.checkpoint`), in the run's folder for one run and in
+   ``fleet-seeds-<seeds>/`` beside the runs for a fleet. Rerunning the same command resumes; a
+   finished run (``run.json``) is left alone.
 
 A resumed run gives the same parameters and metrics, bit for bit on CPU, as one that was never
-interrupted (``tests/test_train.py``).
+interrupted, and run k of a fleet gives the metrics of run k trained alone
+(``tests/test_train.py``, ``tests/test_fleet.py``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import fcntl
 import json
 import os
@@ -28,6 +34,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,17 +42,17 @@ import numpy as np
 import pandas as pd
 import torch
 
-from e2m2.config import RunConfig
+from e2m2.config import ConfigError, RunConfig
 from e2m2.envs import make_batched
 from e2m2.envs.dims import Dims
 from e2m2.eval.sweep import SweepEvaluator
 from e2m2.io import atomic_torch_save, remove_stale_temporaries
 from e2m2.learn.checkpoint import LoopState, load_checkpoint, save_checkpoint
 from e2m2.learn.collector import Collector, Episode
-from e2m2.learn.learner import Learner, NonFiniteError
-from e2m2.learn.replay import ReplayBuffer
+from e2m2.learn.learner import Learner, NonFiniteError, UpdateLogs
+from e2m2.learn.replay import ReplayBuffer, row_bytes
 from e2m2.preferences import evaluation_sweep
-from e2m2.runs import RunDir, objective_columns
+from e2m2.runs import RunDir, fleet_dir, objective_columns
 
 
 class TrainingInterrupted(Exception):
@@ -147,22 +154,112 @@ class _Clock:
 
 def train(cfg: RunConfig, progress: bool = True, stop_at_step: int | None = None,
           env_options: dict | None = None, wait: bool = False) -> TrainResult:
-    """Train (or resume, or leave alone) the run of ``cfg``; see the module docstring.
+    """Train (or resume, or leave alone) the run of ``cfg``: :func:`train_fleet` of one run."""
+    return train_fleet([cfg], progress, stop_at_step, env_options, wait)[0]
+
+
+def fleet_configs(cfg: RunConfig, seeds: Sequence[int]) -> list[RunConfig]:
+    """``cfg`` once per seed (a fleet's configs); the seeds must be distinct."""
+    seeds = list(seeds)
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds={seeds} is not allowed: one or more distinct seeds")
+    return [dataclasses.replace(cfg, seed=int(s)) for s in seeds]
+
+
+def check_fleet(cfgs: Sequence[RunConfig], env_options: dict | None = None) -> Dims:
+    """Validate a fleet before anything is written; returns the task's dims.
+
+    Raises ConfigError (one line, exit 2) naming the problem: no runs, configs that differ in
+    more than the seed, repeated seeds, ``device`` without CUDA, or a fleet whose replay
+    buffers would not fit in the memory this machine has available.
+    """
+    if not cfgs:
+        raise ConfigError("a fleet needs at least one run")
+    first = cfgs[0].flat()
+    for cfg in cfgs[1:]:
+        other = cfg.flat()
+        changed = sorted(k for k in first if k != "seed" and first[k] != other[k])
+        if changed:
+            raise ConfigError(f"the runs of a fleet may differ only in their seed; these "
+                              f"differ: {', '.join(changed)}")
+    seeds = [cfg.seed for cfg in cfgs]
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds={seeds} is not allowed: each seed at most once")
+    device = cfgs[0].device
+    if device != "cpu":
+        index = int(device.split(":")[1]) if ":" in device else 0
+        if not torch.cuda.is_available() or index >= torch.cuda.device_count():
+            raise ConfigError(f"device={device!r} is not allowed: this machine has "
+                              f"{torch.cuda.device_count() if torch.cuda.is_available() else 'no'}"
+                              " CUDA devices; use device=cpu")
+    env = make_batched(cfgs[0].env, 1, **(env_options or {}))
+    dims = Dims.of(env)
+    env.close()
+    capacity = min(cfgs[0].buffer_size, cfgs[0].total_steps)
+    needed = len(cfgs) * capacity * row_bytes(dims)
+    available = available_memory_bytes()
+    if available is not None and needed > 0.9 * available:
+        raise ConfigError(
+            f"a fleet of {len(cfgs)} runs with buffer_size={cfgs[0].buffer_size} needs "
+            f"{needed / 2**30:.1f} GiB of replay memory and this machine has "
+            f"{available / 2**30:.1f} GiB available: train fewer seeds per fleet or lower "
+            "buffer_size")
+    return dims
+
+
+def available_memory_bytes() -> int | None:
+    """``MemAvailable`` of ``/proc/meminfo`` (Linux), else None (the check is skipped)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def train_fleet(cfgs: Sequence[RunConfig], progress: bool = True,
+                stop_at_step: int | None = None, env_options: dict | None = None,
+                wait: bool = False) -> list[TrainResult]:
+    """Train (or resume, or leave alone) the runs of ``cfgs`` as one fleet; see the module
+    docstring. Runs already complete are left alone; the others train together.
 
     ``stop_at_step`` stops after that many env steps as if interrupted (checkpoint written,
     :class:`TrainingInterrupted` raised): the tests' way of killing a run at a known step.
-    ``wait``: when another process is writing the run, wait for it (then usually find the run
-    complete) instead of raising :class:`RunLockedError`.
+    ``wait``: when another process is writing one of the runs, wait for it (then usually find
+    it complete) instead of raising :class:`RunLockedError`.
     """
-    run = RunDir(cfg.run_dir())
-    if run.is_complete() and not run.checkpoint_dir.exists():
-        return TrainResult(str(run.path), "already complete", run.read_metrics())
-    # the lock first: Ctrl-C while waiting for it must stop the wait (the default handler)
-    with run_lock(run, wait), interrupt_flag() as interrupt:
-        if run.is_complete():  # finished meanwhile, or killed before removing its checkpoints
-            shutil.rmtree(run.checkpoint_dir, ignore_errors=True)
-            return TrainResult(str(run.path), "already complete", run.read_metrics())
-        return _train_locked(cfg, run, progress, stop_at_step, env_options or {}, interrupt)
+    cfgs = list(cfgs)
+    check_fleet(cfgs, env_options)
+    runs = [RunDir(cfg.run_dir()) for cfg in cfgs]
+    results: dict[int, TrainResult] = {}
+
+    def done(index: int) -> bool:
+        run = runs[index]
+        if run.is_complete() and not run.checkpoint_dir.exists():
+            results[index] = TrainResult(str(run.path), "already complete", run.read_metrics())
+            return True
+        return False
+
+    todo = [i for i in range(len(cfgs)) if not done(i)]
+    if todo:
+        # the locks first: Ctrl-C while waiting for one must stop the wait (default handler)
+        with contextlib.ExitStack() as locks:
+            for i in sorted(todo, key=lambda i: cfgs[i].seed):
+                locks.enter_context(run_lock(runs[i], wait))
+            interrupt = locks.enter_context(interrupt_flag())
+            for i in todo:  # finished meanwhile, or killed before removing its checkpoints
+                if runs[i].is_complete():
+                    shutil.rmtree(runs[i].checkpoint_dir, ignore_errors=True)
+                    results[i] = TrainResult(str(runs[i].path), "already complete",
+                                             runs[i].read_metrics())
+            todo = [i for i in todo if i not in results]
+            if todo:
+                trained = _train_locked([cfgs[i] for i in todo], [runs[i] for i in todo],
+                                        progress, stop_at_step, env_options or {}, interrupt)
+                results.update(zip(todo, trained, strict=True))
+    return [results[i] for i in range(len(cfgs))]
 
 
 def episode_row(episode: Episode, step: int, objectives: tuple[str, ...]) -> dict[str, Any]:
@@ -172,125 +269,232 @@ def episode_row(episode: Episode, step: int, objectives: tuple[str, ...]) -> dic
                                                           episode.returns).items()}}
 
 
+class FleetLoops:
+    """Each run's :class:`LoopState`, checkpointed together (the step is the fleet's)."""
+
+    def __init__(self, runs: int):
+        self.runs = [LoopState() for _ in range(runs)]
+
+    @property
+    def step(self) -> int:
+        return self.runs[0].step
+
+    @step.setter
+    def step(self, value: int) -> None:
+        for loop in self.runs:
+            loop.step = value
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"runs": [loop.state_dict() for loop in self.runs]}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if len(state["runs"]) != len(self.runs):
+            raise ValueError(f"loop state is for {len(state['runs'])} runs, this fleet has "
+                             f"{len(self.runs)}")
+        for loop, saved in zip(self.runs, state["runs"], strict=True):
+            loop.load_state_dict(saved)
+
+
+class PendingLogs:
+    """Update logs not read yet: they stay on the learner's device and are read in bulk (one
+    host transfer) every ``log_every`` steps and before an evaluation or a checkpoint."""
+
+    def __init__(self, run_names: Sequence[str]):
+        self.run_names = list(run_names)
+        self.entries: list[tuple[int, UpdateLogs]] = []
+
+    def add(self, step: int, logs: UpdateLogs) -> None:
+        self.entries.append((step, logs))
+
+    def drain(self, loops: FleetLoops) -> None:
+        """Move the pending logs into each run's ``interval_logs``; a non-finite one raises
+        :class:`NonFiniteError` naming the statistic, the run and the step window (the
+        device path checks here instead of at every update)."""
+        if not self.entries:
+            return
+        values = torch.cat([logs.values for _, logs in self.entries], dim=1).cpu().numpy()
+        first_step, last_step = self.entries[0][0], self.entries[-1][0]
+        if not np.isfinite(values).all():
+            run, column = (int(x[0]) for x in np.nonzero(~np.isfinite(values)))
+            for step, logs in self.entries:
+                if column < len(logs.keys):
+                    raise NonFiniteError(
+                        f"{logs.keys[column].name} is not finite for {self.run_names[run]} at "
+                        f"step {step} (logs of steps {first_step}-{last_step} checked)")
+                column -= len(logs.keys)
+        offset = 0
+        for _, logs in self.entries:
+            width = len(logs.keys)
+            for run, loop in enumerate(loops.runs):
+                for key, value in zip(logs.keys, values[run, offset:offset + width].tolist(),
+                                      strict=True):
+                    loop.interval_logs.setdefault(key, []).append(value)
+            offset += width
+        self.entries = []
+
+
 @dataclass
 class RunParts:
-    """Everything one training run is made of; :meth:`stateful` is what a checkpoint holds."""
+    """Everything a fleet of runs is made of; :meth:`stateful` is what a checkpoint holds."""
 
     env: Any
-    """The batched training env (one copy)."""
+    """The batched training env (one copy per run)."""
     learner: Learner
-    """Actor, critics, targets, optimisers."""
+    """Actor, critics, targets, optimisers of every run, stacked."""
     replay: ReplayBuffer
-    """The replay buffer."""
+    """One replay ring per run."""
     collector: Collector
-    """Steps the env with the run's preferences, warm-up actions and exploration noise."""
+    """Steps the env copies with each run's preferences, warm-up actions and noise."""
     evaluator: SweepEvaluator
-    """The evaluation sweep (its own env, its own seeds)."""
-    loop: LoopState
-    """Step, logs, episodes, wall time."""
+    """The evaluation sweep (its own env, its own seeds), run once per run."""
+    loops: FleetLoops
+    """Step, logs, episodes, wall time of every run."""
 
     def stateful(self) -> dict[str, Any]:
         return {"learner": self.learner, "replay": self.replay, "collector": self.collector,
-                "loop": self.loop}
+                "loop": self.loops}
 
 
-def build_run(cfg: RunConfig, env_options: dict | None = None) -> RunParts:
-    """The pieces of ``cfg``'s run at step 0, every consumer of randomness on its own stream
-    derived from ``cfg.seed`` (the run is a function of its seed)."""
-    learner_seed, replay_seed, env_seed, data_seed = (
-        int(s) for s in np.random.SeedSequence(cfg.seed).generate_state(4))
-    env = make_batched(cfg.env, 1, **(env_options or {}))
+def run_streams(seed: int) -> tuple[int, int, int, int]:
+    """The run's four independent seeds (learner, replay, env resets, collection) derived
+    from its seed: every consumer of randomness has its own stream."""
+    learner, replay, env, data = np.random.SeedSequence(seed).generate_state(4)
+    return int(learner), int(replay), int(env), int(data)
+
+
+def build_run(cfgs: RunConfig | Sequence[RunConfig], env_options: dict | None = None
+              ) -> RunParts:
+    """The pieces of a fleet (or of one run) at step 0; run k is a function of its seed
+    alone (the same pieces as the run trained by itself)."""
+    cfgs = [cfgs] if isinstance(cfgs, RunConfig) else list(cfgs)
+    cfg = cfgs[0]
+    streams = [run_streams(c.seed) for c in cfgs]
+    env = make_batched(cfg.env, len(cfgs), **(env_options or {}))
     dims = Dims.of(env)
-    learner = Learner(cfg.algorithm, dims, learner_seed)
-    replay = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), dims, replay_seed)
-    collector = Collector(env, [np.random.default_rng(data_seed)],
-                          exploration_noise=cfg.exploration_noise)
-    collector.reset(seed=env_seed)
+    learner = Learner(cfg.algorithm, dims, [s[0] for s in streams], device=cfg.device)
+    learner.run_names = [f"seed {c.seed}" for c in cfgs]
+    replay = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), dims, [s[1] for s in streams],
+                          device=cfg.device)
+    collector = Collector(env, [np.random.default_rng(s[3]) for s in streams],
+                          run_of=range(len(cfgs)), exploration_noise=cfg.exploration_noise)
+    collector.reset(seed=[s[2] for s in streams])
     evaluator = SweepEvaluator(cfg.env, evaluation_sweep(cfg.n_eval_preferences, dims.n_objectives),
                                cfg.episodes_per_preference, cfg.eval_seed, env_options)
-    return RunParts(env, learner, replay, collector, evaluator, LoopState())
+    return RunParts(env, learner, replay, collector, evaluator, FleetLoops(len(cfgs)))
 
 
-def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int | None,
-                  env_options: dict, interrupt: dict) -> TrainResult:
+def fleet_settings(cfgs: Sequence[RunConfig]) -> dict[str, Any]:
+    """What a fleet checkpoint must match on resume: the shared config, with ``seed`` the
+    list of the fleet's seeds (one run: its config as it is)."""
+    flat = cfgs[0].flat_json()
+    if len(cfgs) > 1:
+        flat["seed"] = [c.seed for c in cfgs]
+    return flat
+
+
+def _train_locked(cfgs: list[RunConfig], runs: list[RunDir], progress: bool,
+                  stop_at_step: int | None, env_options: dict, interrupt: dict
+                  ) -> list[TrainResult]:
+    cfg = cfgs[0]
     torch.set_num_threads(cfg.torch_threads)
-    batch_size, checkpoint = cfg.algorithm.batch_size, run.checkpoint_dir
-    for folder in (run.path, checkpoint):  # files of writers killed mid-write (we hold the lock)
-        remove_stale_temporaries(folder)
-    parts = build_run(cfg, env_options)
-    learner, replay, collector, loop = parts.learner, parts.replay, parts.collector, parts.loop
-    resumed = run.has_checkpoint()
+    seeds = [c.seed for c in cfgs]
+    fleet = fleet_dir([r.path for r in runs], seeds)
+    batch_size, checkpoint, settings = cfg.algorithm.batch_size, fleet.checkpoint_dir, \
+        fleet_settings(cfgs)
+    for folder in {*(r.path for r in runs), fleet.path, checkpoint}:
+        remove_stale_temporaries(folder)  # files of writers killed mid-write (we hold the locks)
+    parts = build_run(cfgs, env_options)
+    learner, replay, collector, loops = parts.learner, parts.replay, parts.collector, parts.loops
+    pending = PendingLogs(learner.run_names)
+    resumed = fleet.has_checkpoint()
     if resumed:
-        load_checkpoint(checkpoint, cfg, parts.stateful())
-    else:  # a fresh start: rows of an earlier, abandoned attempt must not survive in this run
-        if run.metrics.exists():
-            print(f"note: {run.path} has results but no checkpoint (stopped before its first "
-                  "one): starting the run over", file=sys.stderr, flush=True)
-        run.clear_outputs()
-    run.write_config(cfg.to_dict(), extra={
-        "actor": learner.actor_info, "torch": {"version": torch.__version__,
-                                               "threads": torch.get_num_threads()},
-        "gpu": None, "resumed_from_step": loop.step if resumed else None})
+        load_checkpoint(checkpoint, settings, parts.stateful())
+    for run in runs:
+        if not resumed:  # a fresh start: rows of an earlier, abandoned attempt must go
+            if run.metrics.exists():
+                print(f"note: {run.path} has results but no checkpoint (stopped before its "
+                      "first one): starting the run over", file=sys.stderr, flush=True)
+            run.clear_outputs()
+    for run, c in zip(runs, cfgs, strict=True):
+        run.write_config(c.to_dict(), extra={
+            "actor": learner.actor_info,
+            "torch": {"version": torch.__version__, "threads": torch.get_num_threads()},
+            "gpu": torch.cuda.get_device_name(learner.device)
+            if learner.device.type == "cuda" else None,
+            "fleet": {"seeds": seeds, "checkpoints": str(checkpoint)} if len(runs) > 1 else None,
+            "resumed_from_step": loops.step if resumed else None})
     clock = _Clock()
 
-    def evaluate() -> dict[str, Any]:
+    def evaluate() -> list[dict[str, Any]]:
+        pending.drain(loops)
         learner.check_finite_parameters()
         started = time.perf_counter()
-        sweep = parts.evaluator.run(learner.act)
+        rows = []
+        for k, (run, c) in enumerate(zip(runs, cfgs, strict=True)):
+            sweep = parts.evaluator.run(learner.run_policy(k))
+            rows.append(run.record_sweep(sweep, env=c.env, method=c.method, seed=c.seed,
+                                         step=loops.step, reference_point=c.reference_point,
+                                         wall_time_s=loops.runs[k].wall_time_s))
         clock.eval_s += time.perf_counter() - started
         clock.restart()
-        return run.record_sweep(sweep, env=cfg.env, method=cfg.method, seed=cfg.seed,
-                                step=loop.step, reference_point=cfg.reference_point,
-                                wall_time_s=loop.wall_time_s)
+        return rows
 
     def save() -> None:
+        pending.drain(loops)
         learner.check_finite_parameters()  # never overwrite a good checkpoint with a bad one
-        save_checkpoint(checkpoint, cfg, parts.stateful(), loop.step)
-        run.write_train_log(loop.train_log)
-        run.write_episodes(loop.episodes)
+        save_checkpoint(checkpoint, settings, parts.stateful(), loops.step)
+        for run, loop in zip(runs, loops.runs, strict=True):
+            run.write_train_log(loop.train_log)
+            run.write_episodes(loop.episodes)
         clock.restart()
 
-    last_eval = evaluate() if loop.step == 0 else run.read_metrics().iloc[-1].to_dict()
-    bar = _progress_bar(cfg, loop.step, last_eval) if progress else None
+    last_eval = (evaluate() if loops.step == 0
+                 else [run.read_metrics().iloc[-1].to_dict() for run in runs])
+    bar = _progress_bar(cfgs, loops.step, last_eval) if progress else None
+    objectives = parts.env.objective_names
     try:
-        while loop.step < cfg.total_steps:
+        while loops.step < cfg.total_steps:
             # --- collect: random actions during the warm-up, then the actor plus noise ---
-            policy = None if loop.step < cfg.start_steps else learner.act
+            policy = None if loops.step < cfg.start_steps else learner.act
             try:
                 transitions, finished = collector.step(policy)
             except NonFiniteError as err:
-                raise NonFiniteError(f"step {loop.step + 1}: {err}") from None
+                raise NonFiniteError(f"step {loops.step + 1}: {err}") from None
             replay.add(*transitions.replay_rows())
-            loop.step += 1
-            loop.episodes += [episode_row(e, loop.step, parts.env.objective_names)
-                              for e in finished]
+            loops.step += 1
+            for episode in finished:
+                loops.runs[episode.run].episodes.append(
+                    episode_row(episode, loops.step, objectives))
 
             # --- learn: one update per environment step after the warm-up ---
-            if loop.step >= cfg.start_steps and len(replay) >= batch_size:
+            if loops.step >= cfg.start_steps and len(replay) >= batch_size:
                 started = time.perf_counter()
                 try:
-                    loop.log_update(learner.update(replay.sample(batch_size)))
+                    pending.add(loops.step, learner.update(replay.sample(batch_size)))
                 except NonFiniteError as err:
-                    raise NonFiniteError(f"step {loop.step}: {err}") from None
+                    raise NonFiniteError(f"step {loops.step}: {err}") from None
                 clock.learned(time.perf_counter() - started)
 
             # --- log, evaluate, checkpoint, report when due ---
-            if loop.step % cfg.log_every == 0 and loop.interval_logs:
-                loop.flush_logs()
-            if loop.step % cfg.eval_every == 0 or loop.step == cfg.total_steps:
+            if loops.step % cfg.log_every == 0:
+                pending.drain(loops)
+                for loop in loops.runs:
+                    if loop.interval_logs:
+                        loop.flush_logs()
+            if loops.step % cfg.eval_every == 0 or loops.step == cfg.total_steps:
                 last_eval = evaluate()
                 if bar is not None:
-                    bar.set_postfix(hv=f"{last_eval['hypervolume']:.4g}")
-            saved_now = loop.step % cfg.checkpoint_every == 0 and loop.step < cfg.total_steps
+                    bar.set_postfix(_postfix(last_eval))
+            saved_now = loops.step % cfg.checkpoint_every == 0 and loops.step < cfg.total_steps
             if saved_now:
                 save()
-            if bar is not None and (loop.step % 100 == 0 or loop.step == cfg.total_steps):
-                bar.update(loop.step - bar.n)
-            if interrupt["signal"] is not None or loop.step == stop_at_step:
+            if bar is not None and (loops.step % 100 == 0 or loops.step == cfg.total_steps):
+                bar.update(loops.step - bar.n)
+            if interrupt["signal"] is not None or loops.step == stop_at_step:
                 if not saved_now:  # one checkpoint per step (it is the same state)
                     save()
                 raise TrainingInterrupted(
-                    f"interrupted at step {loop.step}; checkpoint written to {checkpoint}/; "
+                    f"interrupted at step {loops.step}; checkpoint written to {checkpoint}/; "
                     "rerun the same command to resume")
     except NonFiniteError as err:
         raise NonFiniteError(f"{err}. Training stopped; the last good checkpoint (if any) "
@@ -298,31 +502,48 @@ def _train_locked(cfg: RunConfig, run: RunDir, progress: bool, stop_at_step: int
     finally:
         if bar is not None:
             bar.close()
-    _finish(cfg, run, parts, last_eval, clock)
-    return TrainResult(str(run.path), "resumed" if resumed else "trained", run.read_metrics())
+    pending.drain(loops)
+    _finish(cfgs, runs, fleet, parts, last_eval, clock)
+    status = "resumed" if resumed else "trained"
+    return [TrainResult(str(run.path), status, run.read_metrics()) for run in runs]
 
 
-def _finish(cfg: RunConfig, run: RunDir, parts: RunParts, last_eval: dict[str, Any],
-            clock: _Clock) -> None:
-    """Logs, the final policy, then ``run.json`` last (the Make target); the checkpoints go."""
-    run.write_train_log(parts.loop.train_log)
-    run.write_episodes(parts.loop.episodes)
+def _finish(cfgs: list[RunConfig], runs: list[RunDir], fleet: RunDir, parts: RunParts,
+            last_eval: list[dict[str, Any]], clock: _Clock) -> None:
+    """Per run: logs, the final policy, then ``run.json`` last (the Make target); then the
+    fleet's checkpoints go."""
     learner = parts.learner
-    atomic_torch_save({"config_json": json.dumps(cfg.flat_json()),
-                       "dims": learner.dims.as_list(),
-                       "actor": learner.actor.state_dict()}, run.policy)
-    run.write_run_json({
-        "env": cfg.env, "method": cfg.method, "seed": cfg.seed, "total_steps": parts.loop.step,
-        "final": {k: last_eval[k] for k in ("hypervolume", "eum", "cardinality", "sparsity")},
-        "wall_time_s": parts.loop.wall_time_s, "updates": learner.updates,
-        "timing": clock.report(), "actor_parameters": learner.actor_info.get("actor_parameters")})
-    shutil.rmtree(run.checkpoint_dir, ignore_errors=True)  # complete: resuming needs nothing
+    for k, (cfg, run) in enumerate(zip(cfgs, runs, strict=True)):
+        loop = parts.loops.runs[k]
+        run.write_train_log(loop.train_log)
+        run.write_episodes(loop.episodes)
+        atomic_torch_save({"config_json": json.dumps(cfg.flat_json()),
+                           "dims": learner.dims.as_list(), "actor": learner.actor_state(k)},
+                          run.policy)
+        run.write_run_json({
+            "env": cfg.env, "method": cfg.method, "seed": cfg.seed, "total_steps": loop.step,
+            "final": {key: last_eval[k][key]
+                      for key in ("hypervolume", "eum", "cardinality", "sparsity")},
+            "wall_time_s": loop.wall_time_s, "updates": learner.updates,
+            "fleet_seeds": [c.seed for c in cfgs],
+            "timing": clock.report(),
+            "actor_parameters": learner.actor_info.get("actor_parameters")})
+    shutil.rmtree(fleet.checkpoint_dir, ignore_errors=True)  # complete: resuming needs nothing
+    if fleet.path not in {run.path for run in runs}:
+        shutil.rmtree(fleet.path, ignore_errors=True)
 
 
-def _progress_bar(cfg: RunConfig, step: int, last_eval: dict[str, Any]):
+def _postfix(last_eval: list[dict[str, Any]]) -> dict[str, str]:
+    hv = [row["hypervolume"] for row in last_eval]
+    return {"hv": f"{hv[0]:.4g}"} if len(hv) == 1 else {"mean hv": f"{np.mean(hv):.4g}"}
+
+
+def _progress_bar(cfgs: list[RunConfig], step: int, last_eval: list[dict[str, Any]]):
     from tqdm.auto import tqdm
 
+    cfg = cfgs[0]
+    seeds = ",".join(str(c.seed) for c in cfgs)
     bar = tqdm(total=cfg.total_steps, initial=step, unit="step", dynamic_ncols=True,
-               desc=f"{cfg.method} seed{cfg.seed}", smoothing=0.05)
-    bar.set_postfix(hv=f"{last_eval['hypervolume']:.4g}")
+               desc=f"{cfg.method} seed{'s' if len(cfgs) > 1 else ''}{seeds}", smoothing=0.05)
+    bar.set_postfix(_postfix(last_eval))
     return bar

@@ -30,7 +30,7 @@ def load_policy(run_dir: str | os.PathLike) -> tuple[Learner, RunConfig]:
         flat = json.loads(saved["config_json"])
         cfg = build_config(flat.pop("profile"), **flat)
         dims = Dims(*saved["dims"])
-        learner = Learner(cfg.algorithm, dims, seed=0)
+        learner = Learner(cfg.algorithm, dims, seeds=0)
         learner.actor.load_state_dict(saved["actor"])
     except (ValueError, KeyError, TypeError, RuntimeError) as err:  # RuntimeError: shapes
         reason = " ".join(str(err).split())[:200]
