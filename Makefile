@@ -75,7 +75,7 @@ bench: setup ## benchmarks (one core): env, eval, train -> results/bench/*.csv
 	$(PY) -m e2m2 bench train
 
 # --- reproduce ---------------------------------------------------------------------------
-# 01_train once per (method, seed) -> run.json; 02_preference_sweep per run -> sweep.csv;
+# 01_train once per fleet of a method's seeds -> each run's run.json; 02_preference_sweep per run -> sweep.csv;
 # 03_figures -> Figures 1, 2 and the summary. Each target is the file its notebook writes last,
 # never the executed notebook (papermill writes that even when a cell fails, into
 # $(RESULTS)/$(PROFILE)/executed/ as a log): a failed notebook stops make with a non-zero status
@@ -105,14 +105,25 @@ plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
 	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS)
 
+# Each method's seeds train as fleets of FLEET_SIZE runs (default: all of them, one fleet per
+# method, so `make -j2` keeps one fleet per core); FLEET_SIZE=1 trains run by run. A fleet is
+# one 01_train call (papermill -p seeds "0 1 2") whose targets are its runs' run.json files (a
+# grouped target: one recipe makes them all; runs already complete are left alone by it).
+FLEET_SIZE ?= $(words $(SEEDS))
+FLEETS     := $(shell $(PROFILE_PY) -c 'import sys; n = max(1, int(sys.argv[1])); s = sys.argv[2:]; print(*("-".join(s[i:i + n]) for i in range(0, len(s), n)))' $(or $(FLEET_SIZE),1) $(SEEDS) 2>/dev/null)
+fleet_runs  = $(foreach s,$(subst -, ,$(2)),$(RUN_ROOT)/$(1)/seed$(s)/run.json)
+
 # .DELETE_ON_ERROR spares run.json: the training writes it itself, last, once the run is complete;
 # a cell that fails after it (a plot) or a Ctrl-C there must not make the next make retrain it
-.PRECIOUS: $(RUN_ROOT)/%/run.json
-$(RUN_ROOT)/%/run.json: | plan $(STAMP) $(KERNEL)
+.PRECIOUS: $(RUN_FILES)
+define fleet_rule
+$(call fleet_runs,$(1),$(2)) $(if $(filter grouped-target,$(.FEATURES)),&:,:) | plan $(STAMP) $(KERNEL)
 	@mkdir -p $(EXECUTED)
-	@test -f $@ || rm -f $(@D)/sweep.csv
-	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(run_method)_seed$(run_seed).ipynb -p method $(run_method) -p seed $(run_seed) -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) || exit 1
-	@test -f $@ || { echo "01_train finished without writing $@" >&2; exit 1; }
+	@$(foreach f,$(call fleet_runs,$(1),$(2)),test -f $(f) || rm -f $(dir $(f))sweep.csv;)
+	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(1)_seeds$(2).ipynb -p method $(1) -p seeds "$(subst -, ,$(2))" -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) || exit 1
+	@$(foreach f,$(call fleet_runs,$(1),$(2)),test -f $(f) || { echo "01_train finished without writing $(f)" >&2; exit 1; };)
+endef
+$(foreach m,$(METHODS),$(foreach f,$(FLEETS),$(eval $(call fleet_rule,$(m),$(f)))))
 
 $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json
 	@mkdir -p $(EXECUTED)

@@ -270,6 +270,41 @@ class RunConfig:
         return out
 
 
+def parse_seeds(values: Any, name: str = "seeds") -> list[int]:
+    """The seeds of a fleet from a list (``[0, 1]``, ``["0", "1"]``) or one string (``"0 1 2"``,
+    ``"0,1,2"``): distinct integers in [0, 2**31), at least one.
+
+    Raises:
+        ConfigError: naming ``name``, the value and what is allowed.
+    """
+    allowed = "one or more distinct integers in [0, 2**31)"
+    if isinstance(values, int) and not isinstance(values, bool):
+        values = [values]  # papermill's `-p seeds 3`
+    items = values.replace(",", " ").split() if isinstance(values, str) else values
+    shown = values if isinstance(values, str) else " ".join(str(v) for v in values)
+    if not isinstance(items, list | tuple) or not items:
+        raise ConfigError(f"{name}={shown!r} is not allowed: {allowed}")
+    seeds: list[int] = []
+    for item in items:
+        number = item
+        if isinstance(item, str):
+            try:
+                number = int(item.strip())
+            except ValueError:
+                number = None
+        if not isinstance(number, int) or isinstance(number, bool):
+            raise ConfigError(f"{name}={shown!r} is not allowed: {item!r} is not an integer; "
+                              f"{allowed}")
+        if not 0 <= number < 2**31:
+            raise ConfigError(f"{name}={shown!r} is not allowed: {number} is out of range; "
+                              f"{allowed}")
+        if number in seeds:
+            raise ConfigError(f"{name}={shown!r} is not allowed: {number} is repeated; "
+                              f"{allowed}")
+        seeds.append(number)
+    return seeds
+
+
 # --- profiles ------------------------------------------------------------------------------
 PROFILE_DEFAULTS: dict[str, dict[str, Any]] = {
     # CI: the whole pipeline in minutes. Tiny networks keep the updates cheap.

@@ -56,13 +56,18 @@ def _config_from_args(args: argparse.Namespace):
 
 # --- commands --------------------------------------------------------------------------------
 def cmd_train(args: argparse.Namespace) -> int:
-    from e2m2.learn.loop import train
+    from e2m2.config import parse_seeds
+    from e2m2.learn.loop import fleet_configs, train_fleet
 
+    if args.seeds is not None and args.seed is not None:
+        raise BadInput("give --seed K (one run) or --seeds K1 K2 ... (a fleet), not both")
+    seeds = parse_seeds(args.seeds, "--seeds") if args.seeds is not None else None
     cfg = _config_from_args(args)
-    result = train(cfg, progress=not args.no_progress)
-    final = result.metrics.iloc[-1]
-    print(f"{result.status}: {result.run_dir} (step {int(final['step'])}, hypervolume "
-          f"{final['hypervolume']:.6g}, eum {final['eum']:.6g})")
+    cfgs = fleet_configs(cfg, seeds if seeds is not None else [cfg.seed])
+    for result in train_fleet(cfgs, progress=not args.no_progress):
+        final = result.metrics.iloc[-1]
+        print(f"{result.status}: {result.run_dir} (step {int(final['step'])}, hypervolume "
+              f"{final['hypervolume']:.6g}, eum {final['eum']:.6g})")
     return EXIT_OK
 
 
@@ -217,8 +222,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="python -m e2m2", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("train", help="train or resume one (env, method, seed) run")
+    p = sub.add_parser("train", help="train or resume one (env, method, seed) run, or a fleet "
+                                     "of seeds in one process (--seeds)")
     _add_config_flags(p)
+    p.add_argument("--seeds", nargs="+", metavar="SEED",
+                   help="train these seeds together as one fleet (one stacked learner, each "
+                        "run its own folder); instead of --seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 

@@ -16,6 +16,7 @@ does, when it is called. ``03_figures`` therefore runs without the training stac
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 import os
 import warnings
@@ -24,7 +25,7 @@ from typing import Any
 
 import pandas as pd
 
-from e2m2.config import ConfigError, RunConfig, build_config, flat_fields
+from e2m2.config import ConfigError, RunConfig, build_config, flat_fields, parse_seeds
 from e2m2.runs import IncompleteRunError, RunDir, profile_dir
 
 # ipywidgets is not in the lock, so tqdm's notebook bar falls back to text (which papermill logs
@@ -38,10 +39,10 @@ NOTEBOOKS_DIR = REPOSITORY_ROOT / "notebooks"
 
 TRAIN_COMMON_PARAMETERS = ("total_steps", "eval_every", "n_eval_preferences")
 """The knobs ``01_train`` names on its own (None = the profile's default)."""
-TRAIN_PARAMETERS = ("env", "method", "seed", "profile", "results_dir",
+TRAIN_PARAMETERS = ("env", "method", "seed", "seeds", "profile", "results_dir",
                     *TRAIN_COMMON_PARAMETERS, "overrides")
-"""Parameters of ``01_train.ipynb``: the run, a few common knobs, and ``overrides`` for the
-rest of the config fields (:func:`parse_overrides`)."""
+"""Parameters of ``01_train.ipynb``: the run (or with ``seeds`` a fleet of runs), a few common
+knobs, and ``overrides`` for the rest of the config fields (:func:`parse_overrides`)."""
 SWEEP_PARAMETERS = ("run_dir", "n_preferences", "episodes_per_preference")
 """Parameters of ``02_preference_sweep.ipynb``."""
 FIGURES_PARAMETERS = ("results_dir", "profile")
@@ -117,6 +118,23 @@ def parse_overrides(text: Any) -> dict[str, str]:
     return out
 
 
+def train_configs(**parameters: Any) -> list[RunConfig]:
+    """The validated configs of ``01_train``'s runs: one run (``seed``), or with ``seeds``
+    (``"0 1 2"``, ``"0,1,2"`` or a list; ``""`` / None = just ``seed``) a fleet trained
+    together, the other parameters as in :func:`train_config`.
+
+    Raises:
+        ConfigError: as :func:`train_config`, or seeds that are not distinct integers in
+            [0, 2**31).
+    """
+    values = dict(parameters)
+    seeds = values.pop("seeds", None)
+    cfg = train_config(**values)
+    if seeds is None or (isinstance(seeds, str) and not seeds.strip()):
+        return [cfg]
+    return [dataclasses.replace(cfg, seed=s) for s in parse_seeds(seeds, "seeds")]
+
+
 def train_config(**parameters: Any) -> RunConfig:
     """The validated :class:`RunConfig` of ``01_train``'s parameters.
 
@@ -127,7 +145,7 @@ def train_config(**parameters: Any) -> RunConfig:
     Raises:
         ConfigError: an unknown parameter, a field set twice, or a value that is not allowed.
     """
-    unknown = sorted(set(parameters) - set(TRAIN_PARAMETERS))
+    unknown = sorted(set(parameters) - (set(TRAIN_PARAMETERS) - {"seeds"}))
     if unknown:
         raise ConfigError(f"unknown parameter(s) {unknown}; known: {', '.join(TRAIN_PARAMETERS)}")
     values = dict(parameters)
@@ -166,7 +184,8 @@ def router_figure(cfg: RunConfig, run_dir: str | os.PathLike, n_preferences: int
     learner, _ = load_policy(run.path)
     preferences = evaluation_sweep(n_preferences, learner.dims.n_objectives)
     with torch.no_grad():
-        alpha = learner.actor.route(torch.as_tensor(preferences, dtype=torch.float32)[None])[0].numpy()
+        w = torch.as_tensor(preferences, dtype=torch.float32).unsqueeze(0)  # one run
+        alpha = learner.actor.route(w)[0].numpy()
     figure, _ = plot_router_weights(preferences, alpha, get_scenario(cfg.env).objective_names)
     return figure, f"router weights of {cfg.method} seed {cfg.seed} ({run.path})"
 

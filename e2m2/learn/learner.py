@@ -385,13 +385,14 @@ class Learner:
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state_dict` (same method, dims and seeds required)."""
+        """Restore :meth:`state_dict` (same method, dims and number of runs required; which
+        seeds a checkpoint belongs to is checked with its settings)."""
         if state["method"] != self.cfg.method or list(state["dims"]) != self.dims.as_list():
             raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
                              f" this learner is {self.cfg.method} with {self.dims.as_list()}")
-        if list(state["seeds"]) != self.seeds:
-            raise ValueError(f"learner state is for seeds {list(state['seeds'])}; this learner "
-                             f"trains seeds {self.seeds}")
+        if len(state["seeds"]) != self.runs:
+            raise ValueError(f"learner state is for {len(state['seeds'])} runs (seeds "
+                             f"{list(state['seeds'])}); this learner trains {self.runs}")
         for name, module in self._modules().items():
             module.load_state_dict(state[name])
         self.actor_optim.load_state_dict(state["actor_optim"])

@@ -95,9 +95,11 @@ class StackedLinear(nn.Module):
 def stacked_addmm(bias: Tensor, x: Tensor, weight: Tensor) -> Tensor:
     """``x [runs, n, in] @ weight [runs, in, out] + bias [runs, out]`` -> ``[runs, n, out]``.
 
-    One run is ``torch.addmm`` on its matrices, the kernel a single run has always used, so a
-    fleet of one is that run bit for bit (a batched matmul rounds differently at small ``n``);
-    several runs are one ``torch.baddbmm``.
+    One run is ``torch.addmm`` on its matrices, the kernel a single run has always used for
+    these layers (the trunk, the router, the actor step's critic), so a fleet of one is that
+    run bit for bit (a batched matmul rounds differently at small ``n`` and for transposed
+    weights); several runs are one ``torch.baddbmm``, whose rounding may differ from each run
+    alone in the last bit.
     """
     if x.shape[0] == 1:
         return torch.addmm(bias[0], x[0], weight[0]).unsqueeze(0)
@@ -450,6 +452,7 @@ def build_actor(cfg: AlgorithmConfig, dims: Dims, runs: int = 1
                                          cfg.expert_hidden_sizes)
     actor, matched = ACTOR_BUILDERS[cfg.spec.actor](cfg, dims, runs)
     hidden = tuple(cfg.hidden_sizes) if matched is None else (matched,) * len(cfg.hidden_sizes)
-    info = {"actor_parameters": count_parameters(actor) // runs, "e2m2_actor_parameters": e2m2_count,
+    info = {"actor_parameters": count_parameters(actor) // runs,
+            "e2m2_actor_parameters": e2m2_count,
             "matched_width": matched, "actor_hidden_sizes": hidden}
     return actor, info
