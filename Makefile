@@ -21,7 +21,7 @@ PROFILE_SWEEP := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import 
 SEEDS       ?= $(PROFILE_SEEDS)
 SWEEP_PREFERENCES ?= $(PROFILE_SWEEP)
 
-.PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan figures
+.PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan figures device-wheels
 # a recipe that fails removes the target it was making (never a half-made result)
 .DELETE_ON_ERROR:
 
@@ -69,10 +69,11 @@ test-slow: setup ## the slow tests (CI): the full fault battery (12 SIGKILLs, ki
 lab: setup ## open JupyterLab on notebooks/ with the e2m2 kernel
 	$(VENV)/bin/jupyter lab notebooks/
 
-bench: setup ## benchmarks (one core): env, eval, train -> results/bench/*.csv
+bench: setup ## benchmarks (one core): env, eval, train, fleet -> results/bench/*.csv
 	$(PY) -m e2m2 bench env
 	$(PY) -m e2m2 bench eval
 	$(PY) -m e2m2 bench train
+	$(PY) -m e2m2 bench fleet
 
 # --- reproduce ---------------------------------------------------------------------------
 # 01_train once per fleet of a method's seeds -> each run's run.json; 02_preference_sweep per run -> sweep.csv;
@@ -103,7 +104,7 @@ reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke [S
 
 plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
-	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS)
+	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1)
 
 # Each method's seeds train as fleets of FLEET_SIZE runs (default: all of them, one fleet per
 # method, so `make -j2` keeps one fleet per core); FLEET_SIZE=1 trains run by run. A fleet is
@@ -147,6 +148,18 @@ endif
 
 figures: | $(STAMP) $(KERNEL) ## redraw Figures 1, 2 and the summary of PROFILE from existing results (seconds)
 	$(draw_figures)
+
+# A bare GPU machine (Python 3.12, torch, numpy, pandas) lacks MuJoCo and the MO tooling:
+# bench/device_check.sh installs these wheels from .whl/ (versions from environment.lock).
+DEVICE_WHEELS := mujoco absl-py etils glfw PyOpenGL gymnasium gymnasium-robotics pettingzoo \
+                 moocore cffi pycparser cloudpickle Farama-Notifications typing_extensions \
+                 Jinja2 MarkupSafe platformdirs
+device-wheels: ## download the wheels bench/device_check.sh needs on a bare GPU machine into .whl/
+	mkdir -p .whl
+	$(PY) -m pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 \
+	  --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
+	  --platform manylinux2014_x86_64 --platform any -d .whl \
+	  $(foreach p,$(DEVICE_WHEELS),$(shell grep -i '^$(p)==' environment.lock))
 
 lock: ## re-resolve requirements.in into environment.lock (in a throw-away venv)
 	rm -rf .lock-venv && $(PYTHON_BASE) -m venv .lock-venv

@@ -36,3 +36,19 @@ def test_train_benchmark_table(tmp_path):
     assert row["gflop_per_iteration"] == pytest.approx(0.627, abs=0.001)
     assert 0 < row["fraction_of_peak"] and 0 < row["fraction_of_bound"]
     assert row["paper_run_hours_est"] > 0 and (tmp_path / "train.csv").exists()
+
+
+def test_fleet_benchmark_table(tmp_path):
+    from e2m2.bench.fleet import bench_fleet, paper_protocol_estimate
+
+    df = bench_fleet(methods=("moma-td3",), sizes=(1, 2), precisions=("fp32", "bf16"),
+                     update_iterations=4, learning_steps=10, out_dir=str(tmp_path))
+    assert df[["precision", "runs"]].values.tolist() == [["fp32", 1], ["fp32", 2],
+                                                         ["bf16", 1], ["bf16", 2]]
+    # the fleet's update work is S runs' work: a property of the networks, not the machine
+    assert (df.gflops > 0).all() and (df.share_of_bf16_peak < df.share_of_fp32_peak).all()
+    assert df.loc[0, "speedup_vs_single_fp32"] == 1.0
+    assert (df.train_run_steps_per_s_fleet == df.train_steps_per_s_per_run * df.runs).all()
+    assert (df.paper_fleet_hours > 0).all()
+    assert set(paper_protocol_estimate(df, runs=2).precision) == {"fp32", "bf16"}
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "fleet.csv"), df, check_dtype=False)

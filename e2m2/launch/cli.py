@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_figures)
 
     p = sub.add_parser("bench", help="throughput benchmarks (one core)")
-    p.add_argument("what", choices=("env", "eval", "train", "all"))
+    p.add_argument("what", choices=("env", "eval", "train", "fleet", "all"))
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("info", help="scenarios, actor sizes (parameter matching), profiles")

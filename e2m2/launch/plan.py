@@ -2,11 +2,13 @@
 
 ``print_plan`` lists every (method, seed) run of a reproduction as complete (``run.json``),
 partial (it resumes) or to do, and whether its preference sweep (``sweep.csv``) and the figures
-exist; then it estimates the remaining time from a short calibration on this machine:
+exist; then it estimates the remaining time from a short calibration on this machine. Each
+method's seeds train as fleets of ``fleet_size`` runs (``make reproduce``'s ``FLEET_SIZE``,
+default all of them), so the calibration times fleets:
 
-- per method, at the profile's network sizes: ~300 environment steps (half random warm-up,
-  half acting with the untrained actor, each stored in a replay buffer) and ~60 learner
-  updates at the profile's batch size, one torch thread (as training runs);
+- per method and fleet size, at the profile's network sizes and precision: ~300 fleet steps
+  (half random warm-up, half acting with the untrained actor, each stored in the replay) and
+  ~60 fleet updates at the profile's batch size, one torch thread (as training runs);
 - one batched evaluation step over the profile's evaluation sweep, scaled to a full sweep on
   the assumption that every episode runs to the time limit (an upper bound: a policy that
   falls ends its episodes early);
@@ -34,7 +36,7 @@ from e2m2.config import (
     RunConfig,
     build_config,
 )
-from e2m2.runs import POLICY_FILE, RUN_FILE, SWEEP_FILE, RunDir, check_profile
+from e2m2.runs import POLICY_FILE, RUN_FILE, SWEEP_FILE, RunDir, check_profile, fleet_dir
 
 NOTEBOOK_START_S = 5.0
 """Assumed start-up cost of one papermill notebook: kernel start and package imports."""
@@ -48,14 +50,14 @@ CALIBRATION_EVAL_STEPS = 10
 
 @dataclass(frozen=True)
 class Calibration:
-    """Seconds per unit of work for one method on this machine, now."""
+    """Seconds per unit of work for one method and fleet size on this machine, now."""
 
     random_step_s: float
-    """One warm-up environment step (random action) and its replay insertion."""
+    """One warm-up step of the fleet (random actions) and its replay insertion."""
     policy_step_s: float
-    """One environment step acting with the actor (plus exploration) and its insertion."""
+    """One fleet step acting with the actor (plus exploration) and its insertion."""
     update_s: float
-    """One learner update (critic step; actor step every policy_delay)."""
+    """One fleet update (critic step; actor step every policy_delay)."""
     eval_copy_step_s: float
     """One evaluation step of one (preference, episode) copy in the batched sweep."""
 
@@ -73,6 +75,8 @@ class RunPlan:
     """Steps already trained (0 unless a checkpoint exists; then its last evaluation)."""
     swept: bool
     """``sweep.csv`` exists."""
+    fleet: tuple[int, ...] = ()
+    """The seeds of the fleet this run trains in (itself alone when empty)."""
 
     @property
     def run(self) -> RunDir:
@@ -99,8 +103,9 @@ def parse_seeds(text: str | Sequence[int | str]) -> list[int]:
 
 
 def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[int],
-              results_dir: str) -> list[RunPlan]:
-    """The state of every (method, seed) run; validates the names (ConfigError)."""
+              results_dir: str, fleet_size: int | None = None) -> list[RunPlan]:
+    """The state of every (method, seed) run, the seeds grouped into fleets of
+    ``fleet_size`` (None: one fleet per method); validates the names (ConfigError)."""
     if not methods:
         raise ConfigError(f"methods={list(methods)!r} is not allowed: at least one of "
                           f"{', '.join(METHODS)}")
@@ -112,21 +117,29 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
                               f"{' '.join(methods)!r}: one of {', '.join(METHODS)}")
     plans = []
     for method in methods:
-        for seed in seeds:
-            cfg = build_config(profile, env=env, method=method, seed=seed,
-                               results_dir=results_dir)
-            run = RunDir(cfg.run_dir())
-            complete = run.is_complete()
-            resume = 0
-            if not complete and run.has_checkpoint():
-                steps = run.read_metrics()["step"]
-                resume = int(steps.max()) if len(steps) else 0
-            plans.append(RunPlan(method, int(seed), cfg, complete, resume, run.has_sweep()))
+        for group in fleets_of(list(seeds), fleet_size):
+            cfgs = [build_config(profile, env=env, method=method, seed=seed,
+                                 results_dir=results_dir) for seed in group]
+            left = [c for c in cfgs if not RunDir(c.run_dir()).is_complete()]
+            # the incomplete runs train (and checkpoint) as one fleet, as train_fleet does
+            fleet = fleet_dir([c.run_dir() for c in left], [c.seed for c in left]) if left \
+                else None
+            for cfg in cfgs:
+                run = RunDir(cfg.run_dir())
+                complete = run.is_complete()
+                resume = 0
+                if not complete and fleet is not None and fleet.has_checkpoint() \
+                        and run.metrics.is_file():
+                    steps = run.read_metrics()["step"]
+                    resume = int(steps.max()) if len(steps) else 0
+                plans.append(RunPlan(method, int(cfg.seed), cfg, complete, resume,
+                                     run.has_sweep(), tuple(c.seed for c in cfgs)))
     return plans
 
 
-def calibrate(cfg: RunConfig) -> Calibration:
-    """Time the units of :class:`Calibration` for ``cfg``'s method and network sizes."""
+def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
+    """Time the units of :class:`Calibration` for a fleet of ``runs`` of ``cfg``'s method
+    (its network sizes and precision)."""
     import numpy as np
     import torch
 
@@ -140,13 +153,14 @@ def calibrate(cfg: RunConfig) -> Calibration:
     torch.set_num_threads(cfg.torch_threads)
     algo = cfg.algorithm
     rng = np.random.default_rng(0)
-    env = make_batched(cfg.env, 1)
+    env = make_batched(cfg.env, runs)
     dims = Dims.of(env)
-    learner = Learner(algo, dims, seeds=0)
+    learner = Learner(algo, dims, seeds=list(range(runs)))
     n_steps = max(CALIBRATION_ENV_STEPS, 2 * algo.batch_size)
-    replay = ReplayBuffer(n_steps, dims, seeds=0)
-    collector = Collector(env, [rng], exploration_noise=cfg.exploration_noise)
-    collector.reset(seed=0)
+    replay = ReplayBuffer(n_steps, dims, seeds=list(range(runs)))
+    collector = Collector(env, [np.random.default_rng(k) for k in range(runs)],
+                          run_of=range(runs), exploration_noise=cfg.exploration_noise)
+    collector.reset(seed=list(range(runs)))
     durations = {"random": 0.0, "policy": 0.0}
     counts = {"random": 0, "policy": 0}
     for step in range(n_steps):  # the training loop's collect-and-store, timed per kind
@@ -167,9 +181,10 @@ def calibrate(cfg: RunConfig) -> Calibration:
     sweep_env = make_batched(cfg.env, copies, autoreset=False)
     sweep_obs, _ = sweep_env.reset(seed=list(range(copies)))
     weights = sample_simplex(rng, copies, dims.n_objectives)
+    policy = learner.run_policy(0)  # a sweep acts with one run's policy
     start = time.perf_counter()
     for _ in range(CALIBRATION_EVAL_STEPS):
-        sweep_obs, *_ = sweep_env.step(learner.act(sweep_obs, weights))
+        sweep_obs, *_ = sweep_env.step(policy(sweep_obs, weights))
     eval_copy_step_s = (time.perf_counter() - start) / (CALIBRATION_EVAL_STEPS * copies)
     return Calibration(durations["random"] / counts["random"],
                        durations["policy"] / counts["policy"], update_s, eval_copy_step_s)
@@ -182,13 +197,16 @@ def evaluation_steps(cfg: RunConfig, after_step: int) -> int:
     return sum(1 for s in grid if s > after_step or (s == 0 and after_step == 0))
 
 
-def estimate_run_s(plan: RunPlan, calibration: Calibration, sweep_preferences: int) -> float:
-    """Seconds left for one run: training from its resume step, then its sweep."""
-    cfg = plan.config
-    horizon = _episode_limit(cfg.env)
+def estimate_fleet_s(plans: Sequence[RunPlan], calibration: Calibration,
+                     sweep_preferences: int) -> float:
+    """Seconds left for one fleet (its runs that are not complete train together, from their
+    common resume step, each evaluated in turn), then every run's sweep."""
+    training = [p for p in plans if not p.complete]
     seconds = 0.0
-    if not plan.complete:
-        start = plan.resume_step
+    if training:
+        cfg = training[0].config
+        horizon = _episode_limit(cfg.env)
+        start = training[0].resume_step
         random_steps = max(0, min(cfg.start_steps, cfg.total_steps) - start)
         policy_steps = cfg.total_steps - start - random_steps
         updates = max(0, cfg.total_steps - max(start, cfg.start_steps - 1))
@@ -196,13 +214,26 @@ def estimate_run_s(plan: RunPlan, calibration: Calibration, sweep_preferences: i
         seconds += (random_steps * calibration.random_step_s
                     + policy_steps * calibration.policy_step_s
                     + updates * calibration.update_s
-                    + evaluation_steps(cfg, start) * horizon * sweep_copies
+                    + len(training) * evaluation_steps(cfg, start) * horizon * sweep_copies
                     * calibration.eval_copy_step_s
                     + NOTEBOOK_START_S)
-    if not plan.swept:
-        seconds += (sweep_preferences * horizon * calibration.eval_copy_step_s
-                    + NOTEBOOK_START_S)
+    for plan in plans:
+        if not plan.swept:
+            seconds += (sweep_preferences * _episode_limit(plan.config.env)
+                        * calibration.eval_copy_step_s + NOTEBOOK_START_S)
     return seconds
+
+
+def estimate_run_s(plan: RunPlan, calibration: Calibration, sweep_preferences: int) -> float:
+    """Seconds left for one run trained alone: :func:`estimate_fleet_s` of a fleet of one."""
+    return estimate_fleet_s([plan], calibration, sweep_preferences)
+
+
+def fleets_of(seeds: Sequence[int], fleet_size: int | None) -> list[list[int]]:
+    """The seeds in fleets of ``fleet_size`` (None: one fleet), as ``make reproduce`` groups
+    them."""
+    size = len(seeds) if fleet_size is None else fleet_size
+    return [list(seeds[i:i + size]) for i in range(0, len(seeds), size)]
 
 
 def _episode_limit(env: str) -> int:
@@ -235,7 +266,8 @@ def _figures_state(results_dir: str, profile: str, plans: Sequence[RunPlan]) -> 
 
 
 def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], results_dir: str,
-               sweep_preferences: int | None = None, jobs: int = 2) -> None:
+               sweep_preferences: int | None = None, jobs: int = 2,
+               fleet_size: int | None = None) -> None:
     """Print what ``make reproduce`` will run and an estimate of how long it will take.
 
     Args:
@@ -243,7 +275,8 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
             ENV_NAME, METHODS, SEEDS, RESULTS).
         sweep_preferences: preferences of each final sweep; None = the profile's
             :data:`e2m2.config.PROFILE_SWEEP_PREFERENCES`.
-        jobs: also estimate the wall time of ``make -j<jobs>`` (runs are single-threaded).
+        jobs: also estimate the wall time of ``make -j<jobs>`` (fleets are single-threaded).
+        fleet_size: runs per fleet (``make``'s FLEET_SIZE); None = all of a method's seeds.
 
     Raises:
         ConfigError: an unknown profile, env, method, a bad seed or count (nothing is printed).
@@ -255,43 +288,63 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
                           ">= 2")
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ConfigError(f"jobs={jobs!r} is not allowed: an integer >= 1")
+    if fleet_size is not None and not (isinstance(fleet_size, int) and fleet_size >= 1):
+        raise ConfigError(f"fleet_size={fleet_size!r} is not allowed: an integer >= 1")
     sweep_n = PROFILE_SWEEP_PREFERENCES[profile] if sweep_preferences is None else sweep_preferences
-    plans = plan_runs(profile, env, methods, seeds, results_dir)
+    plans = plan_runs(profile, env, methods, seeds, results_dir, fleet_size)
     print(f"make reproduce: profile {profile}, env {env}, methods {' '.join(methods)}, "
           f"seeds {' '.join(str(s) for s in seeds)} -> {Path(results_dir) / profile}")
 
-    todo = [p for p in plans if not (p.complete and p.swept)
-            and (not p.complete or p.run.has_policy())]
-    calibrations: dict[str, Calibration] = {}
+    groups: dict[tuple[str, tuple[int, ...]], list[RunPlan]] = {}
+    for plan in plans:
+        groups.setdefault((plan.method, plan.fleet), []).append(plan)
+
+    def workable(p: RunPlan) -> bool:
+        return not (p.complete and p.swept) and (not p.complete or p.run.has_policy())
+
+    calibrations: dict[tuple[str, int], Calibration] = {}
     started = time.perf_counter()
-    for plan in todo:
-        if plan.method not in calibrations:
-            calibrations[plan.method] = calibrate(plan.config)
+    for (method, _), members in groups.items():
+        if any(workable(p) for p in members):
+            size = max(1, sum(not p.complete for p in members))
+            if (method, size) not in calibrations:
+                calibrations[method, size] = calibrate(members[0].config, size)
     calibration_s = time.perf_counter() - started
 
     estimates = []
     width = max(len(p.method) for p in plans)
-    for plan in plans:
-        name = f"  {plan.method:<{width}}  seed {plan.seed:<3}"
-        if plan.complete and plan.swept:
-            print(f"{name} done ({RUN_FILE}, {SWEEP_FILE})")
-            continue
-        if plan.complete and not plan.run.has_policy():
-            print(f"{name} trained elsewhere ({RUN_FILE}, no {POLICY_FILE}): its sweep cannot "
-                  f"run here; ship {SWEEP_FILE} with the run, or retrain it in another RESULTS "
-                  "folder")
-            continue
-        if plan.complete:
-            work = f"trained; sweep {sweep_n} preferences"
-        else:
-            cfg = plan.config
-            origin = (f"resume from step {plan.resume_step:,}" if plan.resume_step else
-                      "from scratch")
-            work = (f"train {cfg.total_steps:,} steps ({origin}, {cfg.n_eval_preferences} "
-                    f"preferences every {cfg.eval_every:,}), then sweep {sweep_n} preferences")
-        seconds = estimate_run_s(plan, calibrations[plan.method], sweep_n)
-        estimates.append(seconds)
-        print(f"{name} to do: {work}  ~{format_duration(seconds)}")
+    for (method, fleet), members in groups.items():
+        training = [p for p in members if not p.complete]
+        if len(fleet) > 1:
+            print(f"  {method} fleet of seeds {' '.join(str(s) for s in fleet)} "
+                  f"({len(training)} to train together):")
+        for plan in members:
+            name = f"  {plan.method:<{width}}  seed {plan.seed:<3}"
+            if plan.complete and plan.swept:
+                print(f"{name} done ({RUN_FILE}, {SWEEP_FILE})")
+                continue
+            if plan.complete and not plan.run.has_policy():
+                print(f"{name} trained elsewhere ({RUN_FILE}, no {POLICY_FILE}): its sweep "
+                      f"cannot run here; ship {SWEEP_FILE} with the run, or retrain it in "
+                      "another RESULTS folder")
+                continue
+            if plan.complete:
+                work = f"trained; sweep {sweep_n} preferences"
+            else:
+                cfg = plan.config
+                origin = (f"resume from step {plan.resume_step:,}" if plan.resume_step else
+                          "from scratch")
+                work = (f"train {cfg.total_steps:,} steps ({origin}, {cfg.n_eval_preferences} "
+                        f"preferences every {cfg.eval_every:,}), then sweep {sweep_n} "
+                        "preferences")
+            print(f"{name} to do: {work}")
+        doable = [p for p in members if workable(p)]
+        if doable:
+            seconds = estimate_fleet_s(doable, calibrations[method, max(1, len(training))],
+                                       sweep_n)
+            estimates.append(seconds)
+            what = f"fleet of {len(training)}" if len(training) > 1 else "run"
+            print(f"  {'':<{width}}  ~{format_duration(seconds)} for this {what}")
     from e2m2.analysis.report import FIGURES_DIR, SUMMARY_CSV, SUMMARY_MD
 
     print(f"  figures + summary        {_figures_state(results_dir, profile, plans)} "
@@ -304,10 +357,12 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     serial = sum(estimates) + figures_s
     parallel = max(sum(estimates) / jobs, max(estimates)) + figures_s
     print(f"Estimated time: ~{format_duration(serial)} one at a time; "
-          f"~{format_duration(parallel)} with make -j{jobs} ({len(estimates)} run(s) left).")
+          f"~{format_duration(parallel)} with make -j{jobs} ({len(estimates)} fleet(s) or "
+          "run(s) left).")
     print(f"Assumptions: calibrated just now on this machine in {calibration_s:.1f} s "
-          f"({CALIBRATION_ENV_STEPS} env steps and {CALIBRATION_UPDATES} updates per method at "
-          f"the profile's network sizes, one torch thread per run); every evaluation episode "
+          f"({CALIBRATION_ENV_STEPS} fleet steps and {CALIBRATION_UPDATES} fleet updates per "
+          f"method and fleet size at the profile's network sizes and precision, one torch "
+          f"thread per fleet); every evaluation episode "
           f"lasts the full {_episode_limit(env)} steps (an upper bound); "
           f"{NOTEBOOK_START_S:.0f} s per notebook start; other load on the machine makes it "
           "slower.")
@@ -328,6 +383,9 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
                         help="preferences of each final sweep (default: the profile's)")
     parser.add_argument("--jobs", type=int, default=2,
                         help="also estimate make -jJOBS (default: 2)")
+    parser.add_argument("--fleet-size", type=int, default=None,
+                        help="runs per fleet, as make's FLEET_SIZE (default: all of a "
+                             "method's seeds in one fleet)")
     return parser
 
 
@@ -337,7 +395,8 @@ def run_plan(args: argparse.Namespace) -> int:
         seeds = (list(PROFILE_SEEDS[args.profile]) if args.seeds in (None, "")
                  else parse_seeds(args.seeds))
         print_plan(args.profile, args.env, parse_words(args.methods), seeds, args.results_dir,
-                   sweep_preferences=args.sweep_preferences, jobs=args.jobs)
+                   sweep_preferences=args.sweep_preferences, jobs=args.jobs,
+                   fleet_size=args.fleet_size)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
