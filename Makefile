@@ -116,7 +116,7 @@ fleet_runs  = $(foreach s,$(subst -, ,$(2)),$(RUN_ROOT)/$(1)/seed$(s)/run.json)
 
 # .DELETE_ON_ERROR spares run.json: the training writes it itself, last, once the run is complete;
 # a cell that fails after it (a plot) or a Ctrl-C there must not make the next make retrain it
-.PRECIOUS: $(RUN_FILES)
+.PRECIOUS: $(RUN_FILES) $(RUN_ROOT)/%/run.json
 define fleet_rule
 $(call fleet_runs,$(1),$(2)) $(if $(filter grouped-target,$(.FEATURES)),&:,:) | plan $(STAMP) $(KERNEL)
 	@mkdir -p $(EXECUTED)
@@ -125,6 +125,13 @@ $(call fleet_runs,$(1),$(2)) $(if $(filter grouped-target,$(.FEATURES)),&:,:) | 
 	@$(foreach f,$(call fleet_runs,$(1),$(2)),test -f $(f) || { echo "01_train finished without writing $(f)" >&2; exit 1; };)
 endef
 $(foreach m,$(METHODS),$(foreach f,$(FLEETS),$(eval $(call fleet_rule,$(m),$(f)))))
+
+# any other single run, e.g. `make results/quick/Ant-2x4/e2m2/seed7/run.json`: a fleet of one
+$(RUN_ROOT)/%/run.json: | plan $(STAMP) $(KERNEL)
+	@mkdir -p $(EXECUTED)
+	@test -f $@ || rm -f $(@D)/sweep.csv
+	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(run_method)_seed$(run_seed).ipynb -p method $(run_method) -p seed $(run_seed) -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) || exit 1
+	@test -f $@ || { echo "01_train finished without writing $@" >&2; exit 1; }
 
 $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json
 	@mkdir -p $(EXECUTED)

@@ -281,9 +281,9 @@ def parse_seeds(values: Any, name: str = "seeds") -> list[int]:
     if isinstance(values, int) and not isinstance(values, bool):
         values = [values]  # papermill's `-p seeds 3`
     items = values.replace(",", " ").split() if isinstance(values, str) else values
-    shown = values if isinstance(values, str) else " ".join(str(v) for v in values)
     if not isinstance(items, list | tuple) or not items:
-        raise ConfigError(f"{name}={shown!r} is not allowed: {allowed}")
+        raise ConfigError(f"{name}={values!r} is not allowed: {allowed}")
+    shown = values if isinstance(values, str) else " ".join(str(v) for v in values)
     seeds: list[int] = []
     for item in items:
         number = item

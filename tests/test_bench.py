@@ -42,7 +42,8 @@ def test_fleet_benchmark_table(tmp_path):
     from e2m2.bench.fleet import bench_fleet, paper_protocol_estimate
 
     df = bench_fleet(methods=("moma-td3",), sizes=(1, 2), precisions=("fp32", "bf16"),
-                     update_iterations=4, learning_steps=10, out_dir=str(tmp_path))
+                     update_iterations=2, learning_steps=4, out_dir=str(tmp_path),
+                     peak_size=256, eval_copies=4)
     assert df[["precision", "runs"]].values.tolist() == [["fp32", 1], ["fp32", 2],
                                                          ["bf16", 1], ["bf16", 2]]
     # the fleet's update work is S runs' work: a property of the networks, not the machine

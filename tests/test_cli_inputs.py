@@ -176,6 +176,9 @@ PARAMETER_CASES = [
     ("method", "type", 5), ("method", "range", "sac"), ("method", "empty", ""),
     ("seed", "type", "abc"), ("seed", "type", [1]), ("seed", "range", -1),
     ("seed", "range", 2**31), ("seed", "empty", ""),
+    # seeds: "" is no fleet (its default); repeated seeds are out of its range
+    ("seeds", "type", "0 x"), ("seeds", "type", 2.5), ("seeds", "range", "-1 2"),
+    ("seeds", "range", "3 3"), ("seeds", "range", [0, 2**31]),
     ("profile", "type", 5), ("profile", "range", "huge"), ("profile", "empty", ""),
     # results_dir: any string is a path; a number is not one
     ("results_dir", "type", 5), ("results_dir", "empty", ""),
@@ -203,7 +206,7 @@ def _one_line_config_error(call) -> str:
 def test_train_notebook_parameter(no_work, name, kind, value):
     parameters = {"profile": "smoke", "env": "Analytic-2", "results_dir": str(no_work),
                   name: value}
-    message = _one_line_config_error(lambda: notebook_support.train_config(**parameters))
+    message = _one_line_config_error(lambda: notebook_support.train_configs(**parameters))
     assert name in message or (name == "overrides" and "overrides" in message), message
 
 

@@ -34,8 +34,8 @@ SEEDS = [10, 11, 12]
 
 
 def _config(method: str, **kw) -> AlgorithmConfig:
-    return AlgorithmConfig(method=method, hidden_sizes=(32, 32), critic_hidden_sizes=(32, 32),
-                           batch_size=32, **kw)
+    return AlgorithmConfig(method=method, hidden_sizes=(16, 16), critic_hidden_sizes=(16, 16),
+                           batch_size=16, **kw)
 
 
 def _run_slice(batch: Batch, k: int) -> Batch:
@@ -64,7 +64,7 @@ def test_fleet_run_matches_its_solo_run_after_1000_updates(method):
     for k, solo in enumerate(solos):  # the same start: exactly
         assert _relative_gap(fleet, solo, k) == 0.0
     for i in range(1000):
-        batch = synthetic_batch(DIMS, 32, i, len(SEEDS))
+        batch = synthetic_batch(DIMS, 16, i, len(SEEDS))
         fleet.update(batch)
         for k, solo in enumerate(solos):
             solo.update(_run_slice(batch, k))
@@ -120,6 +120,7 @@ ANALYTIC = dict(env="Analytic-2", total_steps=3000, start_steps=500, eval_every=
                 critic_hidden_sizes=(64, 64), checkpoint_every=10_000, reference_point=(0.0, 0.0))
 
 
+@pytest.mark.slow  # four trainings of 3,000 steps: ~25 s (make test-slow, CI)
 def test_analytic_fleet_of_three_gives_each_seed_its_solo_hypervolume(tmp_path):
     base = build_config("smoke", method="e2m2", seed=0, results_dir=str(tmp_path / "fleet"),
                         **ANALYTIC)
@@ -234,3 +235,45 @@ def test_cli_trains_a_fleet_into_one_folder_per_run(tmp_path, capsys):
         assert json.loads((run / "config.json").read_text())["config"]["seed"] == seed
     assert np.isfinite(pd.read_csv(tmp_path / "smoke/Analytic-2/e2m2/seed2/metrics.csv")
                        .hypervolume).all()
+
+
+def test_deferred_checks_name_the_statistic_the_run_and_the_step_window():
+    from e2m2.learn.learner import LogKey, UpdateLogs
+    from e2m2.learn.loop import FleetLoops, PendingLogs
+
+    pending, loops = PendingLogs(["seed 4", "seed 9"]), FleetLoops(2)
+    critic = (LogKey("critic_loss"), LogKey("critic_grad_norm"))
+    actor = (*critic, LogKey("actor_loss"))
+    pending.add(101, UpdateLogs(critic, torch.tensor([[1.0, 2.0], [3.0, 4.0]])))
+    pending.add(102, UpdateLogs(actor, torch.tensor([[1.0, 2.0, 5.0], [3.0, 4.0, 6.0]])))
+    pending.drain(loops)  # finite: moved into each run's interval logs, in order
+    assert loops.runs[1].interval_logs[LogKey("critic_loss")] == [3.0, 3.0]
+    assert loops.runs[0].interval_logs[LogKey("actor_loss")] == [5.0]
+    assert pending.entries == []
+    pending.add(103, UpdateLogs(critic, torch.tensor([[1.0, 2.0], [3.0, 4.0]])))
+    pending.add(104, UpdateLogs(actor, torch.tensor([[1.0, 2.0, 5.0], [3.0, 4.0, float("nan")]])))
+    with pytest.raises(NonFiniteError, match=r"actor_loss is not finite for seed 9 at step 104 "
+                                             r"\(logs of steps 103-104 checked\)"):
+        pending.drain(loops)
+
+
+def test_a_deferred_nan_stops_the_loop_at_the_next_log_and_keeps_the_checkpoint(tmp_path,
+                                                                              monkeypatch):
+    import e2m2.learn.learner as learner_module
+
+    original = learner_module.Learner.__init__
+
+    def deferred(self, *args, **kw):  # the accelerator path, on the CPU
+        original(self, *args, **kw)
+        self.eager_checks = False
+        self.critics.layers[0].bias.register_hook(lambda g: g * float("nan")
+                                                  if self.updates >= 120 else g)
+
+    monkeypatch.setattr(learner_module.Learner, "__init__", deferred)
+    cfgs = fleet_configs(_small_ant(tmp_path, checkpoint_every=250, log_every=4), [3, 5])
+    with pytest.raises(NonFiniteError, match=r"critic_grad_norm is not finite for seed 3 at step "
+                                             r"320 \(logs of steps 317-320 checked\)"):
+        train_fleet(cfgs, progress=False)
+    manifest = json.loads((tmp_path / "smoke/Ant-2x4/moma-td3/fleet-seeds-3-5/checkpoint/"
+                           "manifest.json").read_text())
+    assert [e["step"] for e in manifest["checkpoints"]] == [250]

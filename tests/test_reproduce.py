@@ -76,7 +76,7 @@ def test_pipeline_writes_every_file_with_its_schema(pipeline):
         assert len(sweep) == PROFILE_SWEEP_PREFERENCES["smoke"]
         assert set(sweep["method"]) == {method} and set(sweep["step"]) == {cfg.total_steps}
         executed = results_dir / "smoke" / "executed"
-        assert (executed / f"01_train_{method}_seed0.ipynb").is_file()
+        assert (executed / f"01_train_{method}_seeds0.ipynb").is_file()  # a fleet of one
         assert (executed / f"02_preference_sweep_{method}_seed0.ipynb").is_file()
     for name in FIGURE_FILES:
         data = (results_dir / "smoke" / name).read_bytes()
@@ -208,6 +208,11 @@ def test_a_completed_training_is_never_deleted_by_make(tmp_path):
     training completed, or a Ctrl-C there, must not make the next make retrain the run."""
     done = _make("-pn", "plan", "PROFILE=smoke", f"RESULTS={tmp_path}")
     precious = [line for line in done.stdout.splitlines() if line.startswith(".PRECIOUS:")]
-    assert precious and f"{tmp_path}/smoke/Ant-2x4/%/run.json" in precious[0]
-    recipe = done.stdout[done.stdout.index(f"{tmp_path}/smoke/Ant-2x4/%/run.json:"):]
-    assert "rm -f $@" not in recipe.split("\n\n")[0]
+    assert precious
+    for method in ("e2m2", "moma-td3"):  # the fleets' targets and the one-run rule's
+        assert f"{tmp_path}/smoke/Ant-2x4/{method}/seed0/run.json" in precious[0].split()
+    assert f"{tmp_path}/smoke/Ant-2x4/%/run.json" in precious[0].split()
+    for rule in (f"{tmp_path}/smoke/Ant-2x4/e2m2/seed0/run.json:",
+                 f"{tmp_path}/smoke/Ant-2x4/%/run.json:"):
+        recipe = done.stdout[done.stdout.index(rule):]
+        assert "rm -f $@" not in recipe.split("\n\n")[0]

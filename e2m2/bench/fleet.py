@@ -111,8 +111,11 @@ def paper_hours(runs: int, learning_steps_per_s: float, random_steps_per_s: floa
 def bench_fleet(env: str = "Ant-2x4", methods: Sequence[str] = FLEET_METHODS,
                 sizes: Sequence[int] = FLEET_SIZES, precisions: Sequence[str] = PRECISIONS,
                 update_iterations: int = 60, learning_steps: int = 300,
-                out_dir: str = BENCH_DIR) -> pd.DataFrame:
-    """The table of the module docstring, one row per (method, fleet size, precision)."""
+                out_dir: str = BENCH_DIR, peak_size: int = 2048, eval_copies: int = 100
+                ) -> pd.DataFrame:
+    """The table of the module docstring, one row per (method, fleet size, precision);
+    ``peak_size`` is the matmul of the peaks, ``eval_copies`` the sweep timed for the
+    evaluation rate (smaller values only for tests)."""
     import torch
 
     from e2m2.bench.env import raw_batched_rate
@@ -122,10 +125,10 @@ def bench_fleet(env: str = "Ant-2x4", methods: Sequence[str] = FLEET_METHODS,
     from e2m2.envs.dims import Dims
 
     torch.set_num_threads(1)
-    peaks = {p: matmul_peak(p) for p in ("fp32", "bf16")}
+    peaks = {p: matmul_peak(p, peak_size) for p in ("fp32", "bf16")}
     dims = Dims.of(make_batched(env, 1))
     random_rate = raw_batched_rate(env, steps=500)  # warm-up steps/s of one copy
-    eval_s = eval_copy_step_s(env)
+    eval_s = eval_copy_step_s(env, eval_copies)
     rows = []
     for method in methods:
         for precision in precisions:

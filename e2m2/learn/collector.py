@@ -92,10 +92,12 @@ class Collector:
         run_of: the run of every copy (``N`` indices into ``rngs``); default: all copies
             belong to run 0.
         exploration_noise: std of the Gaussian noise added to the policy's actions.
+        run_names: how errors name each run (default ``run <k>``).
     """
 
     def __init__(self, env: Any, rngs: Sequence[np.random.Generator],
-                 run_of: Sequence[int] | None = None, exploration_noise: float = 0.1):
+                 run_of: Sequence[int] | None = None, exploration_noise: float = 0.1,
+                 run_names: Sequence[str] | None = None):
         n = env.num_envs
         self.env = env
         self.rngs = list(rngs)
@@ -104,6 +106,8 @@ class Collector:
             raise ValueError(f"run_of={list(self.run_of)} must give each of the {n} env copies "
                              f"a run in [0, {len(self.rngs)})")
         self.exploration_noise = float(exploration_noise)
+        self.run_names = (list(run_names) if run_names is not None
+                          else [f"run {k}" for k in range(len(self.rngs))])
         d = env.n_objectives
         self._action_shape = (env.n_agents, env.action_dim)
         self.obs = self.state = None
@@ -138,7 +142,10 @@ class Collector:
             return np.stack([self._rng(i).uniform(low, 1.0) for i in range(n)])
         actions = policy(self.obs, self.preferences).astype(np.float64)
         if not np.isfinite(actions).all():
-            raise NonFiniteError("actor output (action) is not finite")
+            copy = int(np.flatnonzero(~np.isfinite(actions.reshape(len(actions), -1)).all(
+                axis=1))[0])
+            raise NonFiniteError(f"actor output (action) is not finite (env copy {copy}, "
+                                 f"{self.run_names[int(self.run_of[copy])]})")
         noise = np.stack([self._rng(i).normal(0.0, self.exploration_noise, self._action_shape)
                           for i in range(n)])
         return np.clip(actions + noise, -1.0, 1.0)

@@ -376,7 +376,8 @@ def build_run(cfgs: RunConfig | Sequence[RunConfig], env_options: dict | None = 
     replay = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), dims, [s[1] for s in streams],
                           device=cfg.device)
     collector = Collector(env, [np.random.default_rng(s[3]) for s in streams],
-                          run_of=range(len(cfgs)), exploration_noise=cfg.exploration_noise)
+                          run_of=range(len(cfgs)), exploration_noise=cfg.exploration_noise,
+                          run_names=learner.run_names)
     collector.reset(seed=[s[2] for s in streams])
     evaluator = SweepEvaluator(cfg.env, evaluation_sweep(cfg.n_eval_preferences, dims.n_objectives),
                                cfg.episodes_per_preference, cfg.eval_seed, env_options)
