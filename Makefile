@@ -99,18 +99,21 @@ PAPERMILL     := TQDM_MININTERVAL=30 $(VENV)/bin/papermill -k e2m2 --log-output 
 run_method     = $(patsubst %/,%,$(dir $*))
 run_seed       = $(patsubst seed%,%,$(notdir $*))
 
-reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke [SEEDS= METHODS= RESULTS=]: train, sweep, draw
+reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke [SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION=]: train, sweep, draw
 	@echo "reproduce: done -> $(RESULTS)/$(PROFILE)/summary.md and $(RESULTS)/$(PROFILE)/figures/"
 
 plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
-	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1)
+	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION))
 
 # Each method's seeds train as fleets of FLEET_SIZE runs (default: all of them, one fleet per
 # method, so `make -j2` keeps one fleet per core); FLEET_SIZE=1 trains run by run. A fleet is
 # one 01_train call (papermill -p seeds "0 1 2") whose targets are its runs' run.json files (a
 # grouped target: one recipe makes them all; runs already complete are left alone by it).
 FLEET_SIZE ?= $(words $(SEEDS))
+# PRECISION=bf16 trains with bf16 matmuls (fp32 master weights); empty: the profile's (fp32)
+PRECISION  ?=
+TRAIN_OVERRIDES = $(if $(PRECISION),-p overrides "precision=$(PRECISION)")
 FLEETS     := $(shell $(PROFILE_PY) -c 'import sys; n = max(1, int(sys.argv[1])); s = sys.argv[2:]; print(*("-".join(s[i:i + n]) for i in range(0, len(s), n)))' $(or $(FLEET_SIZE),1) $(SEEDS) 2>/dev/null)
 fleet_runs  = $(foreach s,$(subst -, ,$(2)),$(RUN_ROOT)/$(1)/seed$(s)/run.json)
 
@@ -121,7 +124,7 @@ define fleet_rule
 $(call fleet_runs,$(1),$(2)) $(if $(filter grouped-target,$(.FEATURES)),&:,:) | plan $(STAMP) $(KERNEL)
 	@mkdir -p $(EXECUTED)
 	@$(foreach f,$(call fleet_runs,$(1),$(2)),test -f $(f) || rm -f $(dir $(f))sweep.csv;)
-	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(1)_seeds$(2).ipynb -p method $(1) -p seeds "$(subst -, ,$(2))" -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) || exit 1
+	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(1)_seeds$(2).ipynb -p method $(1) -p seeds "$(subst -, ,$(2))" -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) $(TRAIN_OVERRIDES) || exit 1
 	@$(foreach f,$(call fleet_runs,$(1),$(2)),test -f $(f) || { echo "01_train finished without writing $(f)" >&2; exit 1; };)
 endef
 $(foreach m,$(METHODS),$(foreach f,$(FLEETS),$(eval $(call fleet_rule,$(m),$(f)))))
@@ -130,7 +133,7 @@ $(foreach m,$(METHODS),$(foreach f,$(FLEETS),$(eval $(call fleet_rule,$(m),$(f))
 $(RUN_ROOT)/%/run.json: | plan $(STAMP) $(KERNEL)
 	@mkdir -p $(EXECUTED)
 	@test -f $@ || rm -f $(@D)/sweep.csv
-	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(run_method)_seed$(run_seed).ipynb -p method $(run_method) -p seed $(run_seed) -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) || exit 1
+	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(run_method)_seed$(run_seed).ipynb -p method $(run_method) -p seed $(run_seed) -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) $(TRAIN_OVERRIDES) || exit 1
 	@test -f $@ || { echo "01_train finished without writing $@" >&2; exit 1; }
 
 $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json

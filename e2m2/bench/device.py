@@ -5,7 +5,8 @@ prints, per method and fleet size: the update's ms per fleet step (measured insi
 training loop, which synchronises only when it acts), the env step's ms per fleet step (the
 batched CPU stepper of one copy per run), steps/s per run, and the paper protocol's
 extrapolated wall time on this machine (each method's 5 seeds as one fleet, the two fleets one
-after the other on the one device). Writes ``results/bench/device.csv``.
+after the other on the one device), and whether 4 threads step 4 envs faster than one
+(:func:`e2m2.bench.env.threaded_mj_step_speedup`). Writes ``results/bench/device.csv``.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def device_check(device: str = "cuda", env: str = "Ant-2x4",
     """The table of the module docstring (one row per method and fleet size)."""
     import torch
 
-    from e2m2.bench.env import raw_batched_rate
+    from e2m2.bench.env import raw_batched_rate, threaded_mj_step_speedup
     from e2m2.bench.fleet import eval_copy_step_s, measure_training, paper_hours
 
     name = torch.cuda.get_device_name(0) if device.startswith("cuda") else "cpu"
@@ -61,6 +62,8 @@ def device_check(device: str = "cuda", env: str = "Ant-2x4",
                          "paper_fleet_hours": paper_hours(runs, rate, random_rate / runs,
                                                           eval_s, env)})
     df = pd.DataFrame(rows)
+    # could a fleet's env copies step on several cores by threads? (4 threads, 4 envs)
+    df["env_thread_speedup_4"] = threaded_mj_step_speedup(env, threads=4)
     five = df[df.runs == 5].paper_fleet_hours
     df["paper_protocol_hours_fleets_in_turn"] = five.sum() if len(five) == len(methods) else None
     write_table(df, "device", out_dir)

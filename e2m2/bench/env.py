@@ -155,3 +155,38 @@ def raw_batched_rate(env_name: str = "Ant-2x4", steps: int = 2000) -> float:
         return steps
 
     return _median_rate(run, 3)
+
+
+def threaded_mj_step_speedup(env_name: str = "Ant-2x4", threads: int = 2,
+                             steps: int = 400) -> float:
+    """Does ``mujoco.mj_step`` release the GIL? ``threads`` Python threads each step their own
+    one-copy batched env ``steps`` times; returns (sequential time) / (threaded time).
+
+    About ``threads`` (on that many free cores) means env stepping of a fleet can use threads
+    over env copies; about 1 means the GIL serialises it (the physics is only part of a step:
+    observations and rewards are NumPy work under the GIL either way).
+    """
+    import threading
+
+    from e2m2.envs import make_batched
+
+    envs = [make_batched(env_name, 1) for _ in range(threads)]
+    acts = np.random.default_rng(0).uniform(
+        -1, 1, (steps, 1, envs[0].n_agents, envs[0].action_dim))
+
+    def work(env) -> None:
+        env.reset(seed=0)
+        for a in acts:
+            env.step(a)
+
+    start = time.perf_counter()
+    for env in envs:
+        work(env)
+    sequential = time.perf_counter() - start
+    workers = [threading.Thread(target=work, args=(env,)) for env in envs]
+    start = time.perf_counter()
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join()
+    return sequential / (time.perf_counter() - start)

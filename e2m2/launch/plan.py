@@ -103,9 +103,12 @@ def parse_seeds(text: str | Sequence[int | str]) -> list[int]:
 
 
 def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[int],
-              results_dir: str, fleet_size: int | None = None) -> list[RunPlan]:
+              results_dir: str, fleet_size: int | None = None,
+              precision: str | None = None) -> list[RunPlan]:
     """The state of every (method, seed) run, the seeds grouped into fleets of
-    ``fleet_size`` (None: one fleet per method); validates the names (ConfigError)."""
+    ``fleet_size`` (None: one fleet per method), at ``precision`` (None: the profile's);
+    validates the names (ConfigError)."""
+    extra = {} if precision is None else {"precision": precision}
     if not methods:
         raise ConfigError(f"methods={list(methods)!r} is not allowed: at least one of "
                           f"{', '.join(METHODS)}")
@@ -119,7 +122,7 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
     for method in methods:
         for group in fleets_of(list(seeds), fleet_size):
             cfgs = [build_config(profile, env=env, method=method, seed=seed,
-                                 results_dir=results_dir) for seed in group]
+                                 results_dir=results_dir, **extra) for seed in group]
             left = [c for c in cfgs if not RunDir(c.run_dir()).is_complete()]
             # the incomplete runs train (and checkpoint) as one fleet, as train_fleet does
             fleet = fleet_dir([c.run_dir() for c in left], [c.seed for c in left]) if left \
@@ -267,7 +270,7 @@ def _figures_state(results_dir: str, profile: str, plans: Sequence[RunPlan]) -> 
 
 def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], results_dir: str,
                sweep_preferences: int | None = None, jobs: int = 2,
-               fleet_size: int | None = None) -> None:
+               fleet_size: int | None = None, precision: str | None = None) -> None:
     """Print what ``make reproduce`` will run and an estimate of how long it will take.
 
     Args:
@@ -277,6 +280,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
             :data:`e2m2.config.PROFILE_SWEEP_PREFERENCES`.
         jobs: also estimate the wall time of ``make -j<jobs>`` (fleets are single-threaded).
         fleet_size: runs per fleet (``make``'s FLEET_SIZE); None = all of a method's seeds.
+        precision: ``fp32`` or ``bf16`` (``make``'s PRECISION); None = the profile's.
 
     Raises:
         ConfigError: an unknown profile, env, method, a bad seed or count (nothing is printed).
@@ -291,7 +295,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     if fleet_size is not None and not (isinstance(fleet_size, int) and fleet_size >= 1):
         raise ConfigError(f"fleet_size={fleet_size!r} is not allowed: an integer >= 1")
     sweep_n = PROFILE_SWEEP_PREFERENCES[profile] if sweep_preferences is None else sweep_preferences
-    plans = plan_runs(profile, env, methods, seeds, results_dir, fleet_size)
+    plans = plan_runs(profile, env, methods, seeds, results_dir, fleet_size, precision)
     print(f"make reproduce: profile {profile}, env {env}, methods {' '.join(methods)}, "
           f"seeds {' '.join(str(s) for s in seeds)} -> {Path(results_dir) / profile}")
 
@@ -386,6 +390,8 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     parser.add_argument("--fleet-size", type=int, default=None,
                         help="runs per fleet, as make's FLEET_SIZE (default: all of a "
                              "method's seeds in one fleet)")
+    parser.add_argument("--precision", default=None,
+                        help="fp32 or bf16, as make's PRECISION (default: the profile's)")
     return parser
 
 
@@ -396,7 +402,7 @@ def run_plan(args: argparse.Namespace) -> int:
                  else parse_seeds(args.seeds))
         print_plan(args.profile, args.env, parse_words(args.methods), seeds, args.results_dir,
                    sweep_preferences=args.sweep_preferences, jobs=args.jobs,
-                   fleet_size=args.fleet_size)
+                   fleet_size=args.fleet_size, precision=args.precision or None)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
