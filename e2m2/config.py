@@ -27,6 +27,8 @@ from e2m2.methods import METHODS, MethodSpec, get_method
 
 PRECISIONS = ("fp32", "bf16")
 """Matmul precisions of the update (:attr:`AlgorithmConfig.precision`)."""
+CAPTURES = ("none", "compile")
+"""How the update's losses run (:attr:`AlgorithmConfig.capture`)."""
 
 PROFILES = ("smoke", "quick", "paper")
 
@@ -110,6 +112,10 @@ class AlgorithmConfig:
     precision: str = "fp32"
     """Matmul precision of the update: ``fp32``, or ``bf16`` (bf16 matmuls, fp32 master
     weights, optimiser state, targets and losses; acting is always fp32)."""
+    capture: str = "none"
+    """``compile``: the critic and actor losses (forward and backward) through
+    ``torch.compile``, falling back to eager with one warning where it cannot compile;
+    ``none``: eager (the default; bit for bit reproducible)."""
 
     @property
     def spec(self) -> MethodSpec:
@@ -142,6 +148,7 @@ class AlgorithmConfig:
         _real("grad_clip", self.grad_clip, 0.0, 1e6)
         _check(self.precision in PRECISIONS, "precision", self.precision,
                f"one of {', '.join(PRECISIONS)}")
+        _check(self.capture in CAPTURES, "capture", self.capture, f"one of {', '.join(CAPTURES)}")
 
 
 @dataclass(frozen=True)

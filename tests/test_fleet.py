@@ -277,3 +277,39 @@ def test_a_deferred_nan_stops_the_loop_at_the_next_log_and_keeps_the_checkpoint(
     manifest = json.loads((tmp_path / "smoke/Ant-2x4/moma-td3/fleet-seeds-3-5/checkpoint/"
                            "manifest.json").read_text())
     assert [e["step"] for e in manifest["checkpoints"]] == [250]
+
+
+# --- optional capture of the update -----------------------------------------------------------
+def _params(learner):
+    return [p.detach().clone() for p in [*learner.actor.parameters(),
+                                         *learner.critics.parameters()]]
+
+
+@pytest.mark.slow  # compiling the two losses takes ~15-30 s on this CPU
+@pytest.mark.parametrize("method", ["e2m2", "moma-td3"])
+def test_compiled_update_equals_the_eager_one(method):
+    eager, compiled = (Learner(_config(method, capture=c), DIMS, SEEDS[:2])
+                       for c in ("none", "compile"))
+    for i in range(6):
+        batch = synthetic_batch(DIMS, 16, i, 2)
+        logs_e, logs_c = eager.update(batch), compiled.update(batch)
+        torch.testing.assert_close(logs_c.values, logs_e.values, rtol=1e-4, atol=1e-5)
+    for a, b in zip(_params(compiled), _params(eager), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_capture_falls_back_to_eager_with_one_warning(monkeypatch, capsys):
+    def broken_compile(fn, **kw):
+        def call(*args):
+            raise RuntimeError("no C++ compiler found\nmore detail")
+        return call
+
+    monkeypatch.setattr(torch, "compile", broken_compile)
+    eager = Learner(_config("e2m2"), DIMS, SEEDS[:2])
+    fallback = Learner(_config("e2m2", capture="compile"), DIMS, SEEDS[:2])
+    for i in range(3):
+        batch = synthetic_batch(DIMS, 16, i, 2)
+        assert torch.equal(fallback.update(batch).values, eager.update(batch).values)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all("running it eagerly" in line for line in err)  # critic, actor
+    assert "RuntimeError: no C++ compiler found" in err[0]

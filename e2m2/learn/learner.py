@@ -92,6 +92,26 @@ def _adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
         return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
+def _compiled(name: str, fn, table: dict):
+    """``torch.compile(fn)`` whose first call falls back to ``fn`` itself, with one line on
+    stderr, when this machine cannot compile (no C++ compiler, an unsupported op)."""
+    import sys
+
+    compiled = torch.compile(fn, dynamic=False)
+
+    def first_call(*args):
+        try:
+            out = compiled(*args)
+        except Exception as err:  # noqa: BLE001 - any compile failure: run eagerly instead
+            print(f"warning: torch.compile of the {name} loss failed ({type(err).__name__}: "
+                  f"{str(err).splitlines()[0][:120]}); running it eagerly", file=sys.stderr)
+            table[name] = fn
+            return fn(*args)
+        table[name] = compiled
+        return out
+    return first_call
+
+
 class UpdateLogs(NamedTuple):
     """One update's logs, still on the learner's device (read them in bulk, rarely)."""
 
@@ -159,6 +179,10 @@ class Learner:
         # action from the current policy and every other agent's from the buffer
         n = dims.n_agents
         self._own_agent = torch.eye(n, dtype=torch.bool, device=self.device).view(1, n, 1, n, 1)
+        self._losses = {"critic": self.critic_loss, "actor": self.actor_loss}
+        if cfg.capture == "compile":  # each entry replaces itself after its first call
+            for name, fn in list(self._losses.items()):
+                self._losses[name] = _compiled(name, fn, self._losses)
 
     def _autocast(self):
         """bf16 matmuls under ``cfg.precision == "bf16"`` (AMX on CPUs that have it, tensor
@@ -217,21 +241,32 @@ class Learner:
                              for g in self.generators])
         return noise.mul_(cfg.policy_noise).clamp_(-cfg.noise_clip, cfg.noise_clip)
 
-    def critic_target(self, batch: Batch) -> Tensor:
-        """TD target ``y [runs, B, d]`` (MOMA-AC critic update, steps 1-3), fp32."""
+    def critic_target(self, batch: Batch, noise: Tensor | None = None) -> Tensor:
+        """TD target ``y [runs, B, d]`` (MOMA-AC critic update, steps 1-3), fp32; TD3's
+        smoothing ``noise`` is drawn here unless given."""
         cfg = self.cfg
         with torch.no_grad():
             with self._autocast():
                 next_actions = self.actor_target(batch.next_obs, batch.preferences).float()
             if cfg.spec.is_td3:
-                next_actions = (next_actions + self.target_noise(next_actions.shape)
-                                ).clamp_(-1.0, 1.0)
+                if noise is None:
+                    noise = self.target_noise(next_actions.shape)
+                next_actions = (next_actions + noise).clamp_(-1.0, 1.0)
             with self._autocast():
                 q_next = self.critic_targets(batch.next_state, next_actions, batch.preferences)
             q_next = pessimistic_target(q_next.float(), batch.preferences)
             # terminated is 1 only for true terminations: truncated steps still bootstrap
             not_done = (1.0 - batch.terminated).unsqueeze(-1)
             return batch.rewards + cfg.gamma * not_done * q_next
+
+    def critic_loss(self, batch: Batch, noise: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Per-run critic loss ``[runs]`` (each critic's mean squared TD error over batch and
+        objectives, summed over the critics) and ``Q [runs, n, B, d]`` before the step."""
+        target = self.critic_target(batch, noise)
+        with self._autocast():
+            q = self.critics(batch.state, batch.actions, batch.preferences)
+        q = q.float()
+        return (q - target.unsqueeze(1)).square().mean(dim=(2, 3)).sum(dim=1), q
 
     def actor_loss(self, batch: Batch) -> tuple[Tensor, Tensor | None]:
         """Per-run actor loss ``[runs]`` (MOMA-AC actor update; E2M2 eq. 3) and E2M2's router
@@ -281,11 +316,11 @@ class Learner:
         # i.e. each critic's F.mse_loss over batch and objectives, summed over the critics (as
         # CleanRL's TD3 qf1_loss + qf2_loss); the sum keeps each critic's gradient that of its
         # own MSE, and the sum over runs each run's gradient that of its own loss
-        target = self.critic_target(batch)
-        with self._autocast():
-            q = self.critics(batch.state, batch.actions, batch.preferences)
-        q = q.float()  # [runs, n, B, d]
-        critic_loss = (q - target.unsqueeze(1)).square().mean(dim=(2, 3)).sum(dim=1)  # [runs]
+        noise = None
+        if cfg.spec.is_td3:  # drawn outside the (possibly compiled) loss: generators stay eager
+            shape = (runs, batch.obs.shape[1], self.dims.n_agents, self.dims.action_dim)
+            noise = self.target_noise(torch.Size(shape))
+        critic_loss, q = self._losses["critic"](batch, noise)  # [runs], [runs, n, B, d]
         self.critic_optim.zero_grad(set_to_none=True)
         critic_loss.sum().backward()
         critic_norm = self._clip(self._critic_params)
@@ -299,7 +334,7 @@ class Learner:
 
         # --- delayed actor and targets (TD3: every 2nd call, as in Fujimoto et al.)
         if self.updates % cfg.effective_policy_delay == 0:
-            actor_loss, alpha = self.actor_loss(batch)
+            actor_loss, alpha = self._losses["actor"](batch)
             self.actor_optim.zero_grad(set_to_none=True)
             actor_loss.sum().backward()
             actor_norm = self._clip(self._actor_params)
