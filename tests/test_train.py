@@ -31,10 +31,11 @@ def _final_sweep(run_dir: str) -> pd.DataFrame:
     return ev[ev.step == ev.step.max()]
 
 
-@pytest.mark.parametrize("method", ["moma-td3", "e2m2"])
-def test_learns_the_analytic_front(tmp_path, method):
+@pytest.mark.parametrize("method, precision", [("moma-td3", "fp32"), ("e2m2", "fp32"),
+                                               ("moma-td3", "bf16"), ("e2m2", "bf16")])
+def test_learns_the_analytic_front(tmp_path, method, precision):
     cfg = build_config("smoke", method=method, seed=0, results_dir=str(tmp_path),
-                       **LEARNING_BUDGET)
+                       precision=precision, **LEARNING_BUDGET)
     result = train(cfg, progress=False)
     prefs = evaluation_sweep(10)
     optimal_hv = analytic.optimal_sweep_hypervolume(prefs)
