@@ -178,25 +178,46 @@ def _version(distribution: str) -> str | None:
         return None
 
 
-def provenance() -> dict[str, Any]:
+OUTPUT_FOLDERS = ("results",)
+"""Top-level folders of the repository that hold outputs, not code: files in them never make
+the tree dirty (a fleet's first run folder must not make its second run's record dirty)."""
+
+
+def git_state(folder: Path, outputs: Sequence[str | os.PathLike] = ()
+              ) -> tuple[str | None, bool | None]:
+    """``(HEAD commit, dirty)`` of the repository holding ``folder`` (None, None without one);
+    see :func:`provenance` for what counts as dirty."""
+    top = _git(["rev-parse", "--show-toplevel"], folder)
+    if top is None:
+        return None, None
+    head = _git(["rev-parse", "HEAD"], folder)
+    root = Path(top.strip())
+    excluded = [root / name for name in OUTPUT_FOLDERS] + [Path(p).resolve() for p in outputs]
+    status = _git(["status", "--porcelain", "-z", "--untracked-files=all"], folder)
+    dirty = None if status is None else any(
+        not _inside(root / entry[3:], excluded) for entry in status.split("\0")
+        if len(entry) > 3)
+    return (head.strip() if head else None), dirty
+
+
+def _inside(path: Path, folders: Sequence[Path]) -> bool:
+    path = path.resolve()
+    return any(path == folder or folder in path.parents for folder in folders)
+
+
+def provenance(outputs: Sequence[str | os.PathLike] = ()) -> dict[str, Any]:
     """Where and with what a result was made: code version, packages, machine.
 
     Keys: ``git_commit`` (HEAD of the repository that contains this package, or None: no git,
     no repository, or no commit yet), ``git_dirty`` (True when tracked files are modified or
-    untracked, non-ignored files exist; None without a repository), ``packages`` (distribution
+    untracked, non-ignored files exist outside the output folders, :data:`OUTPUT_FOLDERS`
+    and ``outputs``; None without a repository), ``packages`` (distribution
     -> version or None, read from metadata so that nothing heavy is imported), ``python``,
     ``python_executable``, ``platform``, ``machine``, ``cpu_model`` (``/proc/cpuinfo``),
     ``cpu_count`` (logical CPUs), ``cpus_usable`` (this process's affinity), ``hostname``.
     Callers add torch threads and GPU themselves (this module never imports torch).
     """
-    package_dir = Path(__file__).resolve().parent
-    top = _git(["rev-parse", "--show-toplevel"], package_dir)
-    commit = dirty = None
-    if top is not None:
-        head = _git(["rev-parse", "HEAD"], package_dir)
-        commit = head.strip() if head else None
-        status = _git(["status", "--porcelain"], package_dir)
-        dirty = None if status is None else status.strip() != ""
+    commit, dirty = git_state(Path(__file__).resolve().parent, outputs)
     usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     return {
         "git_commit": commit,

@@ -233,7 +233,9 @@ def write_config(run_dir: str | os.PathLike, config: Mapping[str, Any],
     clash = sorted({"config", "provenance", "started_at"} & set(extra))
     if clash:
         raise ValueError(f"extra keys {clash} are not allowed: config.json sets them itself")
-    document = {"config": dict(config), "provenance": provenance(), **extra,
+    # outputs are not code: this run's folder and its results root never make the tree dirty
+    outputs = [run_dir] + ([config["results_dir"]] if config.get("results_dir") else [])
+    document = {"config": dict(config), "provenance": provenance(outputs), **extra,
                 "started_at": now()}
     atomic_write_json(Path(run_dir) / CONFIG_FILE, document)
     return document

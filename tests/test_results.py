@@ -364,3 +364,30 @@ def test_summarize_rejects_unequal_budgets(tmp_path):
     behind = metrics[~((metrics.method == "e2m2") & (metrics.step == 2000))]
     with pytest.raises(ValueError, match="equal budgets"):
         summarize(behind)
+
+
+def test_outputs_never_make_the_tree_dirty_code_does(tmp_path):
+    import subprocess
+
+    from e2m2.io import git_state
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("add", "code.py")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    commit, dirty = git_state(tmp_path)
+    assert len(commit) == 40 and dirty is False
+    (tmp_path / "results" / "quick" / "seed0").mkdir(parents=True)
+    (tmp_path / "results" / "quick" / "seed0" / "config.json").write_text("{}")
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "metrics.csv").write_text("a\n")
+    assert git_state(tmp_path)[1] is True  # an output folder it was not told about
+    assert git_state(tmp_path, [tmp_path / "elsewhere"])[1] is False
+    (tmp_path / "new_module.py").write_text("y = 2\n")  # untracked code
+    assert git_state(tmp_path, [tmp_path / "elsewhere"])[1] is True
+    (tmp_path / "new_module.py").unlink()
+    (tmp_path / "code.py").write_text("x = 2\n")  # a tracked file changed
+    assert git_state(tmp_path, [tmp_path / "elsewhere"])[1] is True
