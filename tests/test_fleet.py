@@ -313,3 +313,21 @@ def test_capture_falls_back_to_eager_with_one_warning(monkeypatch, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all("running it eagerly" in line for line in err)  # critic, actor
     assert "RuntimeError: no C++ compiler found" in err[0]
+
+
+def test_a_fleet_killed_between_its_runs_completions_resumes_whole(tmp_path):
+    import shutil
+
+    full = train_fleet(fleet_configs(_small_ant(tmp_path / "full"), [3, 5]), progress=False)
+    cut = fleet_configs(_small_ant(tmp_path / "cut"), [3, 5])
+    with pytest.raises(TrainingInterrupted):
+        train_fleet(cut, progress=False, stop_at_step=200)
+    # as if killed in _finish after run 0's run.json: run 0 complete, run 1 not, checkpoint kept
+    shutil.rmtree(cut[0].run_dir())
+    shutil.copytree(full[0].run_dir, cut[0].run_dir())
+    resumed = train_fleet(cut, progress=False)
+    assert [r.status for r in resumed] == ["resumed", "resumed"]
+    for a, b in zip(full, resumed, strict=True):
+        for name, frame in _files(a.run_dir).items():
+            if frame is not None:
+                pd.testing.assert_frame_equal(frame, _files(b.run_dir)[name], obj=name)

@@ -320,8 +320,8 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     for (method, fleet), members in groups.items():
         training = [p for p in members if not p.complete]
         if len(fleet) > 1:
-            print(f"  {method} fleet of seeds {' '.join(str(s) for s in fleet)} "
-                  f"({len(training)} to train together):")
+            state = (f"{len(training)} to train together" if training else "all trained")
+            print(f"  {method} fleet of seeds {' '.join(str(s) for s in fleet)} ({state}):")
         for plan in members:
             name = f"  {plan.method:<{width}}  seed {plan.seed:<3}"
             if plan.complete and plan.swept:

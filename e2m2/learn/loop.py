@@ -242,7 +242,11 @@ def train_fleet(cfgs: Sequence[RunConfig], progress: bool = True,
             return True
         return False
 
-    todo = [i for i in range(len(cfgs)) if not done(i)]
+    # a fleet killed while writing its runs' run.json files leaves some complete beside its
+    # checkpoint: it resumes whole (the complete runs' files come out the same again)
+    whole = len(runs) > 1 and fleet_dir([r.path for r in runs],
+                                        [c.seed for c in cfgs]).has_checkpoint()
+    todo = list(range(len(cfgs))) if whole else [i for i in range(len(cfgs)) if not done(i)]
     if todo:
         # the locks first: Ctrl-C while waiting for one must stop the wait (default handler)
         with contextlib.ExitStack() as locks:
@@ -250,7 +254,7 @@ def train_fleet(cfgs: Sequence[RunConfig], progress: bool = True,
                 locks.enter_context(run_lock(runs[i], wait))
             interrupt = locks.enter_context(interrupt_flag())
             for i in todo:  # finished meanwhile, or killed before removing its checkpoints
-                if runs[i].is_complete():
+                if runs[i].is_complete() and not whole:
                     shutil.rmtree(runs[i].checkpoint_dir, ignore_errors=True)
                     results[i] = TrainResult(str(runs[i].path), "already complete",
                                              runs[i].read_metrics())
@@ -521,6 +525,10 @@ def _finish(cfgs: list[RunConfig], runs: list[RunDir], fleet: RunDir, parts: Run
         atomic_torch_save({"config_json": json.dumps(cfg.flat_json()),
                            "dims": learner.dims.as_list(), "actor": learner.actor_state(k)},
                           run.policy)
+    # every run.json last and together: a kill in between leaves as few runs as possible
+    # complete without the others (those would start over, the fleet's checkpoint unused)
+    for k, (cfg, run) in enumerate(zip(cfgs, runs, strict=True)):
+        loop = parts.loops.runs[k]
         run.write_run_json({
             "env": cfg.env, "method": cfg.method, "seed": cfg.seed, "total_steps": loop.step,
             "final": {key: last_eval[k][key]
