@@ -56,7 +56,8 @@ def _relative_gap(fleet: Learner, solo: Learner, k: int) -> float:
 TOLERANCE = {"e2m2": 1e-5, "moma-ddpg": 1e-5, "moma-td3": 2e-2}
 
 
-@pytest.mark.parametrize("method", sorted(TOLERANCE))
+@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow) if m == "moma-ddpg"
+                                    else m for m in sorted(TOLERANCE)])
 def test_fleet_run_matches_its_solo_run_after_1000_updates(method):
     cfg = _config(method)
     fleet = Learner(cfg, DIMS, SEEDS)
@@ -153,7 +154,8 @@ def _files(run_dir):
     return out
 
 
-@pytest.mark.parametrize("stop", [200, 333])  # at a checkpoint step, and between two
+@pytest.mark.parametrize("stop", [200, pytest.param(333, marks=pytest.mark.slow)])  # at a
+# checkpoint step, and between two (slow: make test stays under 5 minutes)
 def test_fleet_resumes_bit_for_bit_and_each_run_remembers_its_fleet(tmp_path, stop):
     full = train_fleet(fleet_configs(_small_ant(tmp_path / "full"), [3, 5]), progress=False)
     cut_cfgs = fleet_configs(_small_ant(tmp_path / "cut"), [3, 5])
@@ -315,6 +317,7 @@ def test_capture_falls_back_to_eager_with_one_warning(monkeypatch, capsys):
     assert "RuntimeError: no C++ compiler found" in err[0]
 
 
+@pytest.mark.slow  # two fleets and a resume (~15 s)
 def test_a_fleet_killed_between_its_runs_completions_resumes_whole(tmp_path):
     import shutil
 

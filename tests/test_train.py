@@ -31,8 +31,10 @@ def _final_sweep(run_dir: str) -> pd.DataFrame:
     return ev[ev.step == ev.step.max()]
 
 
-@pytest.mark.parametrize("method, precision", [("moma-td3", "fp32"), ("e2m2", "fp32"),
-                                               ("moma-td3", "bf16"), ("e2m2", "bf16")])
+@pytest.mark.parametrize("method, precision", [
+    ("moma-td3", "fp32"), ("e2m2", "fp32"),
+    pytest.param("moma-td3", "bf16", marks=pytest.mark.slow),  # slow: make test stays < 5 min
+    pytest.param("e2m2", "bf16", marks=pytest.mark.slow)])
 def test_learns_the_analytic_front(tmp_path, method, precision):
     cfg = build_config("smoke", method=method, seed=0, results_dir=str(tmp_path),
                        precision=precision, **LEARNING_BUDGET)
