@@ -56,8 +56,8 @@ def _relative_gap(fleet: Learner, solo: Learner, k: int) -> float:
 TOLERANCE = {"e2m2": 1e-5, "moma-ddpg": 1e-5, "moma-td3": 2e-2}
 
 
-@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow) if m == "moma-ddpg"
-                                    else m for m in sorted(TOLERANCE)])
+@pytest.mark.parametrize("method", [m if m == "e2m2" else pytest.param(m, marks=pytest.mark.slow)
+                                    for m in sorted(TOLERANCE)])  # slow: make test < 5 min
 def test_fleet_run_matches_its_solo_run_after_1000_updates(method):
     cfg = _config(method)
     fleet = Learner(cfg, DIMS, SEEDS)
@@ -259,6 +259,7 @@ def test_deferred_checks_name_the_statistic_the_run_and_the_step_window():
         pending.drain(loops)
 
 
+@pytest.mark.slow  # a fleet run to step 320 (~8 s)
 def test_a_deferred_nan_stops_the_loop_at_the_next_log_and_keeps_the_checkpoint(tmp_path,
                                                                               monkeypatch):
     import e2m2.learn.learner as learner_module
