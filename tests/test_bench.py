@@ -38,6 +38,7 @@ def test_train_benchmark_table(tmp_path):
     assert row["paper_run_hours_est"] > 0 and (tmp_path / "train.csv").exists()
 
 
+@pytest.mark.slow  # 16 short fleet trainings (~10 s): make test stays under 5 minutes
 def test_fleet_benchmark_table(tmp_path):
     from e2m2.bench.fleet import bench_fleet, paper_protocol_estimate
 

@@ -185,6 +185,7 @@ def test_fleet_resumes_bit_for_bit_and_each_run_remembers_its_fleet(tmp_path, st
         "metrics.csv"])
 
 
+@pytest.mark.slow  # two short trainings (~5 s)
 def test_a_fleet_leaves_its_complete_runs_alone(tmp_path):
     train(_small_ant(tmp_path, seed=5, total_steps=250, eval_every=250), progress=False)
     results = train_fleet(fleet_configs(_small_ant(tmp_path, total_steps=250, eval_every=250),
