@@ -155,6 +155,7 @@ def test_figures_notebook_stops_in_its_first_cell_on_a_damaged_results_file(tmp_
     assert not (results_dir / "quick" / "figures").exists()
 
 
+@pytest.mark.slow  # three kernels and a training (~25 s): in make test-slow, so make test < 5 min
 def test_notebooks_run_end_to_end_on_the_analytic_task(tmp_path):
     results_dir = tmp_path / "results"
     executed = tmp_path / "executed"
