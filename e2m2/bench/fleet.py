@@ -33,22 +33,6 @@ PRECISIONS = ("fp32", "bf16")
 """Both matmul precisions."""
 
 
-def matmul_peak(dtype: str = "fp32", n: int = 2048, repeats: int = 5) -> float:
-    """Best ``n x n`` matmul GFLOP/s of this core in ``dtype`` (``fp32`` or ``bf16``)."""
-    import torch
-
-    kind = torch.float32 if dtype == "fp32" else torch.bfloat16
-    a, b = torch.randn(n, n).to(kind), torch.randn(n, n).to(kind)
-    out = torch.empty(n, n, dtype=kind)
-    torch.mm(a, b, out=out)
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        torch.mm(a, b, out=out)
-        best = min(best, time.perf_counter() - start)
-    return 2.0 * n**3 / best / 1e9
-
-
 def measure_training(env: str, method: str, runs: int, precision: str,
                      learning_steps: int = 300, device: str = "cpu") -> dict[str, float]:
     """A short fleet run (warm-up of one batch, then ``learning_steps`` learning steps, no
@@ -119,13 +103,14 @@ def bench_fleet(env: str = "Ant-2x4", methods: Sequence[str] = FLEET_METHODS,
     import torch
 
     from e2m2.bench.env import raw_batched_rate
-    from e2m2.bench.updates import measure_update
+    from e2m2.bench.updates import matmul_peak_gflops, measure_update
     from e2m2.config import build_config
     from e2m2.envs import make_batched
     from e2m2.envs.dims import Dims
 
     torch.set_num_threads(1)
-    peaks = {p: matmul_peak(p, peak_size) for p in ("fp32", "bf16")}
+    peaks = {p: matmul_peak_gflops(peak_size, repeats=1, blocks=5, dtype=p)
+             for p in ("fp32", "bf16")}
     dims = Dims.of(make_batched(env, 1))
     random_rate = raw_batched_rate(env, steps=500)  # warm-up steps/s of one copy
     eval_s = eval_copy_step_s(env, eval_copies)

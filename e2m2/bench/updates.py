@@ -49,10 +49,13 @@ def synthetic_batch(dims: Dims, batch_size: int, seed: int = 0, runs: int = 1) -
     )
 
 
-def matmul_peak_gflops(n: int = 1024, repeats: int = 20, blocks: int = 5) -> float:
-    """Float32 ``n x n`` matmul GFLOP/s on the current torch thread setting (best block)."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    out = torch.empty(n, n)
+def matmul_peak_gflops(n: int = 1024, repeats: int = 20, blocks: int = 5,
+                       dtype: str = "fp32") -> float:
+    """``n x n`` matmul GFLOP/s in ``dtype`` (``fp32`` or ``bf16``) on the current torch thread
+    setting (best block)."""
+    kind = torch.float32 if dtype == "fp32" else torch.bfloat16
+    a, b = torch.randn(n, n).to(kind), torch.randn(n, n).to(kind)
+    out = torch.empty(n, n, dtype=kind)
     for _ in range(3):
         torch.mm(a, b, out=out)
     best = float("inf")
