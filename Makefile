@@ -20,6 +20,9 @@ PROFILE_SEEDS := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import 
 PROFILE_SWEEP := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILE_SWEEP_PREFERENCES as s; print(s.get("$(PROFILE)", 100))' 2>/dev/null)
 SEEDS       ?= $(PROFILE_SEEDS)
 SWEEP_PREFERENCES ?= $(PROFILE_SWEEP)
+# episodes per preference of the final sweep: the profile's evaluation protocol (suite: 5)
+PROFILE_EPISODES := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILE_DEFAULTS as d; print(d.get("$(PROFILE)", {}).get("episodes_per_preference", 1))' 2>/dev/null)
+SWEEP_EPISODES ?= $(or $(PROFILE_EPISODES),1)
 
 .PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan figures device-wheels
 # a recipe that fails removes the target it was making (never a half-made result)
@@ -99,7 +102,7 @@ PAPERMILL     := TQDM_MININTERVAL=30 $(VENV)/bin/papermill -k e2m2 --log-output 
 run_method     = $(patsubst %/,%,$(dir $*))
 run_seed       = $(patsubst seed%,%,$(notdir $*))
 
-reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke [SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION=]: train, sweep, draw
+reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke|suite [ENV_NAME= SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION=]: train, sweep, draw
 	@echo "reproduce: done -> $(RESULTS)/$(PROFILE)/summary.md and $(RESULTS)/$(PROFILE)/figures/"
 
 plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
@@ -138,7 +141,7 @@ $(RUN_ROOT)/%/run.json: | plan $(STAMP) $(KERNEL)
 
 $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json
 	@mkdir -p $(EXECUTED)
-	$(PAPERMILL) notebooks/02_preference_sweep.ipynb $(EXECUTED)/02_preference_sweep_$(run_method)_seed$(run_seed).ipynb -p run_dir $(@D) -p n_preferences $(SWEEP_PREFERENCES) -p episodes_per_preference 1 || { rm -f $@; exit 1; }
+	$(PAPERMILL) notebooks/02_preference_sweep.ipynb $(EXECUTED)/02_preference_sweep_$(run_method)_seed$(run_seed).ipynb -p run_dir $(@D) -p n_preferences $(SWEEP_PREFERENCES) -p episodes_per_preference $(SWEEP_EPISODES) || { rm -f $@; exit 1; }
 	@test -f $@ || { echo "02_preference_sweep finished without writing $@" >&2; exit 1; }
 
 define draw_figures

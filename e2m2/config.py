@@ -30,7 +30,7 @@ PRECISIONS = ("fp32", "bf16")
 CAPTURES = ("none", "compile")
 """How the update's losses run (:attr:`AlgorithmConfig.capture`)."""
 
-PROFILES = ("smoke", "quick", "paper")
+PROFILES = ("smoke", "quick", "paper", "suite")
 
 
 class ConfigError(ValueError):
@@ -157,10 +157,14 @@ class RunConfig:
 
     env: str = "Ant-2x4"
     """Scenario name from ``e2m2.envs.SCENARIOS`` (``Ant-2x4`` is the paper's)."""
+    observations: str = "paper"
+    """Each agent's observation: ``paper`` (its own joints' positions and velocities plus the
+    torso's, depth 0) or ``mamujoco`` (MaMuJoCo's defaults, depth 1: MOMA-AC's)."""
     seed: int = 0
     """Training seed: networks, replay sampling, exploration, preferences, env resets."""
     profile: str = "paper"
-    """Profile whose defaults were applied (``smoke``, ``quick``, ``paper``); names the folder."""
+    """Profile whose defaults were applied (``smoke``, ``quick``, ``paper``, ``suite``); names
+    the folder."""
     results_dir: str = "results"
     """Root of results; the run lands in ``<results_dir>/<profile>/<env>/<method>/seed<k>/``."""
     total_steps: int = 2_000_000
@@ -205,6 +209,10 @@ class RunConfig:
 
         _check(isinstance(self.env, str) and self.env in SCENARIOS, "env", self.env,
                f"one of {', '.join(SCENARIOS)}")
+        from e2m2.envs.registry import OBSERVATIONS
+
+        _check(self.observations in OBSERVATIONS, "observations", self.observations,
+               f"one of {', '.join(OBSERVATIONS)}")
         trainable = [name for name, sc in SCENARIOS.items() if sc.has_batched_stepper]
         _check(SCENARIOS[self.env].has_batched_stepper, "env", self.env,
                f"a scenario whose batched stepper is written: {', '.join(trainable)} (the "
@@ -325,13 +333,19 @@ PROFILE_DEFAULTS: dict[str, dict[str, Any]] = {
                   n_eval_preferences=20, checkpoint_every=10_000, buffer_size=100_000),
     # The paper's protocol.
     "paper": dict(),
+    # MOMA-AC's protocol on the MaMuJoCo suite (Callaghan, Mason and Mannion, 2025): MaMuJoCo's
+    # default observations, 500k steps, every 50k an evaluation of 100 preferences x 5
+    # deterministic episodes (returns averaged), hypervolume reference point (-1000, -1000).
+    # Checkpoints every 10k steps: a run of hours loses at most minutes when killed.
+    "suite": dict(observations="mamujoco", total_steps=500_000, episodes_per_preference=5,
+                  reference_point=(-1000.0, -1000.0), checkpoint_every=10_000),
 }
 """Overrides of the dataclass defaults per profile."""
 
-PROFILE_SEEDS = {"smoke": (0,), "quick": (0, 1), "paper": (0, 1, 2, 3, 4)}
+PROFILE_SEEDS = {"smoke": (0,), "quick": (0, 1), "paper": (0, 1, 2, 3, 4), "suite": (0, 1, 2)}
 """Seeds that ``make reproduce`` runs per profile (``SEEDS=...`` overrides)."""
 
-PROFILE_SWEEP_PREFERENCES = {"smoke": 10, "quick": 100, "paper": 100}
+PROFILE_SWEEP_PREFERENCES = {"smoke": 10, "quick": 100, "paper": 100, "suite": 100}
 """Preferences of each final policy's sweep (``sweep.csv``) per profile; the paper's 100 for
 every real profile. The Makefile reads this and :data:`PROFILE_SEEDS` before ``.venv``
 exists, so this module imports nothing outside the standard library at import time."""

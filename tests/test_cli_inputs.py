@@ -23,7 +23,7 @@ BOUNDED_ABOVE = {"seed", "start_steps", "batch_size"}
 start_steps): 1e12 is out of range for them. The other integer fields have no maximum in the
 config's validation (1e12 steps is allowed, if impractical), so only -1 is out of range."""
 NAMES = {"env": "Ant-9x9", "method": "sac", "profile": "huge", "device": "tpu",
-         "precision": "fp16", "capture": "jit"}
+         "precision": "fp16", "capture": "jit", "observations": "local"}
 """An unknown name: the value out of range of a field that holds one of a list of names."""
 
 

@@ -48,6 +48,7 @@ def test_strings_from_papermill_and_the_cli_are_coerced():
     ("param_match", "maybe", "param_match='maybe' is not allowed: true or false"),
     ("hidden_sizes", "[0, 3]", "hidden_sizes=(0, 3)"),
     ("n_eval_preferences", 1, "n_eval_preferences=1"),
+    ("observations", "local", "observations='local' is not allowed: one of paper, mamujoco"),
 ])
 def test_bad_values_are_rejected_naming_the_value(field, value, message):
     with pytest.raises(ConfigError) as err:
@@ -60,6 +61,21 @@ def test_unknown_fields_and_profiles_are_rejected():
         build_config("smoke", learning_rate=1e-3)
     with pytest.raises(ConfigError, match="profile='huge'"):
         build_config("huge")
+
+
+def test_suite_profile_is_moma_acs_protocol():
+    """MOMA-AC's protocol: MaMuJoCo's observations, 500k steps, every 50k 100 preferences x 5
+    episodes, reference point (-1000, -1000); the paper profile keeps its own."""
+    suite = build_config("suite", env="HalfCheetah-2x3")
+    assert (suite.observations, suite.total_steps, suite.eval_every) == ("mamujoco", 500_000,
+                                                                       50_000)
+    assert (suite.n_eval_preferences, suite.episodes_per_preference) == (100, 5)
+    assert suite.reference_point == (-1000.0, -1000.0)
+    assert suite.run_dir() == "results/suite/HalfCheetah-2x3/e2m2/seed0"
+    paper = build_config("paper")
+    assert (paper.observations, paper.reference_point, paper.episodes_per_preference,
+            paper.total_steps) == ("paper", (0.0, -3000.0), 1, 2_000_000)
+    assert RunConfig.from_dict(suite.to_dict()) == suite
 
 
 def test_json_round_trip_and_flat_names():

@@ -294,3 +294,45 @@ def test_batched_stepper_equals_mamujoco_on_other_robots_and_options(name, n_age
                 r_obs, _ = ref.reset()
             for i, a in enumerate(agents):
                 np.testing.assert_array_equal(obs[n, i, : len(r_obs[a])], r_obs[a])
+
+
+@pytest.mark.parametrize("name", ["HalfCheetah-2x3", "Walker2d-2x3", "Hopper-3x1"])
+def test_mamujoco_observations_are_mamujocos_defaults(name):
+    """``observations="mamujoco"`` (the suite profile) gives exactly what a plain
+    ``mamujoco_v1.parallel_env(robot, conf)`` observes, in the ParallelEnv and the batched
+    stepper, over a rollout with resets."""
+    from e2m2.envs.mamujoco import _import_mamujoco
+
+    scenario = envs.get_scenario(name)
+    plain = _import_mamujoco().parallel_env(scenario.robot, scenario.agent_conf)
+    ours = envs.make(name, observations="mamujoco")
+    batched = envs.make_batched(name, 1, observations="mamujoco")
+    agents = plain.possible_agents
+    p_obs, _ = plain.reset(seed=3)
+    o_obs, _ = ours.reset(seed=3)
+    b_obs, _ = batched.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        for i, a in enumerate(agents):
+            np.testing.assert_array_equal(o_obs[a], p_obs[a])
+            np.testing.assert_array_equal(b_obs[0, i, : len(p_obs[a])], p_obs[a])
+        actions = rng.uniform(-1, 1, (1, batched.n_agents, batched.action_dim))
+        step = {a: actions[0, i, : plain.action_space(a).shape[0]] for i, a in enumerate(agents)}
+        p_obs, _, p_term, p_trunc, _ = plain.step(step)
+        o_obs, *_ = ours.step(step)
+        b_obs, *_ = batched.step(actions)
+        if p_term[agents[0]] or p_trunc[agents[0]]:
+            p_obs, _ = plain.reset()
+            o_obs, _ = ours.reset()
+    # MaMuJoCo's default observation depth is 1: every agent sees a neighbour's joints, so the
+    # observation is longer than the paper's own-joints set
+    paper = envs.make_batched(name, 1)
+    assert batched.obs_dim > paper.obs_dim
+
+
+def test_unknown_observation_set_is_rejected():
+    with pytest.raises(ValueError, match="observations='local' is not allowed: one of paper, "
+                                         "mamujoco"):
+        envs.make_batched("HalfCheetah-2x3", 1, observations="local")
+    with pytest.raises(ValueError, match="observations="):
+        envs.make("Analytic-2", observations="x")

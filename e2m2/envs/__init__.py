@@ -17,14 +17,17 @@ from __future__ import annotations
 
 from typing import Any
 
-from e2m2.envs.registry import SCENARIOS, Objective, Scenario, get_scenario
+from e2m2.envs.registry import OBSERVATIONS, SCENARIOS, Objective, Scenario, get_scenario
 
-__all__ = ["SCENARIOS", "Objective", "Scenario", "get_scenario", "make", "make_batched"]
+__all__ = ["OBSERVATIONS", "SCENARIOS", "Objective", "Scenario", "get_scenario", "make",
+           "make_batched"]
 
 
-def make(name: str, **options: Any):
+def make(name: str, observations: str = "paper", **options: Any):
     """The scenario ``name`` as a PettingZoo ParallelEnv with vector rewards.
 
+    ``observations`` picks the observation set (:data:`~e2m2.envs.registry.OBSERVATIONS`):
+    ``paper`` (the scenario's options) or ``mamujoco`` (MaMuJoCo's defaults, MOMA-AC's).
     ``options`` override the scenario's MaMuJoCo options (``agent_obsk``,
     ``local_categories``, ``global_categories``, ...) or are passed to Gymnasium's robot
     (``ctrl_cost_weight``, ...). For ``Analytic-2``: ``n_agents``, ``horizon``.
@@ -33,19 +36,24 @@ def make(name: str, **options: Any):
     if scenario.kind == "analytic":
         from e2m2.envs.analytic_parallel import AnalyticParallelEnv
 
+        scenario.observation_options(observations)  # validated; the analytic task has one
         return AnalyticParallelEnv(scenario, **options)
     from e2m2.envs.mamujoco import MultiObjectiveMaMuJoCo
 
-    return MultiObjectiveMaMuJoCo(scenario, **options)
+    return MultiObjectiveMaMuJoCo(scenario, observations, **options)
 
 
-def make_batched(name: str, num_envs: int, autoreset: bool = True, **options: Any):
-    """``num_envs`` copies of scenario ``name`` stepped together (arrays in, arrays out)."""
+def make_batched(name: str, num_envs: int, autoreset: bool = True, observations: str = "paper",
+                 **options: Any):
+    """``num_envs`` copies of scenario ``name`` stepped together (arrays in, arrays out);
+    ``observations`` as in :func:`make`."""
     scenario = get_scenario(name)
     if scenario.kind == "analytic":
         from e2m2.envs.analytic import BatchedAnalytic
 
+        scenario.observation_options(observations)  # validated; the analytic task has one
         return BatchedAnalytic(scenario, num_envs, autoreset=autoreset, **options)
     from e2m2.envs.batched import BatchedMaMuJoCo
 
-    return BatchedMaMuJoCo(scenario, num_envs, autoreset=autoreset, **options)
+    return BatchedMaMuJoCo(scenario, num_envs, autoreset=autoreset, observations=observations,
+                           **options)

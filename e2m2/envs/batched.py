@@ -63,7 +63,7 @@ class BatchedMaMuJoCo(BatchedEnvBase):
     """N copies of a MaMuJoCo scenario stepped together (see the module docstring)."""
 
     def __init__(self, scenario: Scenario, num_envs: int, autoreset: bool = True,
-                 **options: Any) -> None:
+                 observations: str = "paper", **options: Any) -> None:
         self._init_batch(scenario, num_envs, autoreset)
         if not scenario.has_batched_stepper:
             raise ValueError(f"the batched stepper does not support {scenario.name} yet "
@@ -71,7 +71,7 @@ class BatchedMaMuJoCo(BatchedEnvBase):
                              "e2m2.envs.make")
         robot = get_robot(scenario.robot)
         # One reference environment gives the model, the partition and the observation map.
-        self.reference = MultiObjectiveMaMuJoCo(scenario, **options)
+        self.reference = MultiObjectiveMaMuJoCo(scenario, observations, **options)
         spec = robot.configured(self.reference.options)  # the scenario's options applied
         mamujoco = self.reference.mamujoco
         base = mamujoco.single_agent_env.unwrapped

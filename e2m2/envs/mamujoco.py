@@ -44,14 +44,16 @@ def _import_mamujoco():
     return mamujoco_v1
 
 
-def validate_options(scenario: Scenario, options: dict[str, Any]) -> dict[str, Any]:
-    """Merge ``options`` over the scenario's defaults and check the MaMuJoCo ones.
+def validate_options(scenario: Scenario, options: dict[str, Any],
+                     observations: str = "paper") -> dict[str, Any]:
+    """Merge ``options`` over the observation set's options (:data:`OBSERVATIONS`) and check
+    the MaMuJoCo ones.
 
     Raises ``ValueError`` naming the bad option and what is allowed. Keyword arguments that
     are not MaMuJoCo's own are passed to Gymnasium's ``<robot>-v5`` (e.g. ``ctrl_cost_weight``);
     Gymnasium rejects unknown ones, and that error is re-raised with the option's name.
     """
-    merged = {**scenario.default_options, **options}
+    merged = {**scenario.observation_options(observations), **options}
     obsk = merged.get("agent_obsk", 1)
     if obsk is not None and not (isinstance(obsk, int) and not isinstance(obsk, bool)
                                  and obsk >= 0):
@@ -101,9 +103,10 @@ class MultiObjectiveMaMuJoCo(ParallelEnv):
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "name": "mo_mamujoco",
                 "is_parallelizable": True}
 
-    def __init__(self, scenario: Scenario, **options: Any) -> None:
+    def __init__(self, scenario: Scenario, observations: str = "paper", **options: Any) -> None:
         self.scenario = scenario
-        self.options = validate_options(scenario, options)
+        self.observations = observations
+        self.options = validate_options(scenario, options, observations)
         self.mamujoco = build_mamujoco(scenario, self.options)
         self.possible_agents = list(self.mamujoco.possible_agents)
         self.agents = list(self.possible_agents)

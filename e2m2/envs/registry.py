@@ -14,6 +14,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+OBSERVATIONS = ("paper", "mamujoco")
+"""Observation sets: ``paper`` (the E2M2 paper's: each agent's own joints' positions and
+velocities plus the torso's, observation depth 0; a scenario's ``default_options``) and
+``mamujoco`` (MaMuJoCo's defaults, as MOMA-AC used them: observation depth 1, the robot's
+default categories)."""
+
 
 @dataclass(frozen=True)
 class Objective:
@@ -60,6 +66,14 @@ class Scenario:
     for a robot such as Humanoid until its RobotSpec is written."""
     max_episode_steps: int = 1000
     """Truncation limit (Gymnasium's TimeLimit for MuJoCo robots)."""
+
+    def observation_options(self, observations: str = "paper") -> dict:
+        """The MaMuJoCo options of an observation set (:data:`OBSERVATIONS`): ``paper``
+        gives :attr:`default_options`, ``mamujoco`` none (MaMuJoCo's own defaults)."""
+        if observations not in OBSERVATIONS:
+            raise ValueError(f"observations={observations!r} is not allowed: one of "
+                             f"{', '.join(OBSERVATIONS)}")
+        return dict(self.default_options) if observations == "paper" else {}
 
     @property
     def n_objectives(self) -> int:

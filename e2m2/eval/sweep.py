@@ -81,7 +81,8 @@ class SweepEvaluator:
     """Holds one batched environment sized for the sweep, reused across evaluations."""
 
     def __init__(self, env_name: str, preferences: np.ndarray, episodes_per_preference: int = 1,
-                 eval_seed: int = 1_000_000, env_options: dict | None = None) -> None:
+                 eval_seed: int = 1_000_000, env_options: dict | None = None,
+                 observations: str = "paper") -> None:
         if not (isinstance(episodes_per_preference, int) and episodes_per_preference >= 1):
             raise ValueError(f"episodes_per_preference={episodes_per_preference!r} is not "
                              "allowed: an integer >= 1")
@@ -89,7 +90,8 @@ class SweepEvaluator:
         self.preferences = validate_preferences(preferences, scenario.n_objectives)
         self.episodes = episodes_per_preference
         copies = len(self.preferences) * episodes_per_preference
-        self.env = make_batched(env_name, copies, autoreset=False, **(env_options or {}))
+        self.env = make_batched(env_name, copies, autoreset=False, observations=observations,
+                                **(env_options or {}))
         self.eval_seed = int(eval_seed)
         # env copy c runs preference c % n
         self._copy_preferences = np.tile(self.preferences, (episodes_per_preference, 1))
@@ -137,8 +139,9 @@ class SweepEvaluator:
 
 def evaluate_sweep(env_name: str, policy: Policy, preferences: np.ndarray,
                    episodes_per_preference: int = 1, eval_seed: int = 1_000_000,
-                   env_options: dict | None = None, progress: bool = False) -> SweepResult:
+                   env_options: dict | None = None, progress: bool = False,
+                   observations: str = "paper") -> SweepResult:
     """One-shot :class:`SweepEvaluator` run (builds the batched environment each call)."""
     evaluator = SweepEvaluator(env_name, preferences, episodes_per_preference, eval_seed,
-                               env_options)
+                               env_options, observations)
     return evaluator.run(policy, progress=progress)

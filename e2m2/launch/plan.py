@@ -156,7 +156,7 @@ def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
     torch.set_num_threads(cfg.torch_threads)
     algo = cfg.algorithm
     rng = np.random.default_rng(0)
-    env = make_batched(cfg.env, runs)
+    env = make_batched(cfg.env, runs, observations=cfg.observations)
     dims = Dims.of(env)
     learner = Learner(algo, dims, seeds=list(range(runs)))
     n_steps = max(CALIBRATION_ENV_STEPS, 2 * algo.batch_size)
@@ -181,7 +181,7 @@ def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
     update_s = (time.perf_counter() - start) / CALIBRATION_UPDATES
 
     copies = cfg.n_eval_preferences * cfg.episodes_per_preference
-    sweep_env = make_batched(cfg.env, copies, autoreset=False)
+    sweep_env = make_batched(cfg.env, copies, autoreset=False, observations=cfg.observations)
     sweep_obs, _ = sweep_env.reset(seed=list(range(copies)))
     weights = sample_simplex(rng, copies, dims.n_objectives)
     policy = learner.run_policy(0)  # a sweep acts with one run's policy

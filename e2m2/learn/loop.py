@@ -192,7 +192,7 @@ def check_fleet(cfgs: Sequence[RunConfig], env_options: dict | None = None) -> D
             raise ConfigError(f"device={device!r} is not allowed: this machine has "
                               f"{torch.cuda.device_count() if torch.cuda.is_available() else 'no'}"
                               " CUDA devices; use device=cpu")
-    env = make_batched(cfgs[0].env, 1, **(env_options or {}))
+    env = make_batched(cfgs[0].env, 1, observations=cfgs[0].observations, **(env_options or {}))
     dims = Dims.of(env)
     env.close()
     capacity = min(cfgs[0].buffer_size, cfgs[0].total_steps)
@@ -373,7 +373,7 @@ def build_run(cfgs: RunConfig | Sequence[RunConfig], env_options: dict | None = 
     cfgs = [cfgs] if isinstance(cfgs, RunConfig) else list(cfgs)
     cfg = cfgs[0]
     streams = [run_streams(c.seed) for c in cfgs]
-    env = make_batched(cfg.env, len(cfgs), **(env_options or {}))
+    env = make_batched(cfg.env, len(cfgs), observations=cfg.observations, **(env_options or {}))
     dims = Dims.of(env)
     learner = Learner(cfg.algorithm, dims, [s[0] for s in streams], device=cfg.device)
     learner.run_names = [f"seed {c.seed}" for c in cfgs]
@@ -384,7 +384,8 @@ def build_run(cfgs: RunConfig | Sequence[RunConfig], env_options: dict | None = 
                           run_names=learner.run_names)
     collector.reset(seed=[s[2] for s in streams])
     evaluator = SweepEvaluator(cfg.env, evaluation_sweep(cfg.n_eval_preferences, dims.n_objectives),
-                               cfg.episodes_per_preference, cfg.eval_seed, env_options)
+                               cfg.episodes_per_preference, cfg.eval_seed, env_options,
+                               cfg.observations)
     return RunParts(env, learner, replay, collector, evaluator, FleetLoops(len(cfgs)))
 
 

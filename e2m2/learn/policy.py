@@ -54,7 +54,8 @@ def sweep_trained_run(run_dir: str | os.PathLike, n_preferences: int = 100,
     run = RunDir(run_dir)
     final_step = int(run.read_metrics()["step"].max())
     prefs = evaluation_sweep(n_preferences, learner.dims.n_objectives)
-    evaluator = SweepEvaluator(cfg.env, prefs, episodes_per_preference, cfg.eval_seed)
+    evaluator = SweepEvaluator(cfg.env, prefs, episodes_per_preference, cfg.eval_seed,
+                               observations=cfg.observations)
     sweep = evaluator.run(learner.act, progress=progress)
     frame = sweep.to_frame()
     for position, (name, value) in enumerate((("env", cfg.env), ("method", cfg.method),
