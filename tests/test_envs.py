@@ -267,6 +267,7 @@ MAMUJOCO_DEFAULT_OBS = dict(agent_obsk=1, local_categories=None, global_categori
     ("Ant-4x2", 4, 2, {}),
     ("Ant-2x4", 2, 4, MAMUJOCO_DEFAULT_OBS),  # neighbours' joints and contact forces
     ("HalfCheetah-2x3", 2, 3, {}),
+    ("HalfCheetah-6x1", 6, 1, {}),
     ("Walker2d-2x3", 2, 3, {}),
     ("Hopper-3x1", 3, 1, {})])
 def test_batched_stepper_equals_mamujoco_on_other_robots_and_options(name, n_agents, action_dim,
@@ -286,7 +287,9 @@ def test_batched_stepper_equals_mamujoco_on_other_robots_and_options(name, n_age
             r_obs, r_rew, r_term, r_trunc, r_info = ref.step(
                 {a: actions[n, i] for i, a in enumerate(agents)})
             np.testing.assert_array_equal(rew[n], r_rew[agents[0]])
-            assert rew[n].sum() == pytest.approx(r_info[agents[0]]["scalar_reward"], abs=1e-12)
+            if batched.scenario.sums_to_reward:
+                assert rew[n].sum() == pytest.approx(r_info[agents[0]]["scalar_reward"],
+                                                     abs=1e-12)
             assert term[n] == r_term[agents[0]] and trunc[n] == r_trunc[agents[0]]
             np.testing.assert_array_equal(info["state"][n] if not (term[n] or trunc[n])
                                           else info["final_state"][n], ref.state())
@@ -296,7 +299,35 @@ def test_batched_stepper_equals_mamujoco_on_other_robots_and_options(name, n_age
                 np.testing.assert_array_equal(obs[n, i, : len(r_obs[a])], r_obs[a])
 
 
-@pytest.mark.parametrize("name", ["HalfCheetah-2x3", "Walker2d-2x3", "Hopper-3x1"])
+def test_suite_objectives_are_moma_acs():
+    """Forward velocity and control cost (HalfCheetah, Walker2d: an exact split of the reward);
+    Hopper's forward velocity and height as MO-Gymnasium's mo-hopper-2obj-v5 (both objectives
+    carry the control cost and the healthy reward), checked against the info terms."""
+    for name in ("HalfCheetah-2x3", "HalfCheetah-6x1", "Walker2d-2x3"):
+        scenario = envs.get_scenario(name)
+        assert scenario.sums_to_reward
+        assert [o.terms[0] for o in scenario.objectives] == ["reward_forward", "reward_ctrl"]
+    hopper = envs.get_scenario("Hopper-3x1")
+    assert hopper.objective_names == ("speed", "height") and not hopper.sums_to_reward
+    env = envs.make("Hopper-3x1")
+    env.reset(seed=1)
+    rng = np.random.default_rng(1)
+    heights = []
+    for _ in range(30):
+        _, rew, term, _, info = env.step({a: rng.uniform(-1, 1, 1) for a in env.possible_agents})
+        info = info["agent_0"]
+        speed, height = rew["agent_0"]
+        assert speed == info["x_velocity"] + info["reward_ctrl"] + info["reward_survive"]
+        assert height == pytest.approx(10 * info["z_distance_from_origin"] + info["reward_ctrl"]
+                                       + info["reward_survive"], abs=1e-12)
+        heights.append(info["z_distance_from_origin"])
+        if term["agent_0"]:
+            break
+    assert np.ptp(heights) > 0  # the height term moves
+
+
+@pytest.mark.parametrize("name", ["HalfCheetah-2x3", "HalfCheetah-6x1", "Walker2d-2x3",
+                                  "Hopper-3x1"])
 def test_mamujoco_observations_are_mamujocos_defaults(name):
     """``observations="mamujoco"`` (the suite profile) gives exactly what a plain
     ``mamujoco_v1.parallel_env(robot, conf)`` observes, in the ParallelEnv and the batched

@@ -109,6 +109,7 @@ class BatchedMaMuJoCo(BatchedEnvBase):
             self._angle_lo, self._angle_hi = (float(a) for a in spec.healthy_angle_range)
             self._state_range = (None if spec.healthy_state_range is None else
                                  tuple(float(r) for r in spec.healthy_state_range))
+        self._planar = spec.health == HEALTH_PLANAR
         self._has_contact = spec.contact_cost_weight is not None
         if self._has_contact:
             self._contact_weight = float(spec.contact_cost_weight)
@@ -278,6 +279,8 @@ class BatchedMaMuJoCo(BatchedEnvBase):
             healthy = self._healthy(self._qpos[rows], self._qvel[rows])
             terms["reward_survive"] = healthy * self._healthy_reward
             terminated[rows] = ~healthy & self._terminate_when_unhealthy
+        if self._planar:
+            terms["z_distance_from_origin"] = self._qpos[rows, 1] - self._init_qpos[1]
         if self._has_contact:
             forces = np.clip(self._cfrc[rows], self._force_lo, self._force_hi)
             terms["reward_contact"] = -(self._contact_weight * np.sum(

@@ -14,7 +14,23 @@ Objectives of ``Ant-2x4`` (Gymnasium ``Ant-v5`` reward terms and default weights
 ``efficiency``  ``reward_ctrl`` = -0.5 * sum over the 8 torques of a^2  (<= 0)
 ==============  =====================================================================
 
-``speed + efficiency`` equals Ant-v5's scalar reward for the same step. The episode
+``speed + efficiency`` equals Ant-v5's scalar reward for the same step.
+
+The MaMuJoCo suite with MOMA-AC's objectives (Callaghan, Mason and Mannion, 2025):
+
+=====================  =========================================  ==========================
+scenario               ``speed``                                  second objective
+=====================  =========================================  ==========================
+``HalfCheetah-2x3/6x1`` ``reward_forward`` (x-velocity)           ``efficiency`` =
+                                                                  ``reward_ctrl`` = -0.1 sum a^2
+``Walker2d-2x3``       x-velocity + ``reward_survive`` (1/step)    ``efficiency`` = -1e-3 sum a^2
+``Hopper-3x1``         x-velocity - 1e-3 sum a^2 + 1/step          ``height`` = 10 (z - z_0)
+                                                                  - 1e-3 sum a^2 + 1/step
+=====================  =========================================  ==========================
+
+The first two split the robot's reward exactly (their sum is it); Hopper's pair is
+MO-Gymnasium's ``mo-hopper-2obj-v5`` and does not sum to Hopper-v5's reward
+(``Scenario.sums_to_reward``). The episode
 terminates when the torso is unhealthy (z outside [0.2, 1.0] or a non-finite state) and is
 truncated (not terminated) at 1000 steps.
 """

@@ -31,16 +31,21 @@ class Objective:
     """Keys of the base Gymnasium environment's ``info`` dict summed into this objective."""
     description: str
     """What the objective rewards, for docs and figure captions."""
+    weights: tuple[float, ...] = ()
+    """A factor per term (() = all 1: a plain sum)."""
 
     def total(self, values: Mapping[str, Any]) -> Any:
-        """The sum of this objective's ``terms`` in ``values`` (numbers or arrays), in order.
+        """The (weighted) sum of this objective's ``terms`` in ``values`` (numbers or arrays),
+        in order.
 
         The ParallelEnv and the batched stepper both sum through here, so they add the same
         terms in the same order (floating-point sums depend on it).
         """
-        total = values[self.terms[0]]
-        for t in self.terms[1:]:
-            total = total + values[t]
+        weights = self.weights or (1.0,) * len(self.terms)
+        total = None
+        for term, weight in zip(self.terms, weights, strict=True):
+            value = values[term] if weight == 1.0 else weight * values[term]
+            total = value if total is None else total + value
         return total
 
 
@@ -60,6 +65,10 @@ class Scenario:
     """The reward vector, in order. Their sum is the base environment's scalar reward."""
     default_options: dict = field(default_factory=dict)
     """MaMuJoCo keyword arguments used unless the caller overrides them."""
+    sums_to_reward: bool = True
+    """Whether the objectives split the base robot's scalar reward exactly (each paid term in
+    one objective, weight 1: ``sum(objectives) == reward``); False for reward vectors that
+    count a term twice or add a measurement (Hopper's height objective)."""
     has_batched_stepper: bool = True
     """Whether the batched stepper (hence training and evaluation) can run this scenario: its
     robot has a :class:`~e2m2.envs.robots.RobotSpec`. False: ParallelEnv (``make``) only, e.g.
@@ -98,6 +107,15 @@ _EFFICIENCY_CHEETAH = Objective("efficiency", ("reward_ctrl",),
                                 "negative control cost -0.1 * sum(a^2) over all torques (<= 0)")
 _FORWARD_SURVIVE = Objective("speed", ("reward_forward", "reward_survive"),
                              "forward velocity of the torso (x) + 1 per healthy step")
+# Hopper's (forward velocity, height) pair as MO-Gymnasium's mo-hopper-2obj-v5 defines it
+# (Felten et al., 2023): the control cost and the healthy reward are added to both objectives,
+# so their sum is not Hopper-v5's reward.
+_HOPPER_SPEED = Objective("speed", ("reward_forward", "reward_ctrl", "reward_survive"),
+                          "forward velocity of the torso (x) - 1e-3 * sum(a^2) + 1 per "
+                          "healthy step")
+_HOPPER_HEIGHT = Objective("height", ("z_distance_from_origin", "reward_ctrl", "reward_survive"),
+                           "10 * (torso height - its height at reset) - 1e-3 * sum(a^2) + 1 "
+                           "per healthy step", weights=(10.0, 1.0, 1.0))
 
 # The paper's observations: each agent sees its own joints' positions and velocities, plus
 # the torso (MaMuJoCo's globals) position and velocity; observation depth 0.
@@ -111,10 +129,13 @@ SCENARIOS: dict[str, Scenario] = {
                         _LOCAL_QPOS_QVEL),
     "HalfCheetah-2x3": Scenario("HalfCheetah-2x3", "mamujoco", "HalfCheetah", "2x3",
                                 (_FORWARD, _EFFICIENCY_CHEETAH), _LOCAL_QPOS_QVEL),
+    "HalfCheetah-6x1": Scenario("HalfCheetah-6x1", "mamujoco", "HalfCheetah", "6x1",
+                                (_FORWARD, _EFFICIENCY_CHEETAH), _LOCAL_QPOS_QVEL),
     "Walker2d-2x3": Scenario("Walker2d-2x3", "mamujoco", "Walker2d", "2x3",
                              (_FORWARD_SURVIVE, _EFFICIENCY_1E3), _LOCAL_QPOS_QVEL),
     "Hopper-3x1": Scenario("Hopper-3x1", "mamujoco", "Hopper", "3x1",
-                           (_FORWARD_SURVIVE, _EFFICIENCY_1E3), _LOCAL_QPOS_QVEL),
+                           (_HOPPER_SPEED, _HOPPER_HEIGHT), _LOCAL_QPOS_QVEL,
+                           sums_to_reward=False),
     "Analytic-2": Scenario(
         "Analytic-2", "analytic",
         objectives=(Objective("x", (), "cos(theta) per step"),

@@ -109,10 +109,14 @@ class RobotSpec:
 
     @property
     def reward_terms(self) -> tuple[str, ...]:
-        """The Gymnasium ``info`` reward terms this robot pays (what objectives may sum)."""
+        """The Gymnasium ``info`` terms objectives may sum: the reward terms this robot pays,
+        and for planar robots ``z_distance_from_origin`` (the torso's height change since
+        reset, ``qpos[1] - init_qpos[1]``, which Gymnasium's info reports but pays nothing)."""
         terms = ("reward_forward", "reward_ctrl")
         if self.health is not None:
             terms += ("reward_survive",)
+        if self.health == HEALTH_PLANAR:
+            terms += ("z_distance_from_origin",)
         if self.contact_cost_weight is not None:
             terms += ("reward_contact",)
         return terms
