@@ -23,9 +23,11 @@ BACKBONES = ("td3", "ddpg")
 """Update rules: ``td3`` (twin critics, target-policy smoothing, delayed actor; Fujimoto et
 al., 2018) and ``ddpg`` (one critic, actor every step; Lillicrap et al., 2016)."""
 
-ACTORS = ("multi_head", "experts")
-"""Actor kinds: ``multi_head`` (MOMA-AC: a shared trunk with one head per agent) and
-``experts`` (E2M2: each agent's head replaced by M experts blended by a preference router)."""
+ACTORS = ("multi_head", "experts", "independent")
+"""Actor kinds: ``multi_head`` (MOMA-AC: a shared trunk with one head per agent),
+``experts`` (E2M2: each agent's head replaced by M experts blended by a preference router) and
+``independent`` (IND: every agent its own actor and its own critics on its own observation and
+action; nothing shared, no centralised critic)."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,8 @@ METHOD_SPECS: dict[str, MethodSpec] = {spec.name: spec for spec in (
     MethodSpec("e2m2-ddpg", "ddpg", "experts", "E2M2 (DDPG)", OKABE_ITO["orange"], "^", "--"),
     MethodSpec("moma-ddpg", "ddpg", "multi_head", "MOMA-AC (DDPG, parameter-matched)",
                OKABE_ITO["sky_blue"], "v", "--"),
+    MethodSpec("ind-mo-td3", "td3", "independent", "IND MO-TD3", OKABE_ITO["bluish_green"],
+               "D", "-."),
 )}
 """Every method, in legend order."""
 

@@ -149,7 +149,7 @@ def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
     from e2m2.envs import make_batched
     from e2m2.envs.dims import Dims
     from e2m2.learn.collector import Collector
-    from e2m2.learn.learner import Learner
+    from e2m2.learn.learner import build_learner
     from e2m2.learn.replay import ReplayBuffer
     from e2m2.preferences import sample_simplex
 
@@ -158,7 +158,7 @@ def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
     rng = np.random.default_rng(0)
     env = make_batched(cfg.env, runs, observations=cfg.observations)
     dims = Dims.of(env)
-    learner = Learner(algo, dims, seeds=list(range(runs)))
+    learner = build_learner(algo, dims, seeds=list(range(runs)))
     n_steps = max(CALIBRATION_ENV_STEPS, 2 * algo.batch_size)
     replay = ReplayBuffer(n_steps, dims, seeds=list(range(runs)))
     collector = Collector(env, [np.random.default_rng(k) for k in range(runs)],

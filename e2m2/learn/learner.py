@@ -435,3 +435,182 @@ class Learner:
         for generator, saved in zip(self.generators, state["generators"], strict=True):
             generator.set_state(saved)
         self.updates = int(state["updates"])
+
+
+# --- IND MO-TD3: independent learners ------------------------------------------------------------
+def _per_agent(x: Tensor, n_agents: int) -> Tensor:
+    """``[runs, B, A, ...]`` -> ``[runs * A, B, 1, ...]``: agent i of run k is sub-run k*A+i."""
+    moved = x.transpose(1, 2)  # [runs, A, B, ...]
+    return moved.reshape(moved.shape[0] * n_agents, moved.shape[2], 1, *moved.shape[3:])
+
+
+def _repeat_agents(x: Tensor, n_agents: int) -> Tensor:
+    """``[runs, B, ...]`` (team-wide) -> ``[runs * A, B, ...]``, one copy per agent."""
+    return x.unsqueeze(1).expand(x.shape[0], n_agents, *x.shape[1:]).reshape(
+        x.shape[0] * n_agents, *x.shape[1:])
+
+
+class IndependentLearner:
+    """IND MO-TD3 / MO-DDPG (MOMA-AC's independent baseline) for a fleet of runs.
+
+    Every agent is its own preference-conditioned MO-TD3 learner on its own observation and
+    action: actor ``pi_i(o_i, w)`` (its own MLP and head), twin vector critics
+    ``Q_ij(o_i, a_i, w)`` (its own observation and action only: no centralised critic), its
+    own optimiser state and gradient clipping. Agents share nothing but the team's reward
+    vector and the transitions they lived through together.
+
+    Built by construction on the fleet machinery: agent i of run k is *sub-run* ``k * A + i``
+    of one inner :class:`Learner` of a single-agent task (the agent's observation as its
+    state), so everything the fleet guarantees between runs (own initialisation, target noise,
+    losses, clipping, finite checks) holds between agents. Sub-run seeds are
+    ``seed * A + i``. This class offers the :class:`Learner` interface the loop uses.
+    """
+
+    def __init__(self, cfg: AlgorithmConfig, dims: Dims, seeds: int | Sequence[int],
+                 device: str | torch.device = "cpu"):
+        import dataclasses
+
+        self.cfg = cfg
+        self.dims = dims
+        self.seeds = [int(seeds)] if isinstance(seeds, int | np.integer) else [
+            int(s) for s in seeds]
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds={self.seeds} is not allowed: one or more distinct seeds")
+        self.runs = len(self.seeds)
+        n = dims.n_agents
+        inner_method = "moma-td3" if cfg.spec.is_td3 else "moma-ddpg"
+        self.agent_dims = Dims(n_agents=1, obs_dim=dims.obs_dim, state_dim=dims.obs_dim,
+                               action_dim=dims.action_dim, n_objectives=dims.n_objectives)
+        self.inner = Learner(dataclasses.replace(cfg, method=inner_method, param_match=False),
+                             self.agent_dims, [s * n + i for s in self.seeds for i in range(n)],
+                             device)
+        self.device = self.inner.device
+        self.eager_checks = self.inner.eager_checks
+        from e2m2.learn.networks import expert_actor_parameters
+
+        per_agent = self.inner.actor_info["actor_parameters"]
+        self.actor_info = {
+            "actor_parameters": n * per_agent,
+            "e2m2_actor_parameters": expert_actor_parameters(
+                dims, cfg.hidden_sizes, cfg.num_experts, cfg.expert_hidden_sizes),
+            "matched_width": None, "actor_hidden_sizes": tuple(cfg.hidden_sizes)}
+        self.run_names = [f"seed {s}" for s in self.seeds]
+
+    @property
+    def run_names(self) -> list[str]:
+        """How errors name each run; the inner sub-runs are named ``<run> agent <i>``."""
+        return self._run_names
+
+    @run_names.setter
+    def run_names(self, names: Sequence[str]) -> None:
+        self._run_names = list(names)
+        self.inner.run_names = [f"{name} agent {i}" for name in self._run_names
+                                for i in range(self.dims.n_agents)]
+
+    @property
+    def actor(self) -> nn.Module:
+        """The inner actor (``runs * A`` one-agent actors); its state dict is ``policy.pt``'s."""
+        return self.inner.actor
+
+    @property
+    def updates(self) -> int:
+        return self.inner.updates
+
+    # --- acting ---------------------------------------------------------------------------
+    def act(self, obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """As :meth:`Learner.act`: ``[N, A, act]`` from ``obs [N, A, O]``, ``w [N, d]``."""
+        obs = np.asarray(obs, dtype=np.float32)
+        w = np.asarray(w, dtype=np.float32)
+        if obs.ndim != 3 or w.ndim != 2 or len(obs) % self.runs or len(w) != len(obs):
+            raise ValueError(f"act expects obs [N, A, O] and w [N, d] with N a multiple of "
+                             f"{self.runs} runs, got {obs.shape} and {w.shape}")
+        n, per_run = self.dims.n_agents, len(obs) // self.runs
+        agent_obs = obs.reshape(self.runs, per_run, n, -1).transpose(0, 2, 1, 3).reshape(
+            self.runs * n * per_run, 1, -1)
+        agent_w = np.repeat(w.reshape(self.runs, 1, per_run, -1), n, axis=1).reshape(
+            -1, w.shape[1])
+        actions = self.inner.act(agent_obs, agent_w)  # [runs * A * per_run, 1, act]
+        return np.ascontiguousarray(actions.reshape(self.runs, n, per_run, -1).transpose(
+            0, 2, 1, 3).reshape(len(obs), n, -1))
+
+    def actor_state(self, run: int) -> dict[str, Tensor]:
+        """Run ``run``'s A agent actors as a one-run state dict (``policy.pt``'s)."""
+        n = self.dims.n_agents
+        return {name: value[run * n:(run + 1) * n].detach().cpu().clone()
+                for name, value in self.inner.actor.state_dict().items()}
+
+    def run_policy(self, run: int):
+        """Run ``run``'s deterministic policy ``(obs [N, A, O], w [N, d]) -> [N, A, act]``:
+        agent i's own actor on its own observation."""
+        n = self.dims.n_agents
+        policies = [self.inner.run_policy(run * n + i) for i in range(n)]
+
+        def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+            obs = np.asarray(obs, dtype=np.float32)
+            return np.concatenate([p(obs[:, i:i + 1], w) for i, p in enumerate(policies)],
+                                  axis=1)
+        return policy
+
+    # --- one update iteration -----------------------------------------------------------------
+    def agent_batch(self, batch: Batch) -> Batch:
+        """The team's minibatch as each agent's own (``[runs * A, B, ...]``): its observation
+        (also as the critic's state), its action, the team's reward, termination and w."""
+        n = self.dims.n_agents
+        obs, next_obs = _per_agent(batch.obs, n), _per_agent(batch.next_obs, n)
+        return Batch(obs=obs, state=obs[:, :, 0], actions=_per_agent(batch.actions, n),
+                     rewards=_repeat_agents(batch.rewards, n), next_obs=next_obs,
+                     next_state=next_obs[:, :, 0],
+                     terminated=_repeat_agents(batch.terminated, n),
+                     preferences=_repeat_agents(batch.preferences, n))
+
+    def update(self, batch: Batch) -> UpdateLogs:
+        """Every agent's own update (:meth:`Learner.update` of its sub-run). Logs per run: the
+        team's ``critic_loss`` / ``actor_loss`` (sums over agents), ``q_scalarised`` (mean),
+        grad norms (root of the agents' squared norms), then each agent's own values."""
+        logs = self.inner.update(self.agent_batch(batch))
+        n, k = self.dims.n_agents, len(logs.keys)
+        per_agent = logs.values.view(self.runs, n, k)
+        team = []
+        for j, key in enumerate(logs.keys):
+            column = per_agent[:, :, j]
+            if key.name.endswith("grad_norm"):
+                team.append(column.square().sum(dim=1).sqrt())
+            elif key.name == "q_scalarised":
+                team.append(column.mean(dim=1))
+            else:
+                team.append(column.sum(dim=1))
+        keys = tuple(logs.keys) + tuple(LogKey(key.name, i) for i in range(n)
+                                        for key in logs.keys)
+        values = torch.cat((torch.stack(team, dim=1), per_agent.reshape(self.runs, n * k)),
+                           dim=1)
+        return UpdateLogs(keys, values)
+
+    def check_finite_parameters(self) -> None:
+        self.inner.check_finite_parameters()
+
+    # --- checkpointing -------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """The inner learner's state, tagged with this method, dims and seeds."""
+        state = self.inner.state_dict()
+        state.update(method=self.cfg.method, dims=self.dims.as_list(), seeds=list(self.seeds))
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state["method"] != self.cfg.method or list(state["dims"]) != self.dims.as_list():
+            raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
+                             f" this learner is {self.cfg.method} with {self.dims.as_list()}")
+        if len(state["seeds"]) != self.runs:
+            raise ValueError(f"learner state is for {len(state['seeds'])} runs (seeds "
+                             f"{list(state['seeds'])}); this learner trains {self.runs}")
+        inner = dict(state, method=self.inner.cfg.method, dims=self.agent_dims.as_list(),
+                     seeds=list(self.inner.seeds))
+        self.inner.load_state_dict(inner)
+
+
+def build_learner(cfg: AlgorithmConfig, dims: Dims, seeds: int | Sequence[int],
+                  device: str | torch.device = "cpu") -> Learner | IndependentLearner:
+    """The learner of ``cfg.method``: :class:`IndependentLearner` for independent methods
+    (``MethodSpec.actor == "independent"``), else :class:`Learner`."""
+    if cfg.spec.actor == "independent":
+        return IndependentLearner(cfg, dims, seeds, device)
+    return Learner(cfg, dims, seeds, device)

@@ -49,7 +49,13 @@ from e2m2.eval.sweep import SweepEvaluator
 from e2m2.io import atomic_torch_save, remove_stale_temporaries
 from e2m2.learn.checkpoint import LoopState, load_checkpoint, save_checkpoint
 from e2m2.learn.collector import Collector, Episode
-from e2m2.learn.learner import Learner, NonFiniteError, UpdateLogs
+from e2m2.learn.learner import (
+    IndependentLearner,
+    Learner,
+    NonFiniteError,
+    UpdateLogs,
+    build_learner,
+)
 from e2m2.learn.replay import ReplayBuffer, row_bytes
 from e2m2.preferences import evaluation_sweep
 from e2m2.runs import RunDir, fleet_dir, objective_columns
@@ -343,7 +349,7 @@ class RunParts:
 
     env: Any
     """The batched training env (one copy per run)."""
-    learner: Learner
+    learner: Learner | IndependentLearner
     """Actor, critics, targets, optimisers of every run, stacked."""
     replay: ReplayBuffer
     """One replay ring per run."""
@@ -375,7 +381,7 @@ def build_run(cfgs: RunConfig | Sequence[RunConfig], env_options: dict | None = 
     streams = [run_streams(c.seed) for c in cfgs]
     env = make_batched(cfg.env, len(cfgs), observations=cfg.observations, **(env_options or {}))
     dims = Dims.of(env)
-    learner = Learner(cfg.algorithm, dims, [s[0] for s in streams], device=cfg.device)
+    learner = build_learner(cfg.algorithm, dims, [s[0] for s in streams], device=cfg.device)
     learner.run_names = [f"seed {c.seed}" for c in cfgs]
     replay = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), dims, [s[1] for s in streams],
                           device=cfg.device)

@@ -433,7 +433,18 @@ def _multi_head_actor(cfg: AlgorithmConfig, dims: Dims, runs: int
     return MultiHeadActor(dims, (width,) * len(cfg.hidden_sizes), runs), width
 
 
-ACTOR_BUILDERS = {"experts": _expert_actor, "multi_head": _multi_head_actor}
+def _independent_actors(cfg: AlgorithmConfig, dims: Dims, runs: int
+                        ) -> tuple[nn.Module, int | None]:
+    """IND: one single-agent :class:`MultiHeadActor` (``cfg.hidden_sizes``, never widened) per
+    agent of every run, stacked as ``runs * A`` sub-runs (as
+    :class:`e2m2.learn.learner.IndependentLearner` trains them)."""
+    agent = Dims(n_agents=1, obs_dim=dims.obs_dim, state_dim=dims.obs_dim,
+                 action_dim=dims.action_dim, n_objectives=dims.n_objectives)
+    return MultiHeadActor(agent, tuple(cfg.hidden_sizes), runs * dims.n_agents), None
+
+
+ACTOR_BUILDERS = {"experts": _expert_actor, "multi_head": _multi_head_actor,
+                  "independent": _independent_actors}
 """Actor kind (:attr:`e2m2.methods.MethodSpec.actor`) -> ``builder(cfg, dims, runs)`` returning
 ``(actor, matched_width or None)``. A new actor kind is one entry here."""
 

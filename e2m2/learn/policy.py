@@ -12,13 +12,13 @@ from e2m2.config import ConfigError, RunConfig, build_config
 from e2m2.envs.dims import Dims
 from e2m2.eval.sweep import SweepEvaluator
 from e2m2.io import torch_load
-from e2m2.learn.learner import Learner
+from e2m2.learn.learner import IndependentLearner, Learner, build_learner
 from e2m2.metrics import sweep_metrics
 from e2m2.preferences import evaluation_sweep
 from e2m2.runs import RunDir
 
 
-def load_policy(run_dir: str | os.PathLike) -> tuple[Learner, RunConfig]:
+def load_policy(run_dir: str | os.PathLike) -> tuple[Learner | IndependentLearner, RunConfig]:
     """The final actor of a complete run (``policy.pt``) inside a :class:`Learner`, and its
     config; ``learner.act`` is the deterministic policy for :mod:`e2m2.eval.sweep`."""
     run = RunDir(run_dir)
@@ -30,7 +30,7 @@ def load_policy(run_dir: str | os.PathLike) -> tuple[Learner, RunConfig]:
         flat = json.loads(saved["config_json"])
         cfg = build_config(flat.pop("profile"), **flat)
         dims = Dims(*saved["dims"])
-        learner = Learner(cfg.algorithm, dims, seeds=0)
+        learner = build_learner(cfg.algorithm, dims, seeds=0)
         learner.actor.load_state_dict(saved["actor"])
     except (ValueError, KeyError, TypeError, RuntimeError) as err:  # RuntimeError: shapes
         reason = " ".join(str(err).split())[:200]
