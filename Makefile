@@ -102,12 +102,12 @@ PAPERMILL     := TQDM_MININTERVAL=30 $(VENV)/bin/papermill -k e2m2 --log-output 
 run_method     = $(patsubst %/,%,$(dir $*))
 run_seed       = $(patsubst seed%,%,$(notdir $*))
 
-reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke|suite [ENV_NAME= SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION=]: train, sweep, draw
+reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke|suite [ENV_NAME= SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION= TOTAL_STEPS=]: train, sweep, draw
 	@echo "reproduce: done -> $(RESULTS)/$(PROFILE)/summary.md and $(RESULTS)/$(PROFILE)/figures/"
 
 plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
-	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION))
+	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS))
 
 # Each method's seeds train as fleets of FLEET_SIZE runs (default: all of them, one fleet per
 # method, so `make -j2` keeps one fleet per core); FLEET_SIZE=1 trains run by run. A fleet is
@@ -116,7 +116,11 @@ plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and
 FLEET_SIZE ?= $(words $(SEEDS))
 # PRECISION=bf16 trains with bf16 matmuls (fp32 master weights); empty: the profile's (fp32)
 PRECISION  ?=
-TRAIN_OVERRIDES = $(if $(PRECISION),-p overrides "precision=$(PRECISION)")
+# TOTAL_STEPS=1000000 trains that many steps per run instead of the profile's (pair it with its
+# own RESULTS= folder: a run's folder name does not say its budget)
+TOTAL_STEPS ?=
+OVERRIDE_PAIRS  = $(if $(PRECISION),precision=$(PRECISION);)$(if $(TOTAL_STEPS),total_steps=$(TOTAL_STEPS);)
+TRAIN_OVERRIDES = $(if $(OVERRIDE_PAIRS),-p overrides "$(OVERRIDE_PAIRS)")
 FLEETS     := $(shell $(PROFILE_PY) -c 'import sys; n = max(1, int(sys.argv[1])); s = sys.argv[2:]; print(*("-".join(s[i:i + n]) for i in range(0, len(s), n)))' $(or $(FLEET_SIZE),1) $(SEEDS) 2>/dev/null)
 fleet_runs  = $(foreach s,$(subst -, ,$(2)),$(RUN_ROOT)/$(1)/seed$(s)/run.json)
 

@@ -643,6 +643,55 @@ def load_results(results_dir: str | os.PathLike,
     return metrics, evaluations
 
 
+# --- shipped sets ------------------------------------------------------------------------------
+SET_REPORT = "summary.md"
+"""A folder holding this file (the report :mod:`e2m2.analysis.report` writes) is a *set*: the
+runs under it were trained together and are compared with each other."""
+
+
+def shipped_sets(results_dir: str | os.PathLike) -> list[Path]:
+    """Every set under ``results_dir``: the folders that hold a ``summary.md``, sorted."""
+    return sorted(p.parent for p in Path(results_dir).rglob(SET_REPORT))
+
+
+def set_provenance(root: str | os.PathLike) -> str:
+    """The one commit every run under ``root`` was trained from, from a clean tree.
+
+    A comparison is only as good as the code behind it: runs trained from different commits,
+    or with uncommitted changes, may not be the same experiment. Each run's ``config.json``
+    records ``provenance.git_commit`` and ``provenance.git_dirty`` when it starts.
+
+    Raises:
+        ResultsFileError: naming every run without a recorded commit or trained from a dirty
+            tree, and, when the commits differ, each commit with its runs; or no run at all.
+    """
+    root = Path(root)
+    runs = sorted(p.parent for p in root.rglob(CONFIG_FILE))
+    if not runs:
+        raise ResultsFileError(f"{root} holds no run (no {CONFIG_FILE} below it)")
+    by_commit: dict[str, list[Path]] = {}
+    problems = []
+    for run_dir in runs:
+        recorded = read_config(run_dir).get("provenance") or {}
+        commit, dirty = recorded.get("git_commit"), recorded.get("git_dirty")
+        if not commit:
+            problems.append(f"{run_dir} records no git commit")
+            continue
+        if dirty is not False:
+            problems.append(f"{run_dir} was trained from a tree with uncommitted changes "
+                            f"(git_dirty={dirty!r})")
+        by_commit.setdefault(str(commit), []).append(run_dir)
+    if len(by_commit) > 1:
+        problems.append(f"its runs come from {len(by_commit)} commits: " + "; ".join(
+            f"{commit[:10]} ({len(dirs)} run(s), e.g. {dirs[0]})"
+            for commit, dirs in sorted(by_commit.items())))
+    if problems:
+        raise ResultsFileError(f"set {root} is not from one clean commit: "
+                               + "; ".join(problems) + ". Retrain it from one clean commit "
+                               "(make reproduce on a committed tree)")
+    return next(iter(by_commit))
+
+
 # --- a profile's folder ----------------------------------------------------------------------
 def check_profile(profile: Any) -> str:
     """``profile`` when it is one of :data:`e2m2.config.PROFILES`; a ConfigError otherwise."""

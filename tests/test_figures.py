@@ -92,7 +92,7 @@ def test_method_styles_are_distinct_okabe_ito_colours():
     assert set(colours) <= set(OKABE_ITO.values())
     assert method_style("e2m2").label == "E2M2"
     assert method_style("moma-td3").label == "MOMA-AC (TD3, parameter-matched)"
-    assert set(METHOD_SPECS) == {"e2m2", "moma-td3", "e2m2-ddpg", "moma-ddpg"}
+    assert {"e2m2", "moma-td3", "e2m2-ddpg", "moma-ddpg", "ind-mo-td3"} <= set(METHOD_SPECS)
     assert method_style("new-method").label == "new-method"  # drawn, never an error
     # one home for the method styles and the palette: e2m2.methods
     for module in (plots, style):

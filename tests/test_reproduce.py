@@ -189,6 +189,21 @@ def test_plan_resumes_a_run_whose_checkpoint_folder_holds_a_checkpoint(tmp_path)
     assert state.run.path == run.path
 
 
+def test_plan_and_make_take_another_budget(tmp_path):
+    """TOTAL_STEPS= (make) / --total-steps (plan) trains that many steps instead of the
+    profile's: the plan's configs say so and make passes it to every training notebook."""
+    [state] = plan.plan_runs("paper", "Ant-2x4", ["e2m2"], [0], str(tmp_path),
+                             total_steps=1_000_000, precision="bf16")
+    assert (state.config.total_steps, state.config.algorithm.precision) == (1_000_000, "bf16")
+    done = _make("-n", "reproduce", "PROFILE=paper", f"RESULTS={tmp_path}", "SEEDS=0 1",
+                 "TOTAL_STEPS=1000000", "PRECISION=bf16")
+    assert done.returncode == 0, done.stderr[-2000:]
+    train_lines = [x for x in done.stdout.splitlines() if "01_train.ipynb" in x]
+    assert train_lines and all('overrides "precision=bf16;total_steps=1000000;"' in x
+                               for x in train_lines)
+    assert "--total-steps 1000000" in done.stdout
+
+
 @pytest.mark.parametrize("profile", ["smoke", "quick", "paper"])
 def test_make_variables_need_no_packages_before_the_venv_exists(tmp_path, profile):
     """A fresh clone has no .venv: make reads the profile's seeds and sweep size with a stock

@@ -4,6 +4,7 @@ and the statistics over runs (aggregation, summary)."""
 import json
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -16,12 +17,15 @@ from e2m2.config import ConfigError
 from e2m2.io import atomic_write_json, atomic_write_text, provenance
 from e2m2.runs import (
     IncompleteRunError,
+    ResultsFileError,
     RunDir,
     append_evaluation,
     evaluation_frame,
     is_complete,
     load_results,
     read_run,
+    set_provenance,
+    shipped_sets,
     write_config,
     write_run_json,
 )
@@ -391,3 +395,44 @@ def test_outputs_never_make_the_tree_dirty_code_does(tmp_path):
     (tmp_path / "new_module.py").unlink()
     (tmp_path / "code.py").write_text("x = 2\n")  # a tracked file changed
     assert git_state(tmp_path, [tmp_path / "elsewhere"])[1] is True
+
+
+REPOSITORY = Path(__file__).resolve().parents[1]
+
+
+def test_every_shipped_set_comes_from_one_clean_commit():
+    """The committed results: each set (a folder with a summary.md) trained from one commit,
+    with no uncommitted changes."""
+    sets = shipped_sets(REPOSITORY / "results")
+    assert {s.relative_to(REPOSITORY / "results").as_posix() for s in sets} >= {
+        "quick", "precision/fp32/quick", "precision/bf16/quick"}
+    for root in sets:
+        commit = set_provenance(root)
+        assert len(commit) == 40, root
+
+
+def _fake_run(root: Path, name: str, commit: str | None, dirty: bool | None) -> None:
+    folder = root / name
+    folder.mkdir(parents=True)
+    provenance = {} if commit is None else {"git_commit": commit, "git_dirty": dirty}
+    (folder / "config.json").write_text(json.dumps({"config": {}, "provenance": provenance}))
+
+
+def test_set_provenance_names_mixed_commits_dirty_and_unrecorded_runs(tmp_path):
+    _fake_run(tmp_path / "clean", "a/seed0", "1" * 40, False)
+    _fake_run(tmp_path / "clean", "a/seed1", "1" * 40, False)
+    assert set_provenance(tmp_path / "clean") == "1" * 40
+    _fake_run(tmp_path / "mixed", "a/seed0", "1" * 40, False)
+    _fake_run(tmp_path / "mixed", "b/seed0", "2" * 40, False)
+    with pytest.raises(ResultsFileError, match=r"from 2 commits: 1111111111 \(1 run\(s\)"):
+        set_provenance(tmp_path / "mixed")
+    _fake_run(tmp_path / "dirty", "a/seed0", "1" * 40, True)
+    with pytest.raises(ResultsFileError, match=r"a/seed0 was trained from a tree with "
+                                               r"uncommitted changes \(git_dirty=True\)"):
+        set_provenance(tmp_path / "dirty")
+    _fake_run(tmp_path / "unknown", "a/seed0", None, None)
+    with pytest.raises(ResultsFileError, match="records no git commit"):
+        set_provenance(tmp_path / "unknown")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ResultsFileError, match="holds no run"):
+        set_provenance(tmp_path / "empty")

@@ -3,8 +3,8 @@
 :func:`make_figures` reads the complete runs under ``results/<profile>/`` and writes
 ``figures/figure1_hypervolume.{png,pdf}``, ``figures/figure2_pareto_fronts.{png,pdf}``,
 ``summary.csv`` (:func:`e2m2.analysis.stats.summarize`) and ``summary.md``
-(:func:`summary_document`, whose tables are :func:`summary_markdown`'s), each atomically.
-Never imports torch.
+(:func:`summary_document`, whose tables are :func:`summary_markdown`'s, :func:`moma_table`'s
+and :func:`comparison_markdown`'s), each atomically. Never imports torch.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any
 import pandas as pd
 
 from e2m2.analysis import plots
-from e2m2.analysis.stats import summarize
+from e2m2.analysis.stats import COMPARED_METRICS, summarize
 from e2m2.analysis.style import format_point
 from e2m2.config import ConfigError
 from e2m2.io import atomic_write_text
@@ -120,13 +120,129 @@ def summary_markdown(summary: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n\n" + notes + "\n"
 
 
+def _scientific(value: float) -> str:
+    """A hypervolume (or its spread) in MOMA-AC's table: 3 significant figures, e.g.
+    ``3.12e+06``; HVs of MuJoCo returns span many orders of magnitude."""
+    return f"{value:.2e}"
+
+
+def _mean_pm_std(mean: float, std: float, scientific: bool = False) -> str:
+    """"mean ± std" in one format (the mean's magnitude, or scientific); the mean alone when the
+    std is NaN (one seed), "n/a" without a mean."""
+    if not math.isfinite(mean):
+        return "n/a"
+    if scientific:
+        text, spread = _scientific(mean), _scientific(std)
+    else:
+        text, spread = _format_number(mean, mean), _format_number(std, mean)
+    return f"{text} ± {spread}" if math.isfinite(std) else text
+
+
+MOMA_METRICS = (("eum", "EUM"), ("hypervolume", "HV"), ("cardinality", "cardinality"),
+                ("sparsity", "sparsity"))
+"""The metrics of :func:`moma_table`, in MOMA-AC's column order, with their headers."""
+
+
+def moma_table(summary: pd.DataFrame) -> str:
+    """MOMA-AC's table of :func:`e2m2.analysis.stats.summarize`'s output: one row per
+    (env, method), each metric as "mean ± std" over seeds (ddof=1; the mean alone for one seed).
+
+    HV is written in scientific notation with 3 significant figures (``3.12e+06 ± 4.50e+04``);
+    EUM, cardinality and sparsity in the format of :func:`summary_markdown` (thousands
+    separators from 1,000 up, 3 significant figures below 1), the std in its mean's format.
+    """
+    header = ["env", "method", "seeds", "final step", *(label for _, label in MOMA_METRICS)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    for row in summary.to_dict("records"):
+        cells = [str(row["env"]), str(row["method"]), str(int(row["n_seeds"])),
+                 f"{int(row['final_step']):,}",
+                 *(_mean_pm_std(float(row[f"{name}_mean"]), float(row[f"{name}_std"]),
+                                scientific=name == "hypervolume")
+                   for name, _ in MOMA_METRICS)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _signed(value: float, scientific: bool, magnitude: float) -> str:
+    """A difference with its sign (``+`` for >= 0): scientific (HV) or in the magnitude's
+    format."""
+    if not math.isfinite(value):
+        return "n/a"
+    text = _scientific(value) if scientific else _format_number(value, magnitude)
+    return text if text.startswith("-") else "+" + text
+
+
+def comparison_markdown(summary: pd.DataFrame) -> str:
+    """Per env, the candidate against its baseline (the rows of
+    :func:`e2m2.analysis.stats.summarize` that name a baseline): for HV and EUM the paired
+    difference (candidate - baseline, mean over the common seeds) with its bootstrap 95%
+    interval and Welch's t and p, the seeds, and a warning on the power of so few seeds.
+    "" when no row has a baseline."""
+    sections = []
+    by_key = {(row["env"], row["method"]): row for row in summary.to_dict("records")}
+    for row in by_key.values():
+        baseline = row.get("baseline")
+        if not isinstance(baseline, str) or (row["env"], baseline) not in by_key:
+            continue
+        base = by_key[(row["env"], baseline)]
+        n_cand, n_base = int(row["n_seeds"]), int(base["n_seeds"])
+        n_common = row.get("n_common_seeds")
+        n_common = int(n_common) if n_common is not None and math.isfinite(n_common) else 0
+        header = ["metric", f"paired difference ({row['method']} - {baseline})",
+                  "bootstrap 95% CI", "Welch t", "Welch p", "seeds"]
+        lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+        for name in COMPARED_METRICS:
+            scientific = name == "hypervolume"
+            magnitude = float(base[f"{name}_mean"])
+            low, high = (float(row[f"{name}_paired_diff_ci_{end}"]) for end in ("low", "high"))
+            interval = (f"[{_signed(low, scientific, magnitude)}, "
+                        f"{_signed(high, scientific, magnitude)}]"
+                        if math.isfinite(low) and math.isfinite(high) else "n/a")
+            welch_t, welch_p = float(row[f"{name}_welch_t"]), float(row[f"{name}_welch_p"])
+            cells = [dict(MOMA_METRICS)[name],
+                     _signed(float(row[f"{name}_paired_diff_mean"]), scientific, magnitude),
+                     interval,
+                     f"{welch_t:+.2f}" if math.isfinite(welch_t) else "n/a",
+                     f"{welch_p:.3g}" if math.isfinite(welch_p) else "n/a",
+                     f"{n_cand} vs {n_base} ({n_common} paired)"]
+            lines.append("| " + " | ".join(cells) + " |")
+        seeds = (f"{n_cand} seeds per method" if n_cand == n_base
+                 else f"{n_cand} seeds of {row['method']} and {n_base} of {baseline}")
+        warning = (f"With {seeds}, these tests have little power: a large p is not evidence "
+                   "that the methods perform alike, and the percentile bootstrap interval over "
+                   "so few seeds is too narrow.")
+        sections.append(f"### {method_style(row['method']).label} vs "
+                        f"{method_style(baseline).label} on {row['env']}\n\n"
+                        + "\n".join(lines) + "\n\n" + warning + "\n")
+    return "\n".join(sections)
+
+
+def _moma_sections(summary: pd.DataFrame, source: str) -> str:
+    """MOMA-AC's table and the comparisons of one summary, under headings naming ``source``."""
+    text = (f"\n## MOMA-AC's format: mean ± std over seeds ({source})\n\n"
+            + moma_table(summary)
+            + "\nFinal evaluation of each run; mean ± standard deviation (ddof=1) across "
+              "seeds.\n")
+    comparisons = comparison_markdown(summary)
+    if comparisons:
+        text += (f"\n## Candidate vs baseline ({source})\n\n"
+                 "Paired difference: mean over the seeds run by both methods of "
+                 "(candidate - baseline) at the final evaluation, with its percentile "
+                 "bootstrap 95% interval (the seeds resampled as pairs); Welch's "
+                 "unequal-variance t-test of the two methods' seeds, two-sided.\n\n"
+                 + comparisons)
+    return text
+
+
 def summary_document(summary: pd.DataFrame, profile: str, reference_point: Sequence[float],
                      n_preferences: int | None = None,
                      sweep_summary: pd.DataFrame | None = None,
                      sweep_preferences: int | None = None) -> str:
     """``summary.md``: a heading, :func:`summary_markdown`'s table of the runs' last training
     evaluation and, when every run has one, a second table of the final policies' own sweeps
-    (``sweep.csv``, the data of Figure 2)."""
+    (``sweep.csv``, the data of Figure 2); then, for each of these summaries, MOMA-AC's table
+    (:func:`moma_table`) and the candidate-vs-baseline tests per env
+    (:func:`comparison_markdown`)."""
     prefs = f", {n_preferences} preferences" if n_preferences else ""
     text = (f"# Summary: profile `{profile}`\n\n"
             f"Hypervolume reference point {format_point(reference_point)}; "
@@ -137,6 +253,9 @@ def summary_document(summary: pd.DataFrame, profile: str, reference_point: Seque
     if sweep_summary is not None:
         text += (f"\n## Final policies' sweeps (`sweep.csv`, {sweep_preferences} preferences; "
                  "Figure 2)\n\n" + summary_markdown(sweep_summary))
+    text += _moma_sections(summary, "last training evaluation")
+    if sweep_summary is not None:
+        text += _moma_sections(sweep_summary, "the final policies' sweeps")
     return text
 
 

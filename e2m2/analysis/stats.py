@@ -3,18 +3,23 @@
 Aggregation follows the paper's Figure 1 (mean +- SEM across seeds on a common step grid) and
 its headline number (the relative hypervolume improvement of E2M2 over the parameter-matched
 MOMA-AC baseline, "22%"), reported here with its spread across seeds and a bootstrap interval.
-Inputs are tidy ``metrics.csv`` frames (:func:`e2m2.runs.load_results`).
+Also MOMA-AC's format (mean and standard deviation over seeds) and the tests of a measured
+comparison: the paired difference of the final hypervolume and EUM with its bootstrap interval,
+and Welch's unequal-variance t-test. Inputs are tidy ``metrics.csv`` frames
+(:func:`e2m2.runs.load_results`).
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy import stats as scipy_stats
 
 from e2m2.methods import BASELINE, CANDIDATE
 from e2m2.runs import METRIC_NAMES, RUN_KEY
@@ -94,6 +99,16 @@ def mean_sem(values: np.ndarray) -> tuple[float, float]:
     return float(np.mean(values)), sem
 
 
+def sample_std(values: np.ndarray) -> float:
+    """Sample standard deviation (ddof=1, Bessel's correction) of a 1-D sample; NaN below 2
+    values (one seed has no spread), exactly 0 for equal values (where ``np.std`` can leave a
+    round-off residue, e.g. 1.4e-17 for three 0.1s)."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.size < 2:
+        return math.nan
+    return 0.0 if np.ptp(values) == 0 else float(np.std(values, ddof=1))
+
+
 def relative_change(candidate: np.ndarray | float, baseline: np.ndarray | float) -> Any:
     """``(c - b) / |b|``; NaN where the baseline is 0 (a relative change is undefined)."""
     c, b = np.asarray(candidate, dtype=np.float64), np.asarray(baseline, dtype=np.float64)
@@ -122,25 +137,81 @@ def bootstrap_ci(candidate: np.ndarray, baseline: np.ndarray, n_bootstrap: int,
     return float(low), float(high)
 
 
+def paired_differences(candidate: pd.Series, baseline: pd.Series) -> np.ndarray:
+    """``candidate[s] - baseline[s]`` for every seed ``s`` (the index) present in both, in seed
+    order: the per-seed differences of a paired comparison (the same seed is one pair)."""
+    seeds = candidate.index.intersection(baseline.index).sort_values()
+    return (candidate.loc[seeds].to_numpy(dtype=np.float64)
+            - baseline.loc[seeds].to_numpy(dtype=np.float64))
+
+
+def paired_bootstrap_ci(diffs: np.ndarray, n_bootstrap: int,
+                        rng: np.random.Generator) -> tuple[float, float]:
+    """Percentile bootstrap 95% interval of the mean of paired differences.
+
+    The pairs (seeds) are resampled with replacement, each resample taking the same seed of
+    both methods, i.e. the per-seed differences are resampled as one sample; the interval is
+    the 2.5th and 97.5th percentiles of the ``n_bootstrap`` resampled means (Efron and
+    Tibshirani, 1993, *An Introduction to the Bootstrap*, ch. 13). Fewer than 2 differences
+    give NaNs: one pair has no spread to resample. Equal differences give ``low == high``.
+    With a handful of seeds the percentile interval is too narrow (its coverage is below 95%).
+    """
+    diffs = np.asarray(diffs, dtype=np.float64)
+    if diffs.size < 2:
+        return math.nan, math.nan
+    means = diffs[rng.integers(0, diffs.size, size=(n_bootstrap, diffs.size))].mean(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def welch_test(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Welch's unequal-variance two-sample t-test of ``a`` against ``b``, two-sided.
+
+    ``t = (mean_a - mean_b) / sqrt(var_a / n_a + var_b / n_b)`` (sample variances, ddof=1) with
+    the Welch-Satterthwaite degrees of freedom (Welch, 1947, Biometrika 34:28-35), computed by
+    ``scipy.stats.ttest_ind(a, b, equal_var=False)``. Returns ``(t, p)``; NaNs when either
+    sample has fewer than 2 values or both have zero variance (t is undefined).
+    """
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.size < 2 or b.size < 2 or (np.ptp(a) == 0 and np.ptp(b) == 0):
+        return math.nan, math.nan
+    with warnings.catch_warnings():
+        if np.ptp(a) == 0 or np.ptp(b) == 0:  # scipy warns of "catastrophic cancellation" for
+            # an exactly constant sample, whose variance (0) is exact
+            warnings.filterwarnings("ignore", message="Precision loss occurred",
+                                    category=RuntimeWarning)
+        result = scipy_stats.ttest_ind(a, b, equal_var=False)
+    return float(result.statistic), float(result.pvalue)
+
+
+COMPARED_METRICS = ("hypervolume", "eum")
+"""Metrics whose candidate-minus-baseline difference :func:`summarize` tests."""
+COMPARISON_STATS = ("paired_diff_mean", "paired_diff_ci_low", "paired_diff_ci_high", "welch_t",
+                    "welch_p")
+"""Per compared metric ``m``, the columns ``<m>_<stat>`` of :func:`summarize`."""
+
 SUMMARY_COLUMNS = (
     "env", "method", "n_seeds", "final_step",
-    *(f"{name}_{stat}" for name in METRIC_NAMES for stat in ("mean", "sem")),
+    *(f"{name}_{stat}" for name in METRIC_NAMES for stat in ("mean", "std", "sem")),
     "baseline", "hv_improvement", "hv_improvement_paired_mean", "hv_improvement_paired_sem",
     "n_paired_seeds", "hv_improvement_ci_low", "hv_improvement_ci_high",
+    "n_common_seeds",
+    *(f"{name}_{stat}" for name in COMPARED_METRICS for stat in COMPARISON_STATS),
 )
 """Columns of :func:`summarize` (and of ``results/<profile>/summary.csv``)."""
 
 
 def summarize(metrics: pd.DataFrame, baseline: str = BASELINE, candidate: str = CANDIDATE,
               n_bootstrap: int = 10_000, seed: int = 0) -> pd.DataFrame:
-    """Final-step metrics per (env, method) and the candidate's hypervolume improvement.
+    """Final-step metrics per (env, method) and the candidate's comparison with the baseline.
 
     For each run the last evaluation (largest step) is its final result; all seeds of an
     (env, method), and the candidate and baseline of an env, must end at the same step.
 
-    Columns (:data:`SUMMARY_COLUMNS`): ``<metric>_mean`` / ``<metric>_sem`` across seeds
-    (SEM with ddof=1, NaN for one seed) for hypervolume, eum, cardinality, sparsity; then, on
-    the candidate's rows only (NaN elsewhere), against ``baseline`` of the same env:
+    Columns (:data:`SUMMARY_COLUMNS`): ``<metric>_mean`` / ``<metric>_std`` /
+    ``<metric>_sem`` across seeds (std and SEM with ddof=1, NaN for one seed) for hypervolume,
+    eum, cardinality, sparsity; then, on the candidate's rows only (NaN elsewhere), against
+    ``baseline`` of the same env:
 
     - ``hv_improvement``: ``(mean_c - mean_b) / |mean_b|`` of the final hypervolume (the
       paper's "22% higher"), a fraction;
@@ -148,9 +219,21 @@ def summarize(metrics: pd.DataFrame, baseline: str = BASELINE, candidate: str = 
       ``(hv_c[s] - hv_b[s]) / |hv_b[s]|`` over the ``n_paired_seeds`` seeds present in both;
     - ``hv_improvement_ci_low`` / ``_high``: percentile bootstrap 95% interval of the ratio of
       means, resampling each method's seeds independently (``n_bootstrap`` resamples from
-      ``np.random.default_rng(seed)``, fresh per env); NaN with fewer than 2 seeds each.
+      ``np.random.default_rng(seed)``, fresh per env); NaN with fewer than 2 seeds each;
+    - ``n_common_seeds``: the seeds run by both methods (the pairs of the paired difference);
+    - for ``m`` in hypervolume and eum, ``<m>_paired_diff_mean``: the mean over those seeds of
+      ``m_c[s] - m_b[s]`` (an absolute difference: EUM can be negative, so a relative one is
+      meaningless), and ``<m>_paired_diff_ci_low`` / ``_high``: its percentile bootstrap 95%
+      interval resampling the seeds as pairs (:func:`paired_bootstrap_ci`, ``n_bootstrap``
+      resamples from a fresh ``np.random.default_rng(seed)`` per env and metric; NaN with
+      fewer than 2 common seeds);
+    - ``<m>_welch_t`` / ``<m>_welch_p``: Welch's two-sided t-test of all the candidate's seeds
+      against all the baseline's (:func:`welch_test`; NaN with fewer than 2 seeds in either,
+      or zero variance in both).
 
-    A baseline mean (or seed) of exactly 0 makes the relative improvement NaN.
+    ``<metric>_std`` is the sample standard deviation across seeds (ddof=1, NaN for one seed),
+    MOMA-AC's "mean and standard deviation over seeds". A baseline mean (or seed) of exactly 0
+    makes the relative improvement NaN.
     """
     _require_columns(metrics, (*RUN_KEY, "step", *METRIC_NAMES))
     if not isinstance(n_bootstrap, numbers.Integral) or n_bootstrap < 1:
@@ -175,8 +258,9 @@ def summarize(metrics: pd.DataFrame, baseline: str = BASELINE, candidate: str = 
         row: dict[str, Any] = {"env": env, "method": method, "n_seeds": len(runs),
                                "final_step": steps[0]}
         for name in METRIC_NAMES:
-            row[f"{name}_mean"], row[f"{name}_sem"] = mean_sem(
-                runs[name].to_numpy(dtype=np.float64))
+            values = runs[name].to_numpy(dtype=np.float64)
+            row[f"{name}_mean"], row[f"{name}_sem"] = mean_sem(values)
+            row[f"{name}_std"] = sample_std(values)
         rows[(env, method)] = row
         finals[(env, method)] = runs.set_index("seed")
 
@@ -204,6 +288,17 @@ def summarize(metrics: pd.DataFrame, baseline: str = BASELINE, candidate: str = 
                                                   rows[(env, baseline)]["hypervolume_mean"]),
                    hv_improvement_paired_mean=paired_mean, hv_improvement_paired_sem=paired_sem,
                    n_paired_seeds=per_seed.size, hv_improvement_ci_low=low,
-                   hv_improvement_ci_high=high)
+                   hv_improvement_ci_high=high, n_common_seeds=paired.size)
+        for name in COMPARED_METRICS:
+            diffs = paired_differences(cand_runs[name], base_runs[name])
+            diff_low, diff_high = paired_bootstrap_ci(diffs, int(n_bootstrap),
+                                                      np.random.default_rng(seed))
+            welch_t, welch_p = welch_test(cand_runs[name].to_numpy(dtype=np.float64),
+                                          base_runs[name].to_numpy(dtype=np.float64))
+            row.update({f"{name}_paired_diff_mean": (float(np.mean(diffs)) if diffs.size
+                                                     else math.nan),
+                        f"{name}_paired_diff_ci_low": diff_low,
+                        f"{name}_paired_diff_ci_high": diff_high,
+                        f"{name}_welch_t": welch_t, f"{name}_welch_p": welch_p})
     return pd.DataFrame(list(rows.values())).reindex(columns=list(SUMMARY_COLUMNS))
 

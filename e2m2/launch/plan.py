@@ -26,6 +26,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from e2m2.config import (
     METHODS,
@@ -104,11 +105,14 @@ def parse_seeds(text: str | Sequence[int | str]) -> list[int]:
 
 def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[int],
               results_dir: str, fleet_size: int | None = None,
-              precision: str | None = None) -> list[RunPlan]:
+              precision: str | None = None, total_steps: int | None = None
+              ) -> list[RunPlan]:
     """The state of every (method, seed) run, the seeds grouped into fleets of
-    ``fleet_size`` (None: one fleet per method), at ``precision`` (None: the profile's);
-    validates the names (ConfigError)."""
-    extra = {} if precision is None else {"precision": precision}
+    ``fleet_size`` (None: one fleet per method), at ``precision`` and ``total_steps`` (None:
+    the profile's); validates the names (ConfigError)."""
+    extra: dict[str, Any] = {} if precision is None else {"precision": precision}
+    if total_steps is not None:
+        extra["total_steps"] = total_steps
     if not methods:
         raise ConfigError(f"methods={list(methods)!r} is not allowed: at least one of "
                           f"{', '.join(METHODS)}")
@@ -270,7 +274,8 @@ def _figures_state(results_dir: str, profile: str, plans: Sequence[RunPlan]) -> 
 
 def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], results_dir: str,
                sweep_preferences: int | None = None, jobs: int = 2,
-               fleet_size: int | None = None, precision: str | None = None) -> None:
+               fleet_size: int | None = None, precision: str | None = None,
+               total_steps: int | None = None) -> None:
     """Print what ``make reproduce`` will run and an estimate of how long it will take.
 
     Args:
@@ -281,6 +286,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         jobs: also estimate the wall time of ``make -j<jobs>`` (fleets are single-threaded).
         fleet_size: runs per fleet (``make``'s FLEET_SIZE); None = all of a method's seeds.
         precision: ``fp32`` or ``bf16`` (``make``'s PRECISION); None = the profile's.
+        total_steps: training steps per run (``make``'s TOTAL_STEPS); None = the profile's.
 
     Raises:
         ConfigError: an unknown profile, env, method, a bad seed or count (nothing is printed).
@@ -295,7 +301,8 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     if fleet_size is not None and not (isinstance(fleet_size, int) and fleet_size >= 1):
         raise ConfigError(f"fleet_size={fleet_size!r} is not allowed: an integer >= 1")
     sweep_n = PROFILE_SWEEP_PREFERENCES[profile] if sweep_preferences is None else sweep_preferences
-    plans = plan_runs(profile, env, methods, seeds, results_dir, fleet_size, precision)
+    plans = plan_runs(profile, env, methods, seeds, results_dir, fleet_size, precision,
+                      total_steps)
     print(f"make reproduce: profile {profile}, env {env}, methods {' '.join(methods)}, "
           f"seeds {' '.join(str(s) for s in seeds)} -> {Path(results_dir) / profile}")
 
@@ -392,6 +399,9 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
                              "method's seeds in one fleet)")
     parser.add_argument("--precision", default=None,
                         help="fp32 or bf16, as make's PRECISION (default: the profile's)")
+    parser.add_argument("--total-steps", type=int, default=None,
+                        help="training steps per run, as make's TOTAL_STEPS (default: the "
+                             "profile's)")
     return parser
 
 
@@ -402,7 +412,8 @@ def run_plan(args: argparse.Namespace) -> int:
                  else parse_seeds(args.seeds))
         print_plan(args.profile, args.env, parse_words(args.methods), seeds, args.results_dir,
                    sweep_preferences=args.sweep_preferences, jobs=args.jobs,
-                   fleet_size=args.fleet_size, precision=args.precision or None)
+                   fleet_size=args.fleet_size, precision=args.precision or None,
+                   total_steps=args.total_steps)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

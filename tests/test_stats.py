@@ -1,0 +1,276 @@
+"""The statistics of a measured comparison, on small cases computed by hand: the std over seeds
+(MOMA-AC's "mean ± std"), the paired difference and its bootstrap interval, Welch's t-test, and
+MOMA-AC's table in summary.md."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as scipy_stats
+
+from e2m2 import runs
+from e2m2.analysis.report import comparison_markdown, make_figures, moma_table, summary_document
+from e2m2.analysis.stats import (
+    SUMMARY_COLUMNS,
+    paired_bootstrap_ci,
+    paired_differences,
+    sample_std,
+    summarize,
+    welch_test,
+)
+
+ENV = "Ant-2x4"
+# final values per method, one per seed 0, 1, 2 (an earlier step is added below)
+FINAL = {
+    "e2m2": dict(hypervolume=[10.0, 14.0, 18.0], eum=[-5.0, -3.0, -4.0],
+                 cardinality=[2, 3, 4], sparsity=[0.5, 0.25, 0.75]),
+    "moma-td3": dict(hypervolume=[8.0, 9.0, 13.0], eum=[-6.0, -6.0, -2.0],
+                     cardinality=[2, 2, 2], sparsity=[0.1, 0.2, 0.3]),
+}
+# by hand: hypervolume e2m2 mean 14, var ((-4)^2 + 0 + 4^2) / 2 = 16 (std 4);
+# moma-td3 mean 10, var ((-2)^2 + (-1)^2 + 3^2) / 2 = 7; paired differences 2, 5, 5 (mean 4).
+# eum e2m2 mean -4, var 1; moma-td3 mean -14/3, var 16/3; paired differences 1, 3, -2 (mean 2/3)
+
+
+def metrics_frame(final=FINAL, env=ENV, step=1000) -> pd.DataFrame:
+    """A metrics.csv-like frame: each (method, seed) at step 0 (all zeros) and at ``step``."""
+    rows = []
+    for method, values in final.items():
+        n = len(values["hypervolume"])
+        for seed in range(n):
+            rows.append(dict(env=env, method=method, seed=seed, step=0, hypervolume=0.0,
+                             eum=0.0, cardinality=1, sparsity=0.0, wall_time_s=1.0))
+            rows.append(dict(env=env, method=method, seed=seed, step=step,
+                             **{name: column[seed] for name, column in values.items()},
+                             wall_time_s=2.0))
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture(scope="module")
+def summary() -> pd.DataFrame:
+    return summarize(metrics_frame(), n_bootstrap=10_000, seed=0)
+
+
+# --- std across seeds ------------------------------------------------------------------------
+def test_std_columns_are_the_sample_std_across_seeds(summary):
+    assert list(summary.columns) == list(SUMMARY_COLUMNS)
+    rows = summary.set_index("method")
+    for method, values in FINAL.items():
+        for name, column in values.items():
+            assert rows.loc[method, f"{name}_std"] == pytest.approx(
+                np.std(np.asarray(column, dtype=float), ddof=1))
+    assert rows.loc["e2m2", "hypervolume_std"] == pytest.approx(4.0)
+    assert rows.loc["moma-td3", "hypervolume_std"] == pytest.approx(math.sqrt(7.0))
+    assert rows.loc["moma-td3", "cardinality_std"] == 0.0
+    # mean and SEM unchanged: the SEM is the std / sqrt(n)
+    assert rows.loc["e2m2", "hypervolume_sem"] == pytest.approx(4.0 / math.sqrt(3))
+    # the std sits beside its metric's mean and SEM
+    columns = list(SUMMARY_COLUMNS)
+    assert columns.index("eum_std") == columns.index("eum_mean") + 1 == columns.index(
+        "eum_sem") - 1
+    assert math.isnan(sample_std(np.array([3.0]))) and sample_std(np.array([1.0, 3.0])) == (
+        pytest.approx(math.sqrt(2.0)))
+    assert sample_std(np.full(3, 0.1)) == 0.0  # np.std leaves ~1e-17 here
+
+
+def test_one_seed_gives_nan_std_interval_and_test():
+    one = {m: {k: v[:1] for k, v in values.items()} for m, values in FINAL.items()}
+    cand = summarize(metrics_frame(one)).set_index("method").loc["e2m2"]
+    assert math.isnan(cand["hypervolume_std"]) and math.isnan(cand["eum_std"])
+    assert cand["hypervolume_paired_diff_mean"] == 2.0 and cand["n_common_seeds"] == 1
+    for name in ("hypervolume", "eum"):
+        for stat in ("paired_diff_ci_low", "paired_diff_ci_high", "welch_t", "welch_p"):
+            assert math.isnan(cand[f"{name}_{stat}"]), f"{name}_{stat}"
+
+
+# --- the paired difference -------------------------------------------------------------------
+def test_paired_difference_mean_by_hand(summary):
+    rows = summary.set_index("method")
+    cand, base = rows.loc["e2m2"], rows.loc["moma-td3"]
+    assert cand["n_common_seeds"] == 3
+    assert cand["hypervolume_paired_diff_mean"] == pytest.approx(4.0)  # (2 + 5 + 5) / 3
+    assert cand["eum_paired_diff_mean"] == pytest.approx(2.0 / 3.0)  # (1 + 3 - 2) / 3
+    # an absolute difference: the mean of the differences is the difference of the means
+    assert cand["eum_paired_diff_mean"] == pytest.approx(cand["eum_mean"] - base["eum_mean"])
+    for name in ("hypervolume", "eum", "n_common"):
+        column = f"{name}_paired_diff_mean" if name != "n_common" else "n_common_seeds"
+        assert math.isnan(base[column])  # the baseline's rows have no comparison
+    # the existing relative improvement is kept: (14 - 10) / 10
+    assert cand["hv_improvement"] == pytest.approx(0.4)
+
+
+def test_paired_differences_take_the_seeds_of_both_in_seed_order():
+    cand = pd.Series([10.0, 30.0, 20.0], index=[0, 2, 1])
+    base = pd.Series([1.0, 5.0, 9.0], index=[3, 1, 0])
+    np.testing.assert_array_equal(paired_differences(cand, base), [1.0, 15.0])  # seeds 0, 1
+
+
+def test_paired_diff_uses_common_seeds_and_welch_all_seeds():
+    uneven = {"e2m2": FINAL["e2m2"],
+              "moma-td3": {k: v[:2] for k, v in FINAL["moma-td3"].items()}}
+    cand = summarize(metrics_frame(uneven)).set_index("method").loc["e2m2"]
+    assert cand["n_common_seeds"] == 2
+    assert cand["hypervolume_paired_diff_mean"] == pytest.approx(3.5)  # (2 + 5) / 2
+    t, p = welch_test(np.array([10.0, 14.0, 18.0]), np.array([8.0, 9.0]))
+    assert cand["hypervolume_welch_t"] == pytest.approx(t)
+    assert cand["hypervolume_welch_p"] == pytest.approx(p)
+
+
+# --- the paired bootstrap --------------------------------------------------------------------
+def test_paired_bootstrap_interval_by_hand():
+    # two pairs: resampled means 1, 2, 3 with probabilities 1/4, 1/2, 1/4 (each > 2.5%)
+    low, high = paired_bootstrap_ci(np.array([1.0, 3.0]), 10_000, np.random.default_rng(0))
+    assert (low, high) == (1.0, 3.0)
+
+
+def test_paired_bootstrap_interval_contains_the_mean_and_is_reproducible():
+    diffs = np.array([0.51, -1.13, 2.07, 4.42, 1.36, -0.28, 3.05])
+    low, high = paired_bootstrap_ci(diffs, 500, np.random.default_rng(7))
+    assert low < diffs.mean() < high
+    assert diffs.min() <= low and high <= diffs.max()
+    assert paired_bootstrap_ci(diffs, 500, np.random.default_rng(7)) == (low, high)
+    assert paired_bootstrap_ci(diffs, 500, np.random.default_rng(8)) != (low, high)
+
+
+def test_paired_bootstrap_interval_degenerate_and_undefined_cases():
+    assert paired_bootstrap_ci(np.full(4, 3.25), 1_000, np.random.default_rng(0)) == (3.25, 3.25)
+    for diffs in (np.array([2.0]), np.array([])):
+        low, high = paired_bootstrap_ci(diffs, 1_000, np.random.default_rng(0))
+        assert math.isnan(low) and math.isnan(high)
+
+
+def test_summary_bootstrap_interval_by_hand_and_reproducible(summary):
+    cand = summary.set_index("method").loc["e2m2"]
+    # hypervolume differences 2, 5, 5: P(mean = 2) = 1/27 and P(mean = 5) = 8/27, both > 2.5%
+    assert cand["hypervolume_paired_diff_ci_low"] == 2.0
+    assert cand["hypervolume_paired_diff_ci_high"] == 5.0
+    # eum differences 1, 3, -2: the extremes -2 and 3 have probability 1/27 each
+    assert cand["eum_paired_diff_ci_low"] == -2.0 and cand["eum_paired_diff_ci_high"] == 3.0
+    assert (cand["hypervolume_paired_diff_ci_low"] <= cand["hypervolume_paired_diff_mean"]
+            <= cand["hypervolume_paired_diff_ci_high"])
+    assert summarize(metrics_frame(), n_bootstrap=10_000, seed=0).equals(summary)
+    same = {"e2m2": {**FINAL["e2m2"], "hypervolume": [11.0, 12.0, 16.0]},
+            "moma-td3": FINAL["moma-td3"]}
+    equal = summarize(metrics_frame(same), n_bootstrap=500).set_index("method").loc["e2m2"]
+    assert equal["hypervolume_paired_diff_ci_low"] == equal["hypervolume_paired_diff_ci_high"]
+    assert equal["hypervolume_paired_diff_mean"] == 3.0
+
+
+# --- Welch's t-test --------------------------------------------------------------------------
+def test_welch_t_equals_the_hand_formula(summary):
+    a, b = np.array([10.0, 14.0, 18.0]), np.array([8.0, 9.0, 13.0])
+    t, p = welch_test(a, b)
+    va, vb, n = 16.0, 7.0, 3  # the sample variances by hand
+    t_hand = (14.0 - 10.0) / math.sqrt(va / n + vb / n)
+    df = (va / n + vb / n) ** 2 / ((va / n) ** 2 / (n - 1) + (vb / n) ** 2 / (n - 1))
+    assert t == pytest.approx(t_hand) and t == pytest.approx(1.4446, abs=1e-4)
+    assert p == pytest.approx(2 * scipy_stats.t.sf(t_hand, df))
+    assert p == pytest.approx(scipy_stats.ttest_ind(a, b, equal_var=False).pvalue)
+    assert welch_test(b, a) == pytest.approx((-t, p))  # candidate minus baseline
+    cand = summary.set_index("method").loc["e2m2"]
+    assert cand["hypervolume_welch_t"] == pytest.approx(t)
+    assert cand["hypervolume_welch_p"] == pytest.approx(p)
+    eum_t = (-4.0 + 14.0 / 3.0) / math.sqrt(1.0 / 3 + (16.0 / 3.0) / 3)
+    assert cand["eum_welch_t"] == pytest.approx(eum_t)
+
+
+def test_welch_undefined_cases():
+    for a, b in ((np.array([1.0]), np.array([1.0, 2.0])), (np.array([1.0, 2.0]), np.array([3.0])),
+                 (np.array([2.0, 2.0]), np.array([5.0, 5.0, 5.0])),
+                 (np.full(3, 0.1), np.full(2, 0.7))):  # constant: no round-off variance
+        t, p = welch_test(a, b)
+        assert math.isnan(t) and math.isnan(p)
+    # one constant sample is fine (and silent): t uses the other's variance only
+    with_constant = welch_test(np.array([-5.0, -3.0, -4.0]), np.array([-6.0, -6.0, -6.0]))
+    assert with_constant[0] == pytest.approx(2.0 / math.sqrt(1.0 / 3))
+
+
+# --- MOMA-AC's table and summary.md ----------------------------------------------------------
+MOMA_LINES = [
+    "| env | method | seeds | final step | EUM | HV | cardinality | sparsity |",
+    "|---|---|---|---|---|---|---|---|",
+    "| Ant-2x4 | e2m2 | 3 | 1,000 | -4.00 ± 1.00 | 1.40e+01 ± 4.00e+00 | 3.00 ± 1.00 | "
+    "0.5 ± 0.25 |",
+    "| Ant-2x4 | moma-td3 | 3 | 1,000 | -4.67 ± 2.31 | 1.00e+01 ± 2.65e+00 | 2.00 ± 0.00 | "
+    "0.2 ± 0.1 |",
+]
+
+
+def test_moma_table_exact_lines(summary):
+    assert moma_table(summary).splitlines() == MOMA_LINES
+
+
+def test_moma_table_large_hv_and_one_seed():
+    one = {"e2m2": dict(hypervolume=[1_234_567.0], eum=[-1234.5], cardinality=[7],
+                        sparsity=[12.5])}
+    lines = moma_table(summarize(metrics_frame(one, env="Humanoid", step=500_000))).splitlines()
+    assert lines[2] == "| Humanoid | e2m2 | 1 | 500,000 | -1,234 | 1.23e+06 | 7.00 | 12.5 |"
+
+
+def test_comparison_section_exact_lines(summary):
+    text = comparison_markdown(summary)
+    t, p = welch_test(np.array([10.0, 14.0, 18.0]), np.array([8.0, 9.0, 13.0]))
+    eum_t, eum_p = welch_test(np.array([-5.0, -3.0, -4.0]), np.array([-6.0, -6.0, -2.0]))
+    assert f"{t:+.2f}" == "+1.44" and f"{eum_t:+.2f}" == "+0.46"
+    lines = text.splitlines()
+    assert lines[0] == "### E2M2 vs MOMA-AC (TD3, parameter-matched) on Ant-2x4"
+    assert lines[2:6] == [
+        "| metric | paired difference (e2m2 - moma-td3) | bootstrap 95% CI | Welch t | Welch p "
+        "| seeds |",
+        "|---|---|---|---|---|---|",
+        f"| HV | +4.00e+00 | [+2.00e+00, +5.00e+00] | +1.44 | {p:.3g} | 3 vs 3 (3 paired) |",
+        f"| EUM | +0.67 | [-2.00, +3.00] | +0.46 | {eum_p:.3g} | 3 vs 3 (3 paired) |",
+    ]
+    assert "With 3 seeds per method, these tests have little power" in text
+    # a summary without a baseline has no comparison
+    assert comparison_markdown(summary[summary["method"] == "moma-td3"]) == ""
+
+
+def test_summary_document_keeps_its_tables_and_appends_moma_and_the_comparison(summary):
+    text = summary_document(summary, "smoke", (0.0, -3000.0), 3)
+    assert text.startswith("# Summary: profile `smoke`")
+    assert "| Ant-2x4 | e2m2 | 3 | 1,000 | 14.0 ± 2.3 |" in text  # the mean ± SEM table
+    assert "## MOMA-AC's format: mean ± std over seeds (last training evaluation)" in text
+    assert "\n".join(MOMA_LINES) in text
+    assert "## Candidate vs baseline (last training evaluation)" in text
+    assert "| HV | +4.00e+00 | [+2.00e+00, +5.00e+00] | +1.44 |" in text
+    assert text.index("mean ± SEM (ddof=1)") < text.index("MOMA-AC's format")
+    assert "final policies' sweeps" not in text
+    with_sweep = summary_document(summary, "smoke", (0.0, -3000.0), 3, summary, 5)
+    assert "## MOMA-AC's format: mean ± std over seeds (the final policies' sweeps)" in with_sweep
+    assert with_sweep.count("### E2M2 vs MOMA-AC") == 2
+
+
+def test_make_figures_writes_the_moma_table_into_summary_md(tmp_path: Path):
+    prefs, objectives = [[0.01, 0.99], [0.99, 0.01]], ("speed", "efficiency")
+    for method, offset in (("e2m2", 50.0), ("moma-td3", 0.0)):
+        for seed in (0, 1):
+            run_dir = tmp_path / "smoke" / ENV / method / f"seed{seed}"
+            runs.write_config(run_dir, {"env": ENV, "seed": seed, "profile": "smoke",
+                                        "reference_point": [0.0, -3000.0],
+                                        "algorithm": {"method": method}})
+            for step in (0, 100):
+                returns = np.array([[100.0, -200.0], [300.0, -400.0]]) + offset + seed + step
+                frame = runs.evaluation_frame(
+                    env=ENV, method=method, seed=seed, step=step, objectives=objectives,
+                    preferences=prefs, returns=returns, episode_lengths=[1000, 1000],
+                    terminated=[0.0, 0.0])
+                row = dict(env=ENV, method=method, seed=seed, step=step,
+                           hypervolume=1000.0 * (seed + 1) + offset + step, eum=-1.0 - seed,
+                           cardinality=2, sparsity=0.5, wall_time_s=1.0)
+                runs.append_evaluation(run_dir, row, frame)
+            runs.write_run_json(run_dir, {"env": ENV, "method": method, "seed": seed})
+    written = make_figures(tmp_path, "smoke")
+    text = written["summary_md"].read_text(encoding="utf-8")
+    assert "| Ant-2x4 | e2m2 | 2 | 100 | -1.50 ± 0.71 | 1.65e+03 ± 7.07e+02 |" in text
+    # hypervolume differences 50, 50: a degenerate interval; Welch t over equal spreads
+    assert "| HV | +5.00e+01 | [+5.00e+01, +5.00e+01] |" in text
+    assert "With 2 seeds per method, these tests have little power" in text
+    summary_csv = pd.read_csv(written["summary_csv"])
+    assert list(summary_csv.columns) == list(SUMMARY_COLUMNS)
+    assert summary_csv.set_index("method").loc["e2m2", "hypervolume_welch_t"] == pytest.approx(
+        50.0 / math.sqrt(500_000.0 / 2 + 500_000.0 / 2))
