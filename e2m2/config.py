@@ -73,7 +73,8 @@ def _hidden(name: str, value: Any, allow_empty: bool = False) -> None:
 
 @dataclass(frozen=True)
 class AlgorithmConfig:
-    """Networks and update rule of MOMA-TD3 / MOMA-DDPG / E2M2 (paper §4, MOMA-AC reference)."""
+    """Networks and update rule of MOMA-TD3 / MOMA-DDPG / E2M2 (paper §4, MOMA-AC reference)
+    and of MOMA-AC's baselines (IND MO-TD3, outer-loop MA-TD3: how many sub-policies)."""
 
     method: str = "e2m2"
     """Learner: one of ``METHODS``. ``e2m2`` = E2M2 on MOMA-TD3; ``moma-td3`` the baseline."""
@@ -116,6 +117,11 @@ class AlgorithmConfig:
     """``compile``: the critic and actor losses (forward and backward) through
     ``torch.compile``, falling back to eager with one warning where it cannot compile;
     ``none``: eager (the default; bit for bit reproducible)."""
+    outer_loop_preferences: int = 5
+    """Outer-loop methods (``ma-td3``): the number P of fixed preferences of a run's grid, one
+    separately trained sub-policy each, linearly spaced like the evaluation sweep (from
+    [0.01, 0.99] to [0.99, 0.01], ``e2m2.preferences.evaluation_sweep(P, d)``); an integer
+    >= 2. A run then steps P env copies. Ignored by the other methods."""
 
     @property
     def spec(self) -> MethodSpec:
@@ -149,6 +155,7 @@ class AlgorithmConfig:
         _check(self.precision in PRECISIONS, "precision", self.precision,
                f"one of {', '.join(PRECISIONS)}")
         _check(self.capture in CAPTURES, "capture", self.capture, f"one of {', '.join(CAPTURES)}")
+        _positive_int("outer_loop_preferences", self.outer_loop_preferences, minimum=2)
 
 
 @dataclass(frozen=True)

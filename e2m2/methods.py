@@ -48,6 +48,12 @@ class MethodSpec:
     """Marker of its points (a second cue besides colour)."""
     linestyle: str
     """Line style (DDPG variants dashed)."""
+    outer_loop: bool = False
+    """An *outer-loop* method (MOMA-AC's outer-loop MA-TD3): one run trains
+    ``outer_loop_preferences`` separate scalarised learners, sub-policy ``p`` only ever on the
+    fixed preference ``w_p`` of a linear grid, each with its own env copy, replay, noise and
+    seeds; the union of their policies is the run's front
+    (:class:`e2m2.learn.learner.OuterLoopLearner`)."""
 
     @property
     def is_td3(self) -> bool:
@@ -74,6 +80,8 @@ METHOD_SPECS: dict[str, MethodSpec] = {spec.name: spec for spec in (
                OKABE_ITO["sky_blue"], "v", "--"),
     MethodSpec("ind-mo-td3", "td3", "independent", "IND MO-TD3", OKABE_ITO["bluish_green"],
                "D", "-."),
+    MethodSpec("ma-td3", "td3", "multi_head", "Outer-loop MA-TD3", OKABE_ITO["reddish_purple"],
+               "P", ":", outer_loop=True),
 )}
 """Every method, in legend order."""
 

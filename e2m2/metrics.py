@@ -14,6 +14,8 @@ Definitions follow MOMA-AC's evaluation protocol (Callaghan, Mason and Mannion, 
   point (Zitzler and Thiele, 1998), computed by moocore; the paper's reference point is
   ``[0, -3000]`` (Figure 1);
 - EUM: the expected utility of the policy over the sweep, ``mean_i w_i . V(pi(., w_i))``;
+  for a finite set of policies (an outer loop's, :func:`coverage_set_utility`), the expected
+  utility of the set, ``mean_j max_p w_j . V_p`` (Zintgraf et al., 2015);
 - cardinality: the number of distinct non-dominated points;
 - sparsity: ``1/(n-1) * sum_j sum_k (S_j(k) - S_j(k+1))^2`` over the front's sorted values in
   each objective ``j`` (as in PGMORL, Xu et al., ICML 2020, which MOMA-AC adopts).
@@ -140,6 +142,57 @@ def expected_utility(returns: Any, preferences: Any) -> float:
         raise ValueError(f"returns have shape {ret.shape} but preferences {prefs.shape}; one "
                          "preference per return row is needed")
     return float(np.mean(np.sum(ret * prefs, axis=1)))
+
+
+def coverage_set_utility(returns: Any, preferences: Any) -> float:
+    """The expected utility metric of a finite set of policies: ``mean_j max_p w_j . V_p``.
+
+    The EUM of a coverage set (Zintgraf, Kanters, Roijers, Oliehoek and Beau, "Quality
+    assessment of MORL policies using a utility-based approach", BNAIC 2015; see also Hayes
+    et al., "A practical guide to multi-objective reinforcement learning and planning",
+    Autonomous Agents and Multi-Agent Systems 36, 2022): a user with linear utility ``w . V``
+    picks, for their ``w``, the best policy of the set, and the metric averages that best
+    utility over the preferences ``w_j``. This is how an outer loop of separately trained
+    policies (MOMA-AC's outer-loop MA-TD3) is scored; unlike :func:`expected_utility`, the
+    policy that is scored under ``w_j`` need not be the one trained or conditioned on
+    ``w_j``.
+
+    Args:
+        returns: array ``(m, d)``, ``m >= 1``: ``V_p``, the return of policy ``p`` of the set.
+        preferences: array ``(n, d)``, ``n >= 1``, each row a valid preference (see
+            :func:`e2m2.preferences.validate_preferences`); ``n`` need not equal ``m``.
+
+    Raises:
+        ValueError: an empty set, a value that is not finite, an invalid preference or a
+            different number of objectives.
+    """
+    ret = _as_points(returns, "returns")
+    if ret.shape[0] == 0 or ret.shape[1] == 0:
+        raise ValueError(f"returns have shape {ret.shape}: the utility of an empty set of "
+                         "policies is undefined; at least one return row is needed")
+    prefs = validate_preferences(preferences, ret.shape[1])
+    return float(np.mean(np.max(prefs @ ret.T, axis=1)))
+
+
+def outer_loop_metrics(returns: Any, preferences: Any, reference_point: Any
+                       ) -> dict[str, float | int]:
+    """The four metrics of an outer loop's evaluation (the columns of ``metrics.csv``).
+
+    ``returns[p]`` is the (episode-averaged) return of sub-policy ``p`` at its own fixed
+    preference; hypervolume, cardinality and sparsity are those of these points (the union
+    of the policies is the front), and EUM is :func:`coverage_set_utility` over the evaluation
+    ``preferences`` (each scored by the set's best policy for it).
+
+    Returns:
+        ``{"hypervolume": float, "eum": float, "cardinality": int, "sparsity": float}``.
+    """
+    ret = _as_points(returns, "returns")
+    return {
+        "hypervolume": hypervolume(ret, reference_point),
+        "eum": coverage_set_utility(ret, preferences),
+        "cardinality": cardinality(ret),
+        "sparsity": sparsity(ret),
+    }
 
 
 def cardinality(points: Any) -> int:

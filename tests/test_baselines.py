@@ -1,17 +1,24 @@
-"""MOMA-AC's other baselines: IND MO-TD3 (independent learners)."""
+"""MOMA-AC's other baselines: IND MO-TD3 (independent learners) and outer-loop MA-TD3 (one
+scalarised learner per fixed preference of a grid)."""
 
 from __future__ import annotations
 
+import dataclasses
+
+import numpy as np
+import pandas as pd
 import pytest
 import torch
 
 from e2m2.bench.updates import synthetic_batch
-from e2m2.config import AlgorithmConfig, build_config
-from e2m2.learn.learner import IndependentLearner, build_learner
-from e2m2.learn.loop import train
+from e2m2.config import AlgorithmConfig, ConfigError, build_config
+from e2m2.learn.learner import IndependentLearner, OuterLoopLearner, build_learner
+from e2m2.learn.loop import TrainingInterrupted, build_run, fleet_configs, train, train_fleet
 from e2m2.learn.networks import Dims, build_actor, count_parameters
-from e2m2.learn.policy import load_policy
+from e2m2.learn.policy import load_policy, sweep_trained_run
 from e2m2.learn.replay import Batch
+from e2m2.metrics import cardinality, coverage_set_utility, hypervolume, sparsity
+from e2m2.preferences import evaluation_sweep
 
 torch.set_num_threads(1)
 
@@ -107,3 +114,158 @@ def test_ind_trains_saves_and_reloads_its_policy(tmp_path):
     batch = synthetic_batch(Dims(2, learner.dims.obs_dim, 17, 3, 2), 4, 1)
     obs, w = batch.obs[0].numpy(), batch.preferences[0].numpy()
     assert learner.act(obs, w).shape == (4, 2, 3)
+
+
+# --- outer-loop MA-TD3 ---------------------------------------------------------------------------
+def _ma_td3(tmp_path, seed=0, **kw):
+    base = dict(env="Analytic-2", method="ma-td3", seed=seed, results_dir=str(tmp_path),
+                total_steps=300, start_steps=100, eval_every=150, n_eval_preferences=7,
+                checkpoint_every=150, log_every=50, batch_size=16, buffer_size=300,
+                hidden_sizes=(16, 16), critic_hidden_sizes=(16, 16), outer_loop_preferences=3,
+                reference_point=(0.0, 0.0))
+    base.update(kw)
+    return build_config("smoke", **base)
+
+
+def test_outer_loop_sub_policy_trains_only_on_its_own_preference(tmp_path):
+    cfgs = [_ma_td3(tmp_path, seed=s) for s in (0, 1)]
+    parts = build_run(cfgs)
+    learner, collector, replay = parts.learner, parts.collector, parts.replay
+    grid = evaluation_sweep(3)
+    assert isinstance(learner, OuterLoopLearner) and learner.inner.runs == 2 * 3
+    np.testing.assert_array_equal(learner.preferences, grid)
+    # each sub-policy is a parameter-matched MOMA-TD3 actor
+    moma = build_learner(dataclasses.replace(cfgs[0].algorithm, method="moma-td3"),
+                         learner.dims, 0)
+    assert learner.actor_info["sub_policy_parameters"] == moma.actor_info["actor_parameters"]
+    assert parts.env.num_envs == collector.num_copies == replay.runs == 6
+    rngs = [rng.bit_generator.state for rng in collector.rngs]
+    collector.reset(seed=list(range(6)))  # no preference is drawn from a generator
+    assert [rng.bit_generator.state for rng in collector.rngs] == rngs
+    ended = 0
+    for step in range(40):
+        transitions, finished = collector.step(None if step < 20 else learner.act)
+        np.testing.assert_array_equal(transitions.preferences, np.tile(grid, (2, 1)))
+        for episode in finished:  # copy k * P + p: sub-policy p of run k
+            np.testing.assert_array_equal(episode.preference, grid[episode.copy % 3])
+        ended += len(finished)
+        replay.add(*transitions.replay_rows())
+    assert ended == 6 * 40 // 5  # Analytic-2: episodes of 5 steps
+    stored = replay.sample(64).preferences  # [runs * P, B, d]: sub-run k*P+p holds only w_p
+    expected = torch.as_tensor(np.tile(grid, (2, 1)), dtype=torch.float32)
+    assert torch.equal(stored, expected[:, None].expand_as(stored))
+    # acting: each row by its run's sub-policy nearest to its w (rows of run 0, then run 1)
+    obs = transitions.next_obs
+    w = np.tile(np.array([[0.02, 0.98], [0.45, 0.55], [0.9, 0.1]]), (2, 1))
+    per_sub = learner.act(obs, np.tile(grid, (2, 1)))
+    np.testing.assert_array_equal(learner.act(obs, w), per_sub)
+    np.testing.assert_allclose(learner.run_policy(1)(obs[3:], w[3:]), per_sub[3:], rtol=1e-6)
+    other = learner.run_policy(0)(obs[:1], grid[2:])  # sub-policy 2 on copy 0's observation
+    assert not np.allclose(per_sub[0], other[0])  # the sub-policies are different networks
+
+
+def test_coverage_set_utility_on_a_hand_computed_set():
+    points = [[1.0, 0.0], [0.0, 1.0], [0.6, 0.6]]
+    prefs = [[1.0, 0.0], [0.5, 0.5], [0.0, 1.0], [0.8, 0.2]]
+    # best of the set per w: 1 (point 0), 0.6 (point 2), 1 (point 1), max(0.8, 0.2, 0.6) = 0.8
+    assert coverage_set_utility(points, prefs) == pytest.approx((1 + 0.6 + 1 + 0.8) / 4)
+    # one policy: the plain mean utility; the set's EUM never falls below any member's
+    assert coverage_set_utility([[2.0, 4.0]], prefs) == pytest.approx(
+        np.mean(np.asarray(prefs) @ [2.0, 4.0]))
+    assert coverage_set_utility(points, prefs) >= coverage_set_utility(points[:2], prefs)
+    with pytest.raises(ValueError, match="empty set"):
+        coverage_set_utility(np.zeros((0, 2)), prefs)
+    with pytest.raises(ValueError, match="sum to"):
+        coverage_set_utility(points, [[0.5, 0.6]])
+
+
+def test_ma_td3_trains_and_scores_the_front_of_its_sub_policies(tmp_path):
+    cfg = _ma_td3(tmp_path)
+    result = train(cfg, progress=False)
+    metrics = result.metrics
+    assert list(metrics["step"]) == [0, 150, 300]
+    evaluations = pd.read_csv(f"{result.run_dir}/evaluations.csv")
+    grid, utility_prefs = evaluation_sweep(3), evaluation_sweep(7)
+    for _, row in metrics.iterrows():
+        rows = evaluations[evaluations["step"] == row["step"]].sort_values("pref_index")
+        assert list(rows["pref_index"]) == [0, 1, 2]  # one row per sub-policy, at its w_p
+        np.testing.assert_array_equal(rows[["w_x", "w_y"]].to_numpy(), grid)
+        points = rows[["return_x", "return_y"]].to_numpy()
+        assert row["hypervolume"] == pytest.approx(hypervolume(points, (0.0, 0.0)), rel=1e-12)
+        assert row["cardinality"] == cardinality(points)
+        assert row["sparsity"] == pytest.approx(sparsity(points), rel=1e-12)
+        by_hand = np.mean([max(w @ v for v in points) for w in utility_prefs])
+        assert row["eum"] == pytest.approx(by_hand, rel=1e-12)
+    assert metrics["hypervolume"].iloc[-1] > 0
+    # the final policy: reloaded, swept at its own w_p, the rows are the final evaluation
+    learner, loaded = load_policy(result.run_dir)
+    assert loaded == cfg and isinstance(learner, OuterLoopLearner)
+    frame, scores = sweep_trained_run(result.run_dir, n_preferences=7)
+    final = evaluations[evaluations["step"] == 300].sort_values("pref_index")
+    np.testing.assert_allclose(frame[["return_x", "return_y"]].to_numpy(),
+                               final[["return_x", "return_y"]].to_numpy(), rtol=1e-6)
+    for key in ("hypervolume", "eum", "cardinality", "sparsity"):
+        assert scores[key] == pytest.approx(metrics[key].iloc[-1], rel=1e-6), key
+
+
+def _run_files(run_dir) -> dict[str, pd.DataFrame]:
+    out = {name: pd.read_csv(f"{run_dir}/{name}") for name in (
+        "evaluations.csv", "train_log.csv", "episodes.csv")}
+    out["metrics.csv"] = pd.read_csv(f"{run_dir}/metrics.csv").drop(columns="wall_time_s")
+    return out
+
+
+def test_ma_td3_resumes_bit_for_bit(tmp_path):
+    full = train(_ma_td3(tmp_path / "full"), progress=False)
+    cut = _ma_td3(tmp_path / "cut")
+    with pytest.raises(TrainingInterrupted, match="step 200"):
+        train(cut, progress=False, stop_at_step=200)  # between two checkpoints, after updates
+    resumed = train(cut, progress=False)
+    assert resumed.status == "resumed"
+    ours, theirs = _run_files(full.run_dir), _run_files(resumed.run_dir)
+    for name, frame in ours.items():
+        pd.testing.assert_frame_equal(frame, theirs[name], obj=name)
+    pa = torch.load(f"{full.run_dir}/policy.pt", weights_only=True)["actor"]
+    pb = torch.load(f"{resumed.run_dir}/policy.pt", weights_only=True)["actor"]
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+
+
+def test_ma_td3_fleet_gives_each_seed_its_solo_evaluations(tmp_path):
+    kw = dict(total_steps=200, eval_every=200, checkpoint_every=200)
+    fleet = train_fleet(fleet_configs(_ma_td3(tmp_path / "fleet", **kw), [0, 1]),
+                        progress=False)
+    for seed, result in zip([0, 1], fleet, strict=True):
+        solo = train(_ma_td3(tmp_path / "solo", seed=seed, **kw), progress=False)
+        ours = pd.read_csv(f"{result.run_dir}/evaluations.csv")
+        theirs = pd.read_csv(f"{solo.run_dir}/evaluations.csv")
+        assert list(ours["step"]) == list(theirs["step"]) == [0, 0, 0, 200, 200, 200]
+        np.testing.assert_allclose(ours[["return_x", "return_y"]].to_numpy(),
+                                   theirs[["return_x", "return_y"]].to_numpy(), rtol=1e-3)
+        for key in ("hypervolume", "eum"):
+            np.testing.assert_allclose(result.metrics[key], solo.metrics[key], rtol=1e-3)
+    # the two seeds are different experiments
+    assert not np.allclose(fleet[0].metrics["hypervolume"], fleet[1].metrics["hypervolume"])
+
+
+def test_outer_loop_preferences_is_validated():
+    assert build_config("smoke", method="ma-td3").algorithm.outer_loop_preferences == 5
+    for wrong in (1, 0, 2.5, True, "abc"):
+        with pytest.raises(ConfigError, match="outer_loop_preferences=.*an integer"):
+            build_config("smoke", method="ma-td3", outer_loop_preferences=wrong)
+
+
+def test_a_checkpoint_from_before_outer_loop_preferences_still_resumes(tmp_path):
+    """``outer_loop_preferences`` is a new field: a checkpoint whose settings lack it took the
+    default, so a run of the previous version resumes; another value is another run."""
+    import json
+
+    from e2m2.learn.checkpoint import _check_same_settings
+
+    cfg = build_config("smoke", env="Analytic-2", results_dir=str(tmp_path))
+    older = cfg.flat_json()
+    del older["outer_loop_preferences"]
+    _check_same_settings({"config_json": json.dumps(older)}, cfg, tmp_path / "checkpoint")
+    other = dataclasses.replace(cfg, algorithm=dataclasses.replace(
+        cfg.algorithm, outer_loop_preferences=3))
+    with pytest.raises(ConfigError, match="other settings \\(outer_loop_preferences\\)"):
+        _check_same_settings({"config_json": json.dumps(older)}, other, tmp_path / "checkpoint")

@@ -154,20 +154,24 @@ def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
     from e2m2.envs.dims import Dims
     from e2m2.learn.collector import Collector
     from e2m2.learn.learner import build_learner
+    from e2m2.learn.loop import copies_per_run
     from e2m2.learn.replay import ReplayBuffer
     from e2m2.preferences import sample_simplex
 
     torch.set_num_threads(cfg.torch_threads)
     algo = cfg.algorithm
     rng = np.random.default_rng(0)
-    env = make_batched(cfg.env, runs, observations=cfg.observations)
+    train_copies = runs * copies_per_run(cfg)  # an outer-loop run steps one copy per sub-policy
+    env = make_batched(cfg.env, train_copies, observations=cfg.observations)
     dims = Dims.of(env)
     learner = build_learner(algo, dims, seeds=list(range(runs)))
     n_steps = max(CALIBRATION_ENV_STEPS, 2 * algo.batch_size)
-    replay = ReplayBuffer(n_steps, dims, seeds=list(range(runs)))
-    collector = Collector(env, [np.random.default_rng(k) for k in range(runs)],
-                          run_of=range(runs), exploration_noise=cfg.exploration_noise)
-    collector.reset(seed=list(range(runs)))
+    replay = ReplayBuffer(n_steps, dims, seeds=list(range(train_copies)))
+    fixed = np.tile(learner.preferences, (runs, 1)) if algo.spec.outer_loop else None
+    collector = Collector(env, [np.random.default_rng(k) for k in range(train_copies)],
+                          run_of=range(train_copies), exploration_noise=cfg.exploration_noise,
+                          fixed_preferences=fixed)
+    collector.reset(seed=list(range(train_copies)))
     durations = {"random": 0.0, "policy": 0.0}
     counts = {"random": 0, "policy": 0}
     for step in range(n_steps):  # the training loop's collect-and-store, timed per kind
@@ -217,7 +221,8 @@ def estimate_fleet_s(plans: Sequence[RunPlan], calibration: Calibration,
         random_steps = max(0, min(cfg.start_steps, cfg.total_steps) - start)
         policy_steps = cfg.total_steps - start - random_steps
         updates = max(0, cfg.total_steps - max(start, cfg.start_steps - 1))
-        sweep_copies = cfg.n_eval_preferences * cfg.episodes_per_preference
+        sweep_copies = _evaluation_points(cfg, cfg.n_eval_preferences) * \
+            cfg.episodes_per_preference
         seconds += (random_steps * calibration.random_step_s
                     + policy_steps * calibration.policy_step_s
                     + updates * calibration.update_s
@@ -226,7 +231,8 @@ def estimate_fleet_s(plans: Sequence[RunPlan], calibration: Calibration,
                     + NOTEBOOK_START_S)
     for plan in plans:
         if not plan.swept:
-            seconds += (sweep_preferences * _episode_limit(plan.config.env)
+            seconds += (_evaluation_points(plan.config, sweep_preferences)
+                        * _episode_limit(plan.config.env)
                         * calibration.eval_copy_step_s + NOTEBOOK_START_S)
     return seconds
 
@@ -241,6 +247,12 @@ def fleets_of(seeds: Sequence[int], fleet_size: int | None) -> list[list[int]]:
     them."""
     size = len(seeds) if fleet_size is None else fleet_size
     return [list(seeds[i:i + size]) for i in range(0, len(seeds), size)]
+
+
+def _evaluation_points(cfg: RunConfig, n_preferences: int) -> int:
+    """Policies rolled out per evaluation of a sweep of ``n_preferences``: an outer-loop run
+    rolls out its ``outer_loop_preferences`` sub-policies, the others every preference."""
+    return cfg.algorithm.outer_loop_preferences if cfg.algorithm.spec.outer_loop else n_preferences
 
 
 def _episode_limit(env: str) -> int:

@@ -24,14 +24,14 @@ import json
 import sys
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 import torch
 
-from e2m2.config import ConfigError, RunConfig
+from e2m2.config import ConfigError, RunConfig, flat_fields
 from e2m2.io import atomic_torch_save, atomic_write_json, torch_load
 from e2m2.learn.learner import LogKey
 from e2m2.runs import CHECKPOINT_MANIFEST, RunDir, checkpoint_name, checkpoint_step
@@ -266,9 +266,20 @@ def load_checkpoint(folder: str | Path, cfg: RunConfig | Mapping[str, Any],
         "the run over")
 
 
+def _field_defaults() -> dict[str, Any]:
+    """Every config field's default as plain JSON (tuples as lists)."""
+    defaults = {name: f.default for name, f in flat_fields().items()
+                if f.default is not MISSING}
+    return json.loads(json.dumps(defaults))
+
+
 def _check_same_settings(saved: Mapping[str, Any], cfg: RunConfig | Mapping[str, Any],
                          folder: Path) -> None:
     before, now = _comparable(json.loads(saved["config_json"])), _comparable(_settings(cfg))
+    # a field added to the config after the checkpoint was written (outer_loop_preferences)
+    # took its default there: a run of an earlier version resumes if it still has it
+    defaults = _field_defaults()
+    before.update({k: defaults[k] for k in now.keys() - before.keys() if k in defaults})
     changed = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
     if changed:
         raise ConfigError(f"{folder.parent} holds a checkpoint made with other settings "

@@ -5,6 +5,8 @@ Copy ``i`` belongs to run ``run_of[i]`` and draws everything random that collect
 generator, in copy order. Each copy holds its preference ``w`` for the whole episode and keeps
 its own episode return and length (MOMA-AC samples a new ``w`` uniformly on the simplex at
 every episode start). A single run on one copy is the case ``N = 1``; nothing else changes.
+With ``fixed_preferences`` (an outer loop's grid, one row per copy) every episode of copy ``i``
+uses row ``i`` instead, and no preference is drawn from any generator.
 
 The whole collector (env physics, observations, preferences, episode bookkeeping and every
 generator) round-trips through :meth:`Collector.state_dict` / :meth:`Collector.load_state_dict`,
@@ -20,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from e2m2.learn.learner import NonFiniteError
-from e2m2.preferences import sample_simplex
+from e2m2.preferences import sample_simplex, validate_preferences
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Deterministic actions ``[N, A, act]`` from observations ``[N, A, O]`` and preferences
@@ -93,11 +95,16 @@ class Collector:
             belong to run 0.
         exploration_noise: std of the Gaussian noise added to the policy's actions.
         run_names: how errors name each run (default ``run <k>``).
+        fixed_preferences: ``[N, d]``, or None (the default: a preference drawn uniformly on
+            the simplex at every episode start). When given, every episode of copy ``i`` is
+            collected under row ``i`` and the copies' generators draw no preference (outer-loop
+            methods: sub-policy ``p`` is only ever trained on its own ``w_p``).
     """
 
     def __init__(self, env: Any, rngs: Sequence[np.random.Generator],
                  run_of: Sequence[int] | None = None, exploration_noise: float = 0.1,
-                 run_names: Sequence[str] | None = None):
+                 run_names: Sequence[str] | None = None,
+                 fixed_preferences: np.ndarray | None = None):
         n = env.num_envs
         self.env = env
         self.rngs = list(rngs)
@@ -112,6 +119,13 @@ class Collector:
         self._action_shape = (env.n_agents, env.action_dim)
         self.obs = self.state = None
         self.preferences = np.zeros((n, d))
+        self.fixed_preferences = None
+        if fixed_preferences is not None:
+            fixed = validate_preferences(fixed_preferences, d)
+            if fixed.shape != (n, d):
+                raise ValueError(f"fixed_preferences has shape {fixed.shape}; one preference "
+                                 f"per env copy, shape ({n}, {d}), is needed")
+            self.fixed_preferences = fixed.copy()
         self.episode_returns = np.zeros((n, d))
         self.episode_lengths = np.zeros(n, dtype=np.int64)
 
@@ -131,6 +145,8 @@ class Collector:
         return self.rngs[self.run_of[copy]]
 
     def _new_preference(self, copy: int) -> np.ndarray:
+        if self.fixed_preferences is not None:  # no draw: the copy's generator is untouched
+            return self.fixed_preferences[copy].copy()
         return sample_simplex(self._rng(copy), 1, self.preferences.shape[1])[0]
 
     def _actions(self, policy: Policy | None) -> np.ndarray:

@@ -607,10 +607,198 @@ class IndependentLearner:
         self.inner.load_state_dict(inner)
 
 
+# --- outer-loop MA-TD3: one scalarised learner per fixed preference -----------------------------
+def outer_loop_seed(seed: int, preference: int) -> int:
+    """The seed of sub-run ``preference`` of an outer-loop run whose stream seed is ``seed``
+    (``SeedSequence((seed, preference))``): a function of the two alone, so run k of a fleet
+    derives the sub-run seeds it derives alone."""
+    return int(np.random.SeedSequence((int(seed), int(preference))).generate_state(1)[0])
+
+
+def outer_loop_preferences(cfg: AlgorithmConfig, n_objectives: int) -> np.ndarray:
+    """The fixed preferences ``[P, d]`` of an outer-loop run's sub-policies: the linear grid
+    of the evaluation sweep, :func:`e2m2.preferences.evaluation_sweep` of
+    ``cfg.outer_loop_preferences`` points."""
+    from e2m2.preferences import evaluation_sweep
+
+    return evaluation_sweep(cfg.outer_loop_preferences, n_objectives)
+
+
+def _act_nearest(actor: nn.Module, runs: int, preferences: np.ndarray, obs: np.ndarray,
+                 w: np.ndarray, device: torch.device) -> np.ndarray:
+    """Deterministic actions of a stack of ``runs * P`` sub-actors (sub-run ``k * P + p``):
+    row ``i`` (of run ``i // (N // runs)``) is acted by its run's sub-policy ``p`` whose
+    ``preferences[p]`` is nearest to ``w[i]`` (Euclidean; a tie goes to the lower ``p``), as it
+    was trained: its actor conditioned on its own ``w_p`` (``w[i]`` only chooses it).
+
+    Rows are grouped by sub-run and padded to the largest group, so the actor runs once; a
+    training step (one copy per sub-run, at its own ``w_p``) is ``[runs * P, 1]`` rows."""
+    obs = np.asarray(obs, dtype=np.float32)
+    w = np.asarray(w, dtype=np.float32)
+    if obs.ndim != 3 or w.ndim != 2 or len(obs) % runs or len(w) != len(obs):
+        raise ValueError(f"act expects obs [N, A, O] and w [N, d] with N a multiple of "
+                         f"{runs} runs, got {obs.shape} and {w.shape}")
+    n_pref = len(preferences)
+    distance = np.linalg.norm(w[:, None, :].astype(np.float64) - preferences[None], axis=-1)
+    nearest = distance.argmin(axis=1)
+    sub = np.arange(len(obs)) // (len(obs) // runs) * n_pref + nearest
+    order = np.argsort(sub, kind="stable")
+    counts = np.bincount(sub, minlength=runs * n_pref)
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    slot = np.empty(len(obs), dtype=np.int64)
+    slot[order] = np.arange(len(obs)) - starts[sub[order]]
+    width = int(counts.max())
+    obs_t = torch.zeros((runs * n_pref, width, *obs.shape[1:]))
+    w_t = torch.zeros((runs * n_pref, width, w.shape[1]))
+    index = (torch.as_tensor(sub), torch.as_tensor(slot))
+    obs_t[index] = torch.as_tensor(obs)
+    w_t[index] = torch.as_tensor(preferences[nearest], dtype=torch.float32)
+    with torch.inference_mode():
+        actions = actor(obs_t.to(device), w_t.to(device)).float().cpu()
+    return actions[index].contiguous().numpy()
+
+
+class OuterLoopLearner:
+    """MOMA-AC's outer-loop MA-TD3 for a fleet of runs: per run, P separate scalarised MA-TD3
+    learners, sub-policy ``p`` trained only on the fixed preference ``w_p`` of
+    :func:`outer_loop_preferences`; the union of their P policies is the run's front.
+
+    Sub-policy ``p`` is a MOMA-TD3 learner (the multi-head actor, parameter-matched as
+    ``moma-td3`` is, twin vector critics, the same update) fed only transitions collected
+    under ``w_p``. Because ``w_p`` is fixed, the scalarised TD target ``w_p . y`` is exactly
+    scalar TD3's target on the scalar reward ``w_p . r``: the clipped double-Q takes the critic
+    of lower ``w_p . Q_j'`` (:func:`pessimistic_target`), the one scalar TD3's ``min_j`` takes,
+    so ``w_p . y = w_p . r + gamma (1 - terminated) min_j w_p . Q_j'``; and the actor
+    maximises ``w_p . Q_1`` as scalar TD3's maximises ``Q_1``. This is scalarised MA-TD3 with
+    a vector-valued critic (regressed per objective; its ``w_p``-projection is the scalar
+    critic).
+
+    Built on the fleet machinery as :class:`IndependentLearner` is: sub-policy ``p`` of run
+    ``k`` is sub-run ``k * P + p`` of one inner :class:`Learner`, so everything the fleet
+    guarantees between runs (own initialisation, target noise, replay, losses, clipping,
+    finite checks) holds between sub-policies. Sub-run seeds are
+    :func:`outer_loop_seed` ``(seed, p)``. This class offers the :class:`Learner` interface the
+    loop uses; batches and env copies are ``runs * P`` sub-runs, copy ``k * P + p`` at ``w_p``.
+    """
+
+    def __init__(self, cfg: AlgorithmConfig, dims: Dims, seeds: int | Sequence[int],
+                 device: str | torch.device = "cpu"):
+        import dataclasses
+
+        self.cfg = cfg
+        self.dims = dims
+        self.seeds = [int(seeds)] if isinstance(seeds, int | np.integer) else [
+            int(s) for s in seeds]
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds={self.seeds} is not allowed: one or more distinct seeds")
+        self.runs = len(self.seeds)
+        self.preferences = outer_loop_preferences(cfg, dims.n_objectives)
+        """``[P, d]``: sub-policy ``p``'s fixed preference ``w_p``."""
+        self.sub_policies = n_pref = len(self.preferences)
+        inner_method = "moma-td3" if cfg.spec.is_td3 else "moma-ddpg"
+        self.inner = Learner(dataclasses.replace(cfg, method=inner_method), dims,
+                             [outer_loop_seed(s, p) for s in self.seeds for p in range(n_pref)],
+                             device)
+        self.device = self.inner.device
+        self.eager_checks = self.inner.eager_checks
+        info = self.inner.actor_info
+        self.actor_info = {**info, "actor_parameters": n_pref * info["actor_parameters"],
+                           "sub_policies": n_pref,
+                           "sub_policy_parameters": info["actor_parameters"]}
+        self.run_names = [f"seed {s}" for s in self.seeds]
+
+    @property
+    def run_names(self) -> list[str]:
+        """How errors name each run; the inner sub-runs are named ``<run> preference <p>``."""
+        return self._run_names
+
+    @run_names.setter
+    def run_names(self, names: Sequence[str]) -> None:
+        self._run_names = list(names)
+        self.inner.run_names = self.sub_run_names(self._run_names)
+
+    def sub_run_names(self, names: Sequence[str]) -> list[str]:
+        """The sub-runs' names (``<run> preference <p>``, run-major) for runs ``names``."""
+        return [f"{name} preference {p}" for name in names for p in range(self.sub_policies)]
+
+    @property
+    def actor(self) -> nn.Module:
+        """The inner actor (``runs * P`` sub-actors); its state dict is ``policy.pt``'s."""
+        return self.inner.actor
+
+    @property
+    def updates(self) -> int:
+        return self.inner.updates
+
+    # --- acting ---------------------------------------------------------------------------
+    def act(self, obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """As :meth:`Learner.act` (``[N, A, act]`` from ``obs [N, A, O]``, ``w [N, d]``, rows
+        run-major): each row is acted by its run's sub-policy whose fixed ``w_p`` is nearest to
+        the row's ``w`` (exactly ``w_p`` for the training copies; a tie goes to the lower
+        ``p``), conditioned on that ``w_p``, the only preference it was trained on."""
+        return _act_nearest(self.inner.actor, self.runs, self.preferences, obs, w, self.device)
+
+    def actor_state(self, run: int) -> dict[str, Tensor]:
+        """Run ``run``'s P sub-actors as a one-run state dict (``policy.pt``'s)."""
+        n = self.sub_policies
+        return {name: value[run * n:(run + 1) * n].detach().cpu().clone()
+                for name, value in self.inner.actor.state_dict().items()}
+
+    def run_policy(self, run: int):
+        """Run ``run``'s deterministic policy ``(obs [N, A, O], w [N, d]) -> [N, A, act]``
+        (CPU, fp32): the sub-policy nearest to each row's ``w``, as :meth:`act`."""
+        actor, _ = build_actor(self.inner.cfg, self.dims, self.sub_policies)
+        actor.load_state_dict(self.actor_state(run))
+        actor.eval()
+        cpu = torch.device("cpu")
+
+        def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+            return _act_nearest(actor, 1, self.preferences, obs, w, cpu)
+        return policy
+
+    # --- one update iteration -----------------------------------------------------------------
+    def update(self, batch: Batch) -> UpdateLogs:
+        """Every sub-policy's own update (:meth:`Learner.update` of its sub-run) on a batch of
+        ``[runs * P, B, ...]`` (sub-run ``k * P + p`` from sub-policy ``p``'s own replay). Logs
+        per run: each statistic's mean over the run's P sub-policies."""
+        logs = self.inner.update(batch)
+        n = self.sub_policies
+        values = logs.values.view(self.runs, n, len(logs.keys)).mean(dim=1)
+        return UpdateLogs(logs.keys, values)
+
+    def check_finite_parameters(self) -> None:
+        self.inner.check_finite_parameters()
+
+    # --- checkpointing -------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """The inner learner's state, tagged with this method, dims and seeds."""
+        state = self.inner.state_dict()
+        state.update(method=self.cfg.method, dims=self.dims.as_list(), seeds=list(self.seeds))
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state["method"] != self.cfg.method or list(state["dims"]) != self.dims.as_list():
+            raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
+                             f" this learner is {self.cfg.method} with {self.dims.as_list()}")
+        if len(state["seeds"]) != self.runs:
+            raise ValueError(f"learner state is for {len(state['seeds'])} runs (seeds "
+                             f"{list(state['seeds'])}); this learner trains {self.runs}")
+        inner = dict(state, method=self.inner.cfg.method, dims=self.dims.as_list(),
+                     seeds=list(self.inner.seeds))
+        self.inner.load_state_dict(inner)
+
+
+AnyLearner = Learner | IndependentLearner | OuterLoopLearner
+"""Every learner the loop trains (they share :class:`Learner`'s interface)."""
+
+
 def build_learner(cfg: AlgorithmConfig, dims: Dims, seeds: int | Sequence[int],
-                  device: str | torch.device = "cpu") -> Learner | IndependentLearner:
-    """The learner of ``cfg.method``: :class:`IndependentLearner` for independent methods
+                  device: str | torch.device = "cpu") -> AnyLearner:
+    """The learner of ``cfg.method``: :class:`OuterLoopLearner` for outer-loop methods
+    (``MethodSpec.outer_loop``), :class:`IndependentLearner` for independent methods
     (``MethodSpec.actor == "independent"``), else :class:`Learner`."""
+    if cfg.spec.outer_loop:
+        return OuterLoopLearner(cfg, dims, seeds, device)
     if cfg.spec.actor == "independent":
         return IndependentLearner(cfg, dims, seeds, device)
     return Learner(cfg, dims, seeds, device)

@@ -20,6 +20,12 @@ step:
 A resumed run gives the same parameters and metrics, bit for bit on CPU, as one that was never
 interrupted, and run k of a fleet gives the metrics of run k trained alone
 (``tests/test_train.py``, ``tests/test_fleet.py``).
+
+An outer-loop method (``MethodSpec.outer_loop``, MOMA-AC's outer-loop MA-TD3) trains, per run,
+P = ``outer_loop_preferences`` sub-policies, each on its own env copy, replay ring and
+collection stream at its fixed preference ``w_p`` (:func:`copies_per_run` copies per run,
+sub-run ``k * P + p``; the steps above are per copy); its evaluation rolls each sub-policy out
+at its own ``w_p`` and scores the P points (:func:`record_outer_loop_sweep`).
 """
 
 from __future__ import annotations
@@ -50,15 +56,16 @@ from e2m2.io import atomic_torch_save, remove_stale_temporaries
 from e2m2.learn.checkpoint import LoopState, load_checkpoint, save_checkpoint
 from e2m2.learn.collector import Collector, Episode
 from e2m2.learn.learner import (
-    IndependentLearner,
-    Learner,
+    AnyLearner,
     NonFiniteError,
     UpdateLogs,
     build_learner,
+    outer_loop_seed,
 )
 from e2m2.learn.replay import ReplayBuffer, row_bytes
+from e2m2.metrics import outer_loop_metrics
 from e2m2.preferences import evaluation_sweep
-from e2m2.runs import RunDir, fleet_dir, objective_columns
+from e2m2.runs import RunDir, append_evaluation, evaluation_frame, fleet_dir, objective_columns
 
 
 class TrainingInterrupted(Exception):
@@ -202,7 +209,7 @@ def check_fleet(cfgs: Sequence[RunConfig], env_options: dict | None = None) -> D
     dims = Dims.of(env)
     env.close()
     capacity = min(cfgs[0].buffer_size, cfgs[0].total_steps)
-    needed = len(cfgs) * capacity * row_bytes(dims)
+    needed = len(cfgs) * copies_per_run(cfgs[0]) * capacity * row_bytes(dims)
     available = available_memory_bytes()
     if available is not None and needed > 0.9 * available:
         raise ConfigError(
@@ -349,7 +356,7 @@ class RunParts:
 
     env: Any
     """The batched training env (one copy per run)."""
-    learner: Learner | IndependentLearner
+    learner: AnyLearner
     """Actor, critics, targets, optimisers of every run, stacked."""
     replay: ReplayBuffer
     """One replay ring per run."""
@@ -372,27 +379,71 @@ def run_streams(seed: int) -> tuple[int, int, int, int]:
     return int(learner), int(replay), int(env), int(data)
 
 
+def copies_per_run(cfg: RunConfig) -> int:
+    """Env copies of one run (and replay rings, collection streams): ``outer_loop_preferences``
+    for an outer-loop method (one per sub-policy), else 1."""
+    return cfg.algorithm.outer_loop_preferences if cfg.algorithm.spec.outer_loop else 1
+
+
 def build_run(cfgs: RunConfig | Sequence[RunConfig], env_options: dict | None = None
               ) -> RunParts:
     """The pieces of a fleet (or of one run) at step 0; run k is a function of its seed
-    alone (the same pieces as the run trained by itself)."""
+    alone (the same pieces as the run trained by itself).
+
+    An outer-loop run has P env copies, replay rings and collection generators (sub-run
+    ``k * P + p``), whose replay, env and collection seeds are :func:`outer_loop_seed` of the
+    run's streams and ``p``; copy ``k * P + p`` collects every episode at ``w_p``, and the
+    evaluator rolls out the P fixed preferences."""
     cfgs = [cfgs] if isinstance(cfgs, RunConfig) else list(cfgs)
     cfg = cfgs[0]
     streams = [run_streams(c.seed) for c in cfgs]
-    env = make_batched(cfg.env, len(cfgs), observations=cfg.observations, **(env_options or {}))
+    per_run = copies_per_run(cfg)
+    env = make_batched(cfg.env, len(cfgs) * per_run, observations=cfg.observations,
+                       **(env_options or {}))
     dims = Dims.of(env)
     learner = build_learner(cfg.algorithm, dims, [s[0] for s in streams], device=cfg.device)
     learner.run_names = [f"seed {c.seed}" for c in cfgs]
-    replay = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), dims, [s[1] for s in streams],
-                          device=cfg.device)
-    collector = Collector(env, [np.random.default_rng(s[3]) for s in streams],
-                          run_of=range(len(cfgs)), exploration_noise=cfg.exploration_noise,
-                          run_names=learner.run_names)
-    collector.reset(seed=[s[2] for s in streams])
-    evaluator = SweepEvaluator(cfg.env, evaluation_sweep(cfg.n_eval_preferences, dims.n_objectives),
-                               cfg.episodes_per_preference, cfg.eval_seed, env_options,
-                               cfg.observations)
+    copy_streams, copy_names, fixed = streams, learner.run_names, None
+    eval_preferences = evaluation_sweep(cfg.n_eval_preferences, dims.n_objectives)
+    if cfg.algorithm.spec.outer_loop:
+        copy_streams = [tuple(outer_loop_seed(x, p) for x in s) for s in streams
+                        for p in range(per_run)]
+        copy_names = learner.sub_run_names(learner.run_names)
+        fixed = np.tile(learner.preferences, (len(cfgs), 1))
+        eval_preferences = learner.preferences
+    replay = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), dims,
+                          [s[1] for s in copy_streams], device=cfg.device)
+    collector = Collector(env, [np.random.default_rng(s[3]) for s in copy_streams],
+                          run_of=range(len(copy_streams)),
+                          exploration_noise=cfg.exploration_noise, run_names=copy_names,
+                          fixed_preferences=fixed)
+    collector.reset(seed=[s[2] for s in copy_streams])
+    evaluator = SweepEvaluator(cfg.env, eval_preferences, cfg.episodes_per_preference,
+                               cfg.eval_seed, env_options, cfg.observations)
     return RunParts(env, learner, replay, collector, evaluator, FleetLoops(len(cfgs)))
+
+
+def record_outer_loop_sweep(run: RunDir, sweep: Any, cfg: RunConfig, step: int,
+                            wall_time_s: float) -> dict[str, Any]:
+    """Score an outer-loop run's evaluation and append it to its files; returns the metrics
+    row (as :meth:`RunDir.record_sweep` does for the other methods).
+
+    ``sweep`` holds the P sub-policies, each rolled out at its own ``w_p``: ``evaluations.csv``
+    gets one row per sub-policy (``w_p`` and its returns, the other methods' columns), and
+    ``metrics.csv`` :func:`e2m2.metrics.outer_loop_metrics` of the P points, its EUM over the
+    run's ``n_eval_preferences`` evaluation preferences.
+    """
+    utility_preferences = evaluation_sweep(cfg.n_eval_preferences, sweep.returns.shape[1])
+    row = {"env": cfg.env, "method": cfg.method, "seed": cfg.seed, "step": step,
+           **outer_loop_metrics(sweep.returns, utility_preferences, cfg.reference_point),
+           "wall_time_s": wall_time_s}
+    frame = evaluation_frame(
+        env=cfg.env, method=cfg.method, seed=cfg.seed, step=step,
+        objectives=sweep.objective_names, preferences=sweep.preferences, returns=sweep.returns,
+        episode_lengths=sweep.episode_lengths.mean(axis=1),
+        terminated=sweep.terminated.mean(axis=1))
+    append_evaluation(run.path, row, frame)
+    return row
 
 
 def fleet_settings(cfgs: Sequence[RunConfig]) -> dict[str, Any]:
@@ -444,6 +495,10 @@ def _train_locked(cfgs: list[RunConfig], runs: list[RunDir], progress: bool,
         rows = []
         for k, (run, c) in enumerate(zip(runs, cfgs, strict=True)):
             sweep = parts.evaluator.run(learner.run_policy(k))
+            if c.algorithm.spec.outer_loop:
+                rows.append(record_outer_loop_sweep(run, sweep, c, loops.step,
+                                                    loops.runs[k].wall_time_s))
+                continue
             rows.append(run.record_sweep(sweep, env=c.env, method=c.method, seed=c.seed,
                                          step=loops.step, reference_point=c.reference_point,
                                          wall_time_s=loops.runs[k].wall_time_s))
@@ -464,6 +519,7 @@ def _train_locked(cfgs: list[RunConfig], runs: list[RunDir], progress: bool,
                  else [run.read_metrics().iloc[-1].to_dict() for run in runs])
     bar = _progress_bar(cfgs, loops.step, last_eval) if progress else None
     objectives = parts.env.objective_names
+    per_run = copies_per_run(cfg)  # the collector's runs are the runs' copies
     try:
         while loops.step < cfg.total_steps:
             # --- collect: random actions during the warm-up, then the actor plus noise ---
@@ -475,7 +531,7 @@ def _train_locked(cfgs: list[RunConfig], runs: list[RunDir], progress: bool,
             replay.add(*transitions.replay_rows())
             loops.step += 1
             for episode in finished:
-                loops.runs[episode.run].episodes.append(
+                loops.runs[episode.run // per_run].episodes.append(
                     episode_row(episode, loops.step, objectives))
 
             # --- learn: one update per environment step after the warm-up ---

@@ -12,15 +12,18 @@ from e2m2.config import ConfigError, RunConfig, build_config
 from e2m2.envs.dims import Dims
 from e2m2.eval.sweep import SweepEvaluator
 from e2m2.io import torch_load
-from e2m2.learn.learner import IndependentLearner, Learner, build_learner
-from e2m2.metrics import sweep_metrics
+from e2m2.learn.learner import AnyLearner, build_learner
+from e2m2.metrics import outer_loop_metrics, sweep_metrics
 from e2m2.preferences import evaluation_sweep
 from e2m2.runs import RunDir
 
 
-def load_policy(run_dir: str | os.PathLike) -> tuple[Learner | IndependentLearner, RunConfig]:
-    """The final actor of a complete run (``policy.pt``) inside a :class:`Learner`, and its
-    config; ``learner.act`` is the deterministic policy for :mod:`e2m2.eval.sweep`."""
+def load_policy(run_dir: str | os.PathLike) -> tuple[AnyLearner, RunConfig]:
+    """The final actor of a complete run (``policy.pt``) inside its method's learner
+    (:func:`e2m2.learn.learner.build_learner`), and its config; ``learner.act`` is the
+    deterministic policy for :mod:`e2m2.eval.sweep`. An outer-loop run's ``act`` uses, for
+    each row's ``w``, the sub-policy whose fixed ``w_p`` is nearest
+    (:class:`e2m2.learn.learner.OuterLoopLearner`)."""
     run = RunDir(run_dir)
     if not run.has_policy():
         raise FileNotFoundError(f"{run.policy} does not exist: {run_dir} is not a complete, "
@@ -49,11 +52,20 @@ def sweep_trained_run(run_dir: str | os.PathLike, n_preferences: int = 100,
     from the run's own evaluation seeds, so with the run's ``n_eval_preferences`` the rows
     equal its final evaluation. Returns the written frame (env, method, seed, step, then
     :meth:`e2m2.eval.sweep.SweepResult.to_frame`'s columns) and the sweep's metrics.
+
+    An outer-loop run (``ma-td3``) is swept as it is evaluated in training: its P sub-policies
+    each at its own fixed preference ``w_p`` (the rows are the P points), scored by
+    :func:`e2m2.metrics.outer_loop_metrics`, whose EUM is over the ``n_preferences`` of the
+    linear sweep.
     """
     learner, cfg = load_policy(run_dir)
     run = RunDir(run_dir)
     final_step = int(run.read_metrics()["step"].max())
     prefs = evaluation_sweep(n_preferences, learner.dims.n_objectives)
+    outer_loop = cfg.algorithm.spec.outer_loop
+    utility_preferences = prefs
+    if outer_loop:
+        prefs = learner.preferences
     evaluator = SweepEvaluator(cfg.env, prefs, episodes_per_preference, cfg.eval_seed,
                                observations=cfg.observations)
     sweep = evaluator.run(learner.act, progress=progress)
@@ -62,4 +74,7 @@ def sweep_trained_run(run_dir: str | os.PathLike, n_preferences: int = 100,
                                               ("seed", cfg.seed), ("step", final_step))):
         frame.insert(position, name, value)
     run.write_sweep(frame)
+    if outer_loop:
+        return frame, outer_loop_metrics(sweep.returns, utility_preferences,
+                                         cfg.reference_point)
     return frame, sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point)
