@@ -24,7 +24,7 @@ SWEEP_PREFERENCES ?= $(PROFILE_SWEEP)
 PROFILE_EPISODES := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILE_DEFAULTS as d; print(d.get("$(PROFILE)", {}).get("episodes_per_preference", 1))' 2>/dev/null)
 SWEEP_EPISODES ?= $(or $(PROFILE_EPISODES),1)
 
-.PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan figures device-wheels
+.PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan figures sets device-wheels
 # a recipe that fails removes the target it was making (never a half-made result)
 .DELETE_ON_ERROR:
 
@@ -162,6 +162,9 @@ $(filter-out %/summary.md,$(FIGURE_FILES) $(SUMMARY_FILES)): $(RESULTS)/$(PROFIL
 $(RESULTS)/$(PROFILE)/summary.md: $(RUN_FILES) $(SWEEP_FILES) | plan $(STAMP) $(KERNEL)
 	$(draw_figures)
 endif
+
+sets: | $(STAMP) ## one table of every shipped set (a folder with summary.md) under RESULTS -> RESULTS/README.md
+	$(PY) -m e2m2 sets --results-dir $(RESULTS)
 
 figures: | $(STAMP) $(KERNEL) ## redraw Figures 1, 2 and the summary of PROFILE from existing results (seconds)
 	$(draw_figures)

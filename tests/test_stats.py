@@ -274,3 +274,49 @@ def test_make_figures_writes_the_moma_table_into_summary_md(tmp_path: Path):
     assert list(summary_csv.columns) == list(SUMMARY_COLUMNS)
     assert summary_csv.set_index("method").loc["e2m2", "hypervolume_welch_t"] == pytest.approx(
         50.0 / math.sqrt(500_000.0 / 2 + 500_000.0 / 2))
+
+
+# --- every shipped set in one table ----------------------------------------------------------
+def _fake_set(root: Path, commit: str, dirty: bool = False) -> None:
+    """A set folder: summary.md and summary.csv (of FINAL) and one config.json per run."""
+    import json
+
+    root.mkdir(parents=True)
+    (root / "summary.md").write_text("# Summary\n")
+    summarize(metrics_frame(), n_bootstrap=100).to_csv(root / "summary.csv", index=False)
+    for method in FINAL:
+        for seed in range(3):
+            run = root / ENV / method / f"seed{seed}"
+            run.mkdir(parents=True)
+            config = {"profile": "quick", "total_steps": 1000, "n_eval_preferences": 20,
+                      "episodes_per_preference": 1, "observations": "paper",
+                      "reference_point": [0.0, -3000.0], "algorithm": {"precision": "bf16"}}
+            (run / "config.json").write_text(json.dumps({
+                "config": config, "provenance": {"git_commit": commit, "git_dirty": dirty}}))
+
+
+def test_sets_document_tabulates_every_set_with_its_budget_and_commit(tmp_path):
+    from e2m2.analysis.report import sets_document, write_sets_document
+
+    _fake_set(tmp_path / "a" / "quick", "a" * 40)
+    _fake_set(tmp_path / "b", "b" * 40)
+    text = sets_document(tmp_path)
+    # by hand (FINAL): e2m2 HV 14 ± 4, EUM -4 ± 1; moma-td3 HV 10 ± sqrt(7) = 2.65
+    assert ("| `a/quick` | 1,000 steps, bf16 | Ant-2x4 | E2M2 | 3 | 1,000 | -4.00 ± 1.00 | "
+            "1.40e+01 ± 4.00e+00 |") in text
+    assert "| `b` | 1,000 steps, bf16 | Ant-2x4 | MOMA-AC (TD3, parameter-matched) | 3 |" in text
+    assert "1.00e+01 ± 2.65e+00" in text
+    assert "trained from commit `aaaaaaaaaa` (clean)" in text
+    assert "### `a/quick`" in text and "Welch" in text
+    assert write_sets_document(tmp_path).read_text() == text
+
+
+def test_sets_document_refuses_a_mixed_set_and_an_empty_folder(tmp_path):
+    from e2m2.analysis.report import sets_document
+    from e2m2.config import ConfigError
+
+    with pytest.raises(ConfigError, match="no set"):
+        sets_document(tmp_path)
+    _fake_set(tmp_path / "dirty", "c" * 40, dirty=True)
+    with pytest.raises(runs.ResultsFileError, match="not from one clean commit"):
+        sets_document(tmp_path)

@@ -33,6 +33,8 @@ from e2m2.runs import (
     preference_column,
     profile_dir,
     return_column,
+    set_provenance,
+    shipped_sets,
 )
 
 FIGURES_DIR = "figures"
@@ -386,3 +388,87 @@ def written_paths_table(written: Mapping[str, Path]) -> pd.DataFrame:
     """The files :func:`make_figures` wrote, with their sizes (for a notebook to show)."""
     return pd.DataFrame([{"file": str(path), "bytes": Path(path).stat().st_size}
                          for path in written.values()])
+
+
+# --- every shipped set in one table ------------------------------------------------------------
+SETS_README = "README.md"
+"""The table of every set under a results folder (:func:`write_sets_document`), there."""
+
+
+def _set_protocol(root: Path) -> dict[str, Any]:
+    """What a set's runs were trained with, read from one run's ``config.json`` (the set's
+    runs share their commit, :func:`e2m2.runs.set_provenance`)."""
+    run = RunDir(sorted(p.parent for p in root.rglob("config.json"))[0])
+    config = run.read_config()["config"]
+    algorithm = config.get("algorithm", {})
+    return {"profile": config.get("profile"), "steps": config.get("total_steps"),
+            "preferences": config.get("n_eval_preferences"),
+            "episodes": config.get("episodes_per_preference", 1),
+            "precision": algorithm.get("precision", "fp32"),
+            "observations": config.get("observations", "paper"),
+            "reference_point": config.get("reference_point")}
+
+
+def sets_document(results_dir: str | os.PathLike) -> str:
+    """Markdown: one table of every shipped set under ``results_dir`` (a folder with a
+    ``summary.md``; :func:`e2m2.runs.shipped_sets`), MOMA-AC's format (final EUM, HV,
+    cardinality and sparsity as mean ± std over seeds, from each set's ``summary.csv``), with
+    the set's budget, protocol and the one commit it was trained from, then each set's E2M2 vs
+    MOMA-TD3 comparison.
+
+    Raises:
+        ConfigError: no set under ``results_dir``; a :class:`e2m2.runs.ResultsFileError`
+            when a set is not from one clean commit or lacks its ``summary.csv``.
+    """
+    root = Path(results_dir)
+    sets = shipped_sets(root)
+    if not sets:
+        raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: no set "
+                          f"(a folder with {SUMMARY_MD}) under it")
+    header = ["set", "budget", "env", "method", "seeds", "final step",
+              *(label for _, label in MOMA_METRICS)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    protocols, comparisons = [], []
+    for folder in sets:
+        commit = set_provenance(folder)
+        name = folder.relative_to(root).as_posix()
+        csv = folder / SUMMARY_CSV
+        if not csv.is_file():
+            raise ResultsFileError(f"{csv} not found; run make figures for {folder}")
+        summary = pd.read_csv(csv)
+        protocol = _set_protocol(folder)
+        budget = (f"{int(protocol['steps']):,} steps, {protocol['precision']}"
+                  if protocol["steps"] else "?")
+        for row in summary.to_dict("records"):
+            cells = [f"`{name}`", budget, str(row["env"]), method_style(row["method"]).label,
+                     str(int(row["n_seeds"])), f"{int(row['final_step']):,}",
+                     *(_mean_pm_std(float(row[f"{metric}_mean"]),
+                                    float(row.get(f"{metric}_std", math.nan)),
+                                    scientific=metric == "hypervolume")
+                       for metric, _ in MOMA_METRICS)]
+            lines.append("| " + " | ".join(cells) + " |")
+        protocols.append(
+            f"- `{name}`: profile `{protocol['profile']}`, {protocol['observations']} "
+            f"observations, evaluation on {protocol['preferences']} preferences x "
+            f"{protocol['episodes']} episode(s), reference point {protocol['reference_point']}, "
+            f"trained from commit `{commit[:10]}` (clean)")
+        if "hypervolume_paired_diff_mean" in summary.columns:
+            text = comparison_markdown(summary)
+            if text:
+                comparisons.append(f"### `{name}`\n\n{text.replace('## ', '#### ')}")
+    document = ("# Shipped results\n\nEvery set under `results/` (a folder with a "
+                "`summary.md`), written by `python -m e2m2 sets`. Final metrics at the last "
+                "training evaluation, mean ± std over seeds (MOMA-AC's format; HV in "
+                "scientific notation).\n\n" + "\n".join(lines) + "\n\n## Protocols\n\n"
+                + "\n".join(protocols) + "\n")
+    if comparisons:
+        document += "\n## E2M2 against the parameter-matched MOMA-TD3\n\n" + "\n".join(
+            comparisons)
+    return document
+
+
+def write_sets_document(results_dir: str | os.PathLike) -> Path:
+    """Write :func:`sets_document` to ``<results_dir>/README.md`` atomically; its path."""
+    path = Path(results_dir) / SETS_README
+    atomic_write_text(path, sets_document(results_dir))
+    return path

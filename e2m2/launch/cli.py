@@ -209,6 +209,13 @@ def cmd_info(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sets(args: argparse.Namespace) -> int:
+    from e2m2.analysis.report import write_sets_document
+
+    print(f"wrote {write_sets_document(args.results_dir)}")
+    return EXIT_OK
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     from e2m2.launch.plan import run_plan
 
@@ -246,6 +253,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results-dir", default="results")
     p.add_argument("--profile", default="quick", choices=PROFILES)
     p.set_defaults(func=cmd_figures)
+
+    p = sub.add_parser("sets", help="one table of every shipped set under --results-dir "
+                                    "-> <results-dir>/README.md")
+    p.add_argument("--results-dir", default="results")
+    p.set_defaults(func=cmd_sets)
 
     p = sub.add_parser("bench", help="throughput benchmarks (one core)")
     p.add_argument("what", choices=("env", "eval", "train", "fleet", "all"))
