@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 LOCK = REPO / "environment.lock"
 PYPROJECT = REPO / "pyproject.toml"
 # extras installed by `make setup` (through the lock), whose packages the lock must pin too
-LOCKED_EXTRAS = ("notebooks", "dev")
+LOCKED_EXTRAS = ("notebooks", "cluster", "tensorboard", "dev")
 
 
 def _lock() -> dict[str, Version]:
