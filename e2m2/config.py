@@ -202,6 +202,10 @@ class RunConfig:
     device: str = "cpu"
     """Where the networks, the replay and the update live: ``cpu`` or ``cuda`` (or
     ``cuda:<index>``); env stepping is always on the CPU."""
+    tensorboard: bool = False
+    """Also write TensorBoard event files under ``<run_dir>/tensorboard/`` as the run goes
+    (hypervolume, EUM, losses, router statistics; local files, no network); the CSV files stay
+    the record. Needs the tensorboard package: ``pip install "e2m2[tensorboard]"``."""
     algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
     """The learner's configuration."""
 
@@ -244,6 +248,8 @@ class RunConfig:
         _check(isinstance(self.device, str) and (self.device in ("cpu", "cuda") or (
             self.device.startswith("cuda:") and self.device[5:].isdigit())), "device",
             self.device, "cpu, cuda or cuda:<index>")
+        _check(isinstance(self.tensorboard, bool), "tensorboard", self.tensorboard,
+               "true or false")
         _check(isinstance(self.reference_point, tuple) and all(
             _is_number(x) for x in self.reference_point), "reference_point",
             self.reference_point, "a list of finite numbers, one per objective")

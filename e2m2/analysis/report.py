@@ -25,6 +25,7 @@ from e2m2.io import atomic_write_text
 from e2m2.methods import BASELINE, CANDIDATE, method_style
 from e2m2.metrics import sweep_metrics
 from e2m2.runs import (
+    CONFIG_FILE,
     METRIC_NAMES,
     ResultsFileError,
     RunDir,
@@ -398,7 +399,7 @@ SETS_README = "README.md"
 def _set_protocol(root: Path) -> dict[str, Any]:
     """What a set's runs were trained with, read from one run's ``config.json`` (the set's
     runs share their commit, :func:`e2m2.runs.set_provenance`)."""
-    run = RunDir(sorted(p.parent for p in root.rglob("config.json"))[0])
+    run = RunDir(sorted(p.parent for p in root.rglob(CONFIG_FILE))[0])
     config = run.read_config()["config"]
     algorithm = config.get("algorithm", {})
     return {"profile": config.get("profile"), "steps": config.get("total_steps"),

@@ -62,6 +62,7 @@ from e2m2.learn.learner import (
     build_learner,
     outer_loop_seed,
 )
+from e2m2.learn.live import LiveLog, require_tensorboard
 from e2m2.learn.replay import ReplayBuffer, row_bytes
 from e2m2.metrics import outer_loop_metrics
 from e2m2.preferences import evaluation_sweep
@@ -183,8 +184,9 @@ def check_fleet(cfgs: Sequence[RunConfig], env_options: dict | None = None) -> D
     """Validate a fleet before anything is written; returns the task's dims.
 
     Raises ConfigError (one line, exit 2) naming the problem: no runs, configs that differ in
-    more than the seed, repeated seeds, ``device`` without CUDA, or a fleet whose replay
-    buffers would not fit in the memory this machine has available.
+    more than the seed, repeated seeds, ``device`` without CUDA, ``tensorboard`` without the
+    tensorboard package, or a fleet whose replay buffers would not fit in the memory this
+    machine has available.
     """
     if not cfgs:
         raise ConfigError("a fleet needs at least one run")
@@ -205,6 +207,8 @@ def check_fleet(cfgs: Sequence[RunConfig], env_options: dict | None = None) -> D
             raise ConfigError(f"device={device!r} is not allowed: this machine has "
                               f"{torch.cuda.device_count() if torch.cuda.is_available() else 'no'}"
                               " CUDA devices; use device=cpu")
+    if cfgs[0].tensorboard:
+        require_tensorboard()
     env = make_batched(cfgs[0].env, 1, observations=cfgs[0].observations, **(env_options or {}))
     dims = Dims.of(env)
     env.close()
@@ -448,8 +452,10 @@ def record_outer_loop_sweep(run: RunDir, sweep: Any, cfg: RunConfig, step: int,
 
 def fleet_settings(cfgs: Sequence[RunConfig]) -> dict[str, Any]:
     """What a fleet checkpoint must match on resume: the shared config, with ``seed`` the
-    list of the fleet's seeds (one run: its config as it is)."""
+    list of the fleet's seeds (one run: its config as it is). ``tensorboard`` is left out: it
+    only watches, so a resume may turn it on or off."""
     flat = cfgs[0].flat_json()
+    flat.pop("tensorboard", None)
     if len(cfgs) > 1:
         flat["seed"] = [c.seed for c in cfgs]
     return flat
@@ -487,6 +493,8 @@ def _train_locked(cfgs: list[RunConfig], runs: list[RunDir], progress: bool,
             "fleet": {"seeds": seeds, "checkpoints": str(checkpoint)} if len(runs) > 1 else None,
             "resumed_from_step": loops.step if resumed else None})
     clock = _Clock()
+    live = (LiveLog([r.path for r in runs], loops.step if resumed else None)
+            if cfg.tensorboard else None)
 
     def evaluate() -> list[dict[str, Any]]:
         pending.drain(loops)
@@ -502,6 +510,9 @@ def _train_locked(cfgs: list[RunConfig], runs: list[RunDir], progress: bool,
             rows.append(run.record_sweep(sweep, env=c.env, method=c.method, seed=c.seed,
                                          step=loops.step, reference_point=c.reference_point,
                                          wall_time_s=loops.runs[k].wall_time_s))
+        if live is not None:
+            for k, row in enumerate(rows):
+                live.evaluation(k, row)
         clock.eval_s += time.perf_counter() - started
         clock.restart()
         return rows
@@ -515,12 +526,13 @@ def _train_locked(cfgs: list[RunConfig], runs: list[RunDir], progress: bool,
             run.write_episodes(loop.episodes)
         clock.restart()
 
-    last_eval = (evaluate() if loops.step == 0
-                 else [run.read_metrics().iloc[-1].to_dict() for run in runs])
-    bar = _progress_bar(cfgs, loops.step, last_eval) if progress else None
     objectives = parts.env.objective_names
     per_run = copies_per_run(cfg)  # the collector's runs are the runs' copies
+    bar = None
     try:
+        last_eval = (evaluate() if loops.step == 0
+                     else [run.read_metrics().iloc[-1].to_dict() for run in runs])
+        bar = _progress_bar(cfgs, loops.step, last_eval) if progress else None
         while loops.step < cfg.total_steps:
             # --- collect: random actions during the warm-up, then the actor plus noise ---
             policy = None if loops.step < cfg.start_steps else learner.act
@@ -546,9 +558,12 @@ def _train_locked(cfgs: list[RunConfig], runs: list[RunDir], progress: bool,
             # --- log, evaluate, checkpoint, report when due ---
             if loops.step % cfg.log_every == 0:
                 pending.drain(loops)
-                for loop in loops.runs:
+                for k, loop in enumerate(loops.runs):
                     if loop.interval_logs:
+                        logged = len(loop.train_log)
                         loop.flush_logs()
+                        if live is not None:
+                            live.train_rows(k, loop.train_log[logged:])
             if loops.step % cfg.eval_every == 0 or loops.step == cfg.total_steps:
                 last_eval = evaluate()
                 if bar is not None:
@@ -570,6 +585,8 @@ def _train_locked(cfgs: list[RunConfig], runs: list[RunDir], progress: bool,
     finally:
         if bar is not None:
             bar.close()
+        if live is not None:
+            live.close()
     pending.drain(loops)
     _finish(cfgs, runs, fleet, parts, last_eval, clock)
     status = "resumed" if resumed else "trained"
