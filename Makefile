@@ -102,8 +102,24 @@ PAPERMILL     := TQDM_MININTERVAL=30 $(VENV)/bin/papermill -k e2m2 --log-output 
 run_method     = $(patsubst %/,%,$(dir $*))
 run_seed       = $(patsubst seed%,%,$(notdir $*))
 
-reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke|suite [ENV_NAME= SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION= TOTAL_STEPS=]: train, sweep, draw
+# RUNNER=ray (RAY_ADDRESS=host:port of a running cluster, else a local one) or RUNNER=slurm:
+# `python -m e2m2 launch` instead of the papermill chain, with the same variables: one Ray task
+# or Slurm array element per fleet, then the sweeps and figures here (e2m2/launch/cluster.py).
+# LAUNCH_ARGS passes more flags (e.g. "--slurm-partition gpu --slurm-time-min 720").
+RUNNER      ?= local
+RAY_ADDRESS ?=
+LAUNCH_ARGS ?=
+ifeq ($(filter $(RUNNER),local ray slurm),)
+$(error RUNNER=$(RUNNER) is not allowed: one of local, ray, slurm)
+endif
+ifeq ($(RUNNER),local)
+reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke|suite [ENV_NAME= SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION= TOTAL_STEPS= RUNNER=local|ray|slurm RAY_ADDRESS=]: train, sweep, draw
 	@echo "reproduce: done -> $(RESULTS)/$(PROFILE)/summary.md and $(RESULTS)/$(PROFILE)/figures/"
+else
+reproduce: | $(STAMP)
+	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
+	$(PY) -m e2m2 launch --backend $(RUNNER) --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS)) $(LAUNCH_ARGS)
+endif
 
 plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }

@@ -113,3 +113,14 @@ def test_without_the_package_one_clear_line_before_any_work(tmp_path, monkeypatc
     lines = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and "tensorboard package is not installed" in lines[0]
     assert not any(tmp_path.iterdir())
+
+
+def test_a_true_false_flag_alone_means_true():
+    from e2m2.launch.cli import _config_from_args, build_parser
+
+    args = build_parser().parse_args(["train", "--profile", "smoke", "--tensorboard"])
+    assert _config_from_args(args).tensorboard is True
+    args = build_parser().parse_args(["train", "--profile", "smoke", "--tensorboard", "false"])
+    assert _config_from_args(args).tensorboard is False
+    args = build_parser().parse_args(["train", "--profile", "smoke", "--param-match"])
+    assert _config_from_args(args).algorithm.param_match is True

@@ -1,4 +1,4 @@
-"""``python -m e2m2 train|evaluate|figures|bench|info|plan``.
+"""``python -m e2m2 train|evaluate|figures|bench|info|plan|launch``.
 
 Exit codes: 0 done; 2 bad input (one line naming the value and what is allowed); 130
 interrupted (after a checkpoint was written); 1 anything else.
@@ -42,6 +42,8 @@ def _add_config_flags(parser: argparse.ArgumentParser) -> None:
         if name == "method":
             kw["choices"] = METHODS
             kw.pop("metavar")
+        if f.type in ("bool", bool):  # `--tensorboard` alone means true
+            kw.update(nargs="?", const="true")
         doc = field_doc(name)
         default = f.default if f.default is not __import__("dataclasses").MISSING else None
         parser.add_argument(flag, help=f"{doc} (default: {default!r}, or the profile's)", **kw)
@@ -222,6 +224,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return run_plan(args)
 
 
+def cmd_launch(args: argparse.Namespace) -> int:
+    from e2m2.launch.cluster import run_launch
+
+    return run_launch(args)
+
+
 # --- entry point -----------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     from e2m2.config import PROFILES
@@ -273,6 +281,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="what `make reproduce` will run, and how long")
     add_plan_arguments(p)
     p.set_defaults(func=cmd_plan)
+
+    from e2m2.launch.cluster import add_launch_arguments
+
+    p = sub.add_parser("launch", help="`make reproduce` on Ray or Slurm (or here): one task "
+                                      "per fleet, then the sweeps and figures")
+    add_launch_arguments(p)
+    p.set_defaults(func=cmd_launch)
     return parser
 
 
