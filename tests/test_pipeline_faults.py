@@ -32,23 +32,36 @@ def _env() -> dict[str, str]:
     return {k: v for k, v in os.environ.items() if not k.startswith(("MAKE", "MFLAGS"))}
 
 
-def _kernel_pids() -> set[int]:
-    """Live Jupyter kernels started from this repository's venv."""
+def _kernel_pids(ancestor: int) -> set[int]:
+    """Live Jupyter kernels below process ``ancestor`` (the make of the test): only those,
+    never another program's kernels on the same machine."""
     out = subprocess.run(["pgrep", "-f", "ipykernel_launcher"], capture_output=True, text=True,
                          check=False).stdout
-    return {int(p) for p in out.split()}
+    return {int(p) for p in out.split() if _descends_from(int(p), ancestor)}
+
+
+def _descends_from(pid: int, ancestor: int) -> bool:
+    """Whether ``ancestor`` is ``pid``'s parent, grandparent, ... (read from /proc)."""
+    while pid > 1:
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            return False
+        pid = int(stat.rsplit(")", 1)[1].split()[1])  # the field after the state: ppid
+        if pid == ancestor:
+            return True
+    return False
 
 
 def test_a_killed_kernel_stops_make_and_the_next_make_resumes_the_run(tmp_path):
     run = RunDir(tmp_path / "smoke" / "Ant-2x4" / "e2m2" / "seed0")
-    before = _kernel_pids()
     make = subprocess.Popen(_make_command(tmp_path, *ONE_RUN), env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 300
     while not run.has_checkpoint():  # the first checkpoint (step 1,500 of 3,000)
         assert make.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
         time.sleep(0.1)
-    kernels = _kernel_pids() - before
+    kernels = _kernel_pids(make.pid)
     assert kernels, "no kernel to kill"
     for pid in kernels:
         os.kill(pid, signal.SIGKILL)

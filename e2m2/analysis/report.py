@@ -456,7 +456,7 @@ def sets_document(results_dir: str | os.PathLike) -> str:
         if "hypervolume_paired_diff_mean" in summary.columns:
             text = comparison_markdown(summary)
             if text:
-                comparisons.append(f"### `{name}`\n\n{text.replace('## ', '#### ')}")
+                comparisons.append(f"### `{name}`\n\n{text.replace('### ', '#### ')}")
     document = ("# Shipped results\n\nEvery set under `results/` (a folder with a "
                 "`summary.md`), written by `python -m e2m2 sets`. Final metrics at the last "
                 "training evaluation, mean ± std over seeds (MOMA-AC's format; HV in "
