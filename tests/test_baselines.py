@@ -215,6 +215,7 @@ def _run_files(run_dir) -> dict[str, pd.DataFrame]:
     return out
 
 
+@pytest.mark.slow  # make test stays under 5 minutes; make test-slow runs it
 def test_ma_td3_resumes_bit_for_bit(tmp_path):
     full = train(_ma_td3(tmp_path / "full"), progress=False)
     cut = _ma_td3(tmp_path / "cut")
@@ -230,6 +231,7 @@ def test_ma_td3_resumes_bit_for_bit(tmp_path):
     assert all(torch.equal(pa[k], pb[k]) for k in pa)
 
 
+@pytest.mark.slow  # make test stays under 5 minutes; make test-slow runs it
 def test_ma_td3_fleet_gives_each_seed_its_solo_evaluations(tmp_path):
     kw = dict(total_steps=200, eval_every=200, checkpoint_every=200)
     fleet = train_fleet(fleet_configs(_ma_td3(tmp_path / "fleet", **kw), [0, 1]),

@@ -60,6 +60,7 @@ def test_each_run_of_a_fleet_holds_the_numbers_of_its_csv_files(tmp_path):
         assert tag in logged, tag
 
 
+@pytest.mark.slow  # make test stays under 5 minutes; make test-slow runs it
 def test_a_resumed_run_appends_and_hides_what_came_after_its_checkpoint(tmp_path):
     cfg = build_config("smoke", results_dir=str(tmp_path),
                        tensorboard=True, **{**TINY, "checkpoint_every": 200, "eval_every": 100})
@@ -75,6 +76,7 @@ def test_a_resumed_run_appends_and_hides_what_came_after_its_checkpoint(tmp_path
     assert [s for s, _ in logged["eval/hypervolume"]] == list(range(0, 601, 100))
 
 
+@pytest.mark.slow  # make test stays under 5 minutes; make test-slow runs it
 def test_a_resume_may_turn_tensorboard_on(tmp_path):
     cfg = build_config("smoke", results_dir=str(tmp_path), **TINY)
     with pytest.raises(TrainingInterrupted):
