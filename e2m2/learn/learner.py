@@ -450,7 +450,34 @@ def _repeat_agents(x: Tensor, n_agents: int) -> Tensor:
         x.shape[0] * n_agents, *x.shape[1:])
 
 
-class IndependentLearner:
+class _SubRunLearner:
+    """What :class:`IndependentLearner` and :class:`OuterLoopLearner` share: an ``inner``
+    :class:`Learner` whose sub-runs are this learner's agents or sub-policies, checked and
+    checkpointed under this learner's method, dims and seeds."""
+
+    def check_finite_parameters(self) -> None:
+        self.inner.check_finite_parameters()
+
+    # --- checkpointing -------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """The inner learner's state, tagged with this method, dims and seeds."""
+        state = self.inner.state_dict()
+        state.update(method=self.cfg.method, dims=self.dims.as_list(), seeds=list(self.seeds))
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state["method"] != self.cfg.method or list(state["dims"]) != self.dims.as_list():
+            raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
+                             f" this learner is {self.cfg.method} with {self.dims.as_list()}")
+        if len(state["seeds"]) != self.runs:
+            raise ValueError(f"learner state is for {len(state['seeds'])} runs (seeds "
+                             f"{list(state['seeds'])}); this learner trains {self.runs}")
+        inner = dict(state, method=self.inner.cfg.method, dims=self.inner.dims.as_list(),
+                     seeds=list(self.inner.seeds))
+        self.inner.load_state_dict(inner)
+
+
+class IndependentLearner(_SubRunLearner):
     """IND MO-TD3 / MO-DDPG (MOMA-AC's independent baseline) for a fleet of runs.
 
     Every agent is its own preference-conditioned MO-TD3 learner on its own observation and
@@ -585,26 +612,6 @@ class IndependentLearner:
                            dim=1)
         return UpdateLogs(keys, values)
 
-    def check_finite_parameters(self) -> None:
-        self.inner.check_finite_parameters()
-
-    # --- checkpointing -------------------------------------------------------------------------
-    def state_dict(self) -> dict[str, Any]:
-        """The inner learner's state, tagged with this method, dims and seeds."""
-        state = self.inner.state_dict()
-        state.update(method=self.cfg.method, dims=self.dims.as_list(), seeds=list(self.seeds))
-        return state
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        if state["method"] != self.cfg.method or list(state["dims"]) != self.dims.as_list():
-            raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
-                             f" this learner is {self.cfg.method} with {self.dims.as_list()}")
-        if len(state["seeds"]) != self.runs:
-            raise ValueError(f"learner state is for {len(state['seeds'])} runs (seeds "
-                             f"{list(state['seeds'])}); this learner trains {self.runs}")
-        inner = dict(state, method=self.inner.cfg.method, dims=self.agent_dims.as_list(),
-                     seeds=list(self.inner.seeds))
-        self.inner.load_state_dict(inner)
 
 
 # --- outer-loop MA-TD3: one scalarised learner per fixed preference -----------------------------
@@ -658,7 +665,7 @@ def _act_nearest(actor: nn.Module, runs: int, preferences: np.ndarray, obs: np.n
     return actions[index].contiguous().numpy()
 
 
-class OuterLoopLearner:
+class OuterLoopLearner(_SubRunLearner):
     """MOMA-AC's outer-loop MA-TD3 for a fleet of runs: per run, P separate scalarised MA-TD3
     learners, sub-policy ``p`` trained only on the fixed preference ``w_p`` of
     :func:`outer_loop_preferences`; the union of their P policies is the run's front.
@@ -766,26 +773,6 @@ class OuterLoopLearner:
         values = logs.values.view(self.runs, n, len(logs.keys)).mean(dim=1)
         return UpdateLogs(logs.keys, values)
 
-    def check_finite_parameters(self) -> None:
-        self.inner.check_finite_parameters()
-
-    # --- checkpointing -------------------------------------------------------------------------
-    def state_dict(self) -> dict[str, Any]:
-        """The inner learner's state, tagged with this method, dims and seeds."""
-        state = self.inner.state_dict()
-        state.update(method=self.cfg.method, dims=self.dims.as_list(), seeds=list(self.seeds))
-        return state
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        if state["method"] != self.cfg.method or list(state["dims"]) != self.dims.as_list():
-            raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
-                             f" this learner is {self.cfg.method} with {self.dims.as_list()}")
-        if len(state["seeds"]) != self.runs:
-            raise ValueError(f"learner state is for {len(state['seeds'])} runs (seeds "
-                             f"{list(state['seeds'])}); this learner trains {self.runs}")
-        inner = dict(state, method=self.inner.cfg.method, dims=self.dims.as_list(),
-                     seeds=list(self.inner.seeds))
-        self.inner.load_state_dict(inner)
 
 
 AnyLearner = Learner | IndependentLearner | OuterLoopLearner
