@@ -405,6 +405,14 @@ def build_config(profile: str = "paper", **overrides: Any) -> RunConfig:
         raise ConfigError(f"unknown config field(s) {unknown}; known: {', '.join(known)}")
     values = {**PROFILE_DEFAULTS[profile], "profile": profile}
     values.update({k: v for k, v in overrides.items() if v is not None})
+    # a scenario whose returns need another reference point than the profile's brings its own
+    # (the forward-backward HalfCheetah); an explicit reference_point still wins
+    from e2m2.envs.registry import SCENARIOS
+
+    scenario = SCENARIOS.get(values.get("env", RunConfig.env))
+    if scenario is not None and scenario.reference_point is not None and overrides.get(
+            "reference_point") is None:
+        values["reference_point"] = scenario.reference_point
     values = {k: _coerce_value(known[k], k, v) for k, v in values.items()}
     run_names = {f.name for f in fields(RunConfig)}
     algo = AlgorithmConfig(**{k: v for k, v in values.items() if k not in run_names})

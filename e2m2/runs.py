@@ -11,7 +11,8 @@ One run lives in ``results/<profile>/<env>/<method>/seed<k>/``::
     train_log.csv    training statistics in long form: step, name, agent, expert, value
     episodes.csv     one row per finished training episode
     sweep.csv        the final policy's preference sweep (columns of evaluations.csv)
-    policy.pt        the final actor (of a run trained here; never shipped with results)
+    policy.pt        the final actor alone (no critics, replay or optimiser; shipped with
+                     every committed set, so sweeps and notebooks run on a fresh clone)
     checkpoint/      what resuming needs (removed when the run completes)
     run.json         written last, when the run is complete (the Make target)
 
@@ -53,7 +54,7 @@ RUN_FILE = "run.json"
 SWEEP_FILE = "sweep.csv"
 """The final policy's preference sweep (same columns as evaluations.csv)."""
 POLICY_FILE = "policy.pt"
-"""The final actor of a run trained here (never shipped with results)."""
+"""The final actor of a complete run (shipped with every committed set)."""
 
 
 @dataclass(frozen=True)
@@ -799,9 +800,9 @@ class RunDir:
 
         The message names the folder as the caller's parameter ``what`` (``run_dir`` in a
         notebook, ``--run-dir`` on the command line): ``"<what>='<path>' is not a complete
-        run: <why>"`` (``"... complete, locally trained run ..."`` with ``policy``).
+        run: <why>"`` (``"... complete run with its policy ..."`` with ``policy``).
         """
-        kind = "a complete, locally trained run" if policy else "a complete run"
+        kind = "a complete run with its policy" if policy else "a complete run"
         head = f"{what}={str(self.path)!r} is not {kind}"
         if not self.path.is_dir():
             raise IncompleteRunError(f"{head}: no such folder")

@@ -367,3 +367,41 @@ def test_unknown_observation_set_is_rejected():
         envs.make_batched("HalfCheetah-2x3", 1, observations="local")
     with pytest.raises(ValueError, match="observations="):
         envs.make("Analytic-2", observations="x")
+
+
+def test_forward_backward_cheetah_rewards_opposite_gaits():
+    """HalfCheetah-2x3-FwdBwd: "forward" is HalfCheetah-v5's reward (x velocity - 0.1 |a|^2),
+    "backward" the same with the velocity negated; their sum is -2 x the control cost, so
+    standing still is the only policy with both at 0 and each objective's optimum is the
+    other's worst. The reference point comes with the scenario (a fast runner's backward
+    return is far below MOMA-AC's -1000)."""
+    from e2m2.config import build_config
+
+    scenario = envs.get_scenario("HalfCheetah-2x3-FwdBwd")
+    assert scenario.objective_names == ("forward", "backward") and not scenario.sums_to_reward
+    env = envs.make("HalfCheetah-2x3-FwdBwd")
+    batched = envs.make_batched("HalfCheetah-2x3-FwdBwd", 1)
+    env.reset(seed=4)
+    batched.reset(seed=4)
+    rng = np.random.default_rng(4)
+    velocities = []
+    for _ in range(50):
+        actions = rng.uniform(-1, 1, (1, 2, 3))
+        _, rew, _, _, info = env.step({a: actions[0, i] for i, a in enumerate(env.possible_agents)})
+        _, b_rew, *_ = batched.step(actions)
+        info = info["agent_0"]
+        forward, backward = rew["agent_0"]
+        ctrl = -0.1 * float(np.sum(actions ** 2))
+        assert info["reward_ctrl"] == pytest.approx(ctrl, abs=1e-12)
+        assert forward == info["x_velocity"] + info["reward_ctrl"]
+        assert forward == pytest.approx(info["scalar_reward"], abs=1e-12)
+        assert backward == pytest.approx(-info["x_velocity"] + ctrl, abs=1e-12)
+        assert forward + backward == pytest.approx(2 * ctrl, abs=1e-12)
+        np.testing.assert_array_equal(b_rew[0], rew["agent_0"])
+        velocities.append(info["x_velocity"])
+    assert min(velocities) < 0 < max(velocities)  # both signs occur: the objectives swap order
+    assert build_config("suite", env="HalfCheetah-2x3-FwdBwd").reference_point == (-15000.0,
+                                                                                     -15000.0)
+    assert build_config("suite", env="HalfCheetah-2x3").reference_point == (-1000.0, -1000.0)
+    assert build_config("suite", env="HalfCheetah-2x3-FwdBwd",
+                        reference_point="[-5, -5]").reference_point == (-5.0, -5.0)

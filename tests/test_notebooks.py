@@ -115,7 +115,7 @@ def _failing_cell_id(output: Path) -> str:
     ("01_train.ipynb", ["-p", "total_steps", "-5"], "total_steps=-5 is not allowed"),
     # (every other parameter of every notebook: tests/test_cli_inputs.py, in-process)
     ("02_preference_sweep.ipynb", ["-p", "run_dir", "no/such/run"],
-     "run_dir='no/such/run' is not a complete, locally trained run: no such folder"),
+     "run_dir='no/such/run' is not a complete run with its policy: no such folder"),
     ("02_preference_sweep.ipynb", ["-p", "n_preferences", "1"],
      "n_preferences=1 is not allowed"),
     ("03_figures.ipynb", ["-p", "profile", "nope"], "profile='nope' is not allowed"),
@@ -234,8 +234,8 @@ def test_sweep_parameters_name_run_dir_and_what_is_missing(tmp_path):
         return str(info.value)
 
     run = runs.RunDir(tmp_path / "run")
-    assert message(run.path) == (f"run_dir={str(run.path)!r} is not a complete, locally "
-                                 "trained run: no such folder")
+    assert message(run.path) == (f"run_dir={str(run.path)!r} is not a complete run with "
+                                 "its policy: no such folder")
     run.path.mkdir()
     assert "not a run folder (no config.json)" in message(run.path)
     run.write_config({"seed": 0})

@@ -134,7 +134,7 @@ def test_require_complete_names_the_parameter_and_what_is_missing(tmp_path):
     write_run_json(tmp_path, {})
     RunDir(tmp_path).require_complete()
     text = message(tmp_path, policy=True)
-    assert "is not a complete, locally trained run" in text and "no policy.pt" in text
+    assert "is not a complete run with its policy" in text and "no policy.pt" in text
     (tmp_path / "policy.pt").write_bytes(b"")
     RunDir(tmp_path).require_complete(policy=True)
     assert issubclass(IncompleteRunError, FileNotFoundError)
@@ -436,3 +436,29 @@ def test_set_provenance_names_mixed_commits_dirty_and_unrecorded_runs(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ResultsFileError, match="holds no run"):
         set_provenance(tmp_path / "empty")
+
+
+def test_every_shipped_run_ships_its_final_actor_and_nothing_else():
+    """Each complete run of a committed set has ``policy.pt``: the final actor alone (no
+    critics, replay or optimiser state: a few hundred kB), loadable with ``weights_only`` and
+    recording the run's own config, so sweeps and notebooks run on a fresh clone."""
+    import torch
+
+    from e2m2.learn.policy import load_policy
+
+    complete = [p.parent for root in shipped_sets(REPOSITORY / "results")
+                for p in root.rglob("run.json")]
+    assert len(complete) >= 10
+    for run_dir in complete:
+        policy = run_dir / "policy.pt"
+        assert policy.is_file(), f"{policy} is not shipped"
+        assert policy.stat().st_size < 2_000_000, policy
+        saved = torch.load(policy, weights_only=True)
+        assert set(saved) == {"config_json", "dims", "actor"}, policy
+        nested = runs.read_config(run_dir)["config"]
+        flat = {k: v for k, v in nested.items() if k != "algorithm"} | nested["algorithm"]
+        assert json.loads(saved["config_json"]) == flat, policy
+        learner, cfg = load_policy(run_dir)
+        done = runs.RunDir(run_dir).read_run_json()
+        assert (cfg.env, cfg.method, cfg.seed) == (done["env"], done["method"], done["seed"])
+        assert learner.dims.n_objectives == len(cfg.reference_point), policy

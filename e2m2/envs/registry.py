@@ -75,6 +75,9 @@ class Scenario:
     for a robot such as Humanoid until its RobotSpec is written."""
     max_episode_steps: int = 1000
     """Truncation limit (Gymnasium's TimeLimit for MuJoCo robots)."""
+    reference_point: tuple[float, ...] | None = None
+    """A hypervolume reference point this scenario needs in place of its profile's (None: the
+    profile's). :func:`e2m2.config.build_config` applies it unless the caller passes one."""
 
     def observation_options(self, observations: str = "paper") -> dict:
         """The MaMuJoCo options of an observation set (:data:`OBSERVATIONS`): ``paper``
@@ -117,6 +120,23 @@ _HOPPER_HEIGHT = Objective("height", ("z_distance_from_origin", "reward_ctrl", "
                            "10 * (torso height - its height at reset) - 1e-3 * sum(a^2) + 1 "
                            "per healthy step", weights=(10.0, 1.0, 1.0))
 
+# Forward against backward running (the paper's future work: objectives whose optima are
+# topologically distinct gaits). Both carry HalfCheetah-v5's control cost, so their sum is
+# -2 x the control cost, never positive: the utility (w_f - w_b) x velocity - control cost is
+# maximised by a forward gait when w_f > w_b, a backward one when w_f < w_b, and by standing
+# still at w_f = w_b. "forward" alone is HalfCheetah-v5's reward exactly.
+_CHEETAH_FORWARD = Objective("forward", ("reward_forward", "reward_ctrl"),
+                             "forward velocity of the torso (x) - 0.1 * sum(a^2) (HalfCheetah-v5's "
+                             "reward)")
+_CHEETAH_BACKWARD = Objective("backward", ("reward_forward", "reward_ctrl"),
+                              "backward velocity of the torso (-x) - 0.1 * sum(a^2)",
+                              weights=(-1.0, 1.0))
+# A runner at v m/s scores about (1000 v - c, -1000 v - c) over 1000 steps: MOMA-AC's
+# (-1000, -1000) would drop every policy faster than about 1 m/s from the hypervolume, so this
+# scenario's reference point admits speeds up to about 15 m/s either way (HalfCheetah-v5's best
+# published returns stay below 15,000).
+_FORWARD_BACKWARD_REFERENCE = (-15_000.0, -15_000.0)
+
 # The paper's observations: each agent sees its own joints' positions and velocities, plus
 # the torso (MaMuJoCo's globals) position and velocity; observation depth 0.
 _LOCAL_QPOS_QVEL = dict(agent_obsk=0, local_categories=[["qpos", "qvel"]],
@@ -131,6 +151,10 @@ SCENARIOS: dict[str, Scenario] = {
                                 (_FORWARD, _EFFICIENCY_CHEETAH), _LOCAL_QPOS_QVEL),
     "HalfCheetah-6x1": Scenario("HalfCheetah-6x1", "mamujoco", "HalfCheetah", "6x1",
                                 (_FORWARD, _EFFICIENCY_CHEETAH), _LOCAL_QPOS_QVEL),
+    "HalfCheetah-2x3-FwdBwd": Scenario(
+        "HalfCheetah-2x3-FwdBwd", "mamujoco", "HalfCheetah", "2x3",
+        (_CHEETAH_FORWARD, _CHEETAH_BACKWARD), _LOCAL_QPOS_QVEL, sums_to_reward=False,
+        reference_point=_FORWARD_BACKWARD_REFERENCE),
     "Walker2d-2x3": Scenario("Walker2d-2x3", "mamujoco", "Walker2d", "2x3",
                              (_FORWARD_SURVIVE, _EFFICIENCY_1E3), _LOCAL_QPOS_QVEL),
     "Hopper-3x1": Scenario("Hopper-3x1", "mamujoco", "Hopper", "3x1",

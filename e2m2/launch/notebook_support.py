@@ -207,7 +207,7 @@ def read_training_logs(run_dir: str | os.PathLike) -> tuple[pd.DataFrame, pd.Dat
 # --- 02_preference_sweep ---------------------------------------------------------------------
 def check_sweep_parameters(run_dir: Any, n_preferences: Any,
                            episodes_per_preference: Any) -> tuple[Path, int, int]:
-    """Validate ``02``'s parameters: a complete, locally trained run and two counts.
+    """Validate ``02``'s parameters: a complete run with its policy.pt and two counts.
 
     Returns:
         ``(run_dir, n_preferences, episodes_per_preference)`` as a path and two integers.

@@ -26,8 +26,8 @@ def load_policy(run_dir: str | os.PathLike) -> tuple[AnyLearner, RunConfig]:
     (:class:`e2m2.learn.learner.OuterLoopLearner`)."""
     run = RunDir(run_dir)
     if not run.has_policy():
-        raise FileNotFoundError(f"{run.policy} does not exist: {run_dir} is not a complete, "
-                                "locally trained run (policies are not shipped in results/)")
+        raise FileNotFoundError(f"{run.policy} does not exist: {run_dir} is not a complete run "
+                                "(trained here, or shipped with its policy.pt)")
     try:  # a file that would run code is refused like a damaged one
         saved = torch_load(run.policy)
         flat = json.loads(saved["config_json"])
