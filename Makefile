@@ -23,8 +23,11 @@ SWEEP_PREFERENCES ?= $(PROFILE_SWEEP)
 # episodes per preference of the final sweep: the profile's evaluation protocol (suite: 5)
 PROFILE_EPISODES := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILE_DEFAULTS as d; print(d.get("$(PROFILE)", {}).get("episodes_per_preference", 1))' 2>/dev/null)
 SWEEP_EPISODES ?= $(or $(PROFILE_EPISODES),1)
+# steps of each rendered rollout (GIFs of the front's ends and middle, <run>/gifs/) drawn by
+# 02_preference_sweep; 0 renders none
+RENDER_STEPS ?= $(if $(filter smoke,$(PROFILE)),50,300)
 
-.PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan figures sets device-wheels
+.PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan figures sets routing shift device-wheels
 # a recipe that fails removes the target it was making (never a half-made result)
 .DELETE_ON_ERROR:
 
@@ -102,6 +105,20 @@ PAPERMILL     := TQDM_MININTERVAL=30 $(VENV)/bin/papermill -k e2m2 --log-output 
 run_method     = $(patsubst %/,%,$(dir $*))
 run_seed       = $(patsubst seed%,%,$(notdir $*))
 
+# what 04_routing and 05_preference_shift (rules below) read and write
+comma := ,
+ROUTING_PREFERENCES ?= 21
+ROUTING_EPISODES    ?= 1
+# w switches from (0.9, 0.1) to (0.1, 0.9) half-way through the episode (1000 steps; 5 analytic)
+SHIFT      ?= 0.9$(comma)0.1@0;0.1$(comma)0.9@$(if $(filter Analytic-2,$(ENV_NAME)),2,500)
+SHIFT_SEED ?= $(firstword $(SEEDS))
+FIGURES_DIR   := $(RESULTS)/$(PROFILE)/figures
+ROUTING_FILES := $(if $(filter e2m2,$(METHODS)),$(foreach f,weights training ablations,$(foreach x,png pdf,$(FIGURES_DIR)/routing_$(ENV_NAME)_$(f).$(x))))
+SHIFT_FILES   := $(if $(and $(filter e2m2,$(METHODS)),$(filter moma-td3,$(METHODS)),$(SHIFT_SEED)),$(foreach x,png pdf,$(FIGURES_DIR)/preference_shift_$(ENV_NAME).$(x)))
+
+ROUTING_RUNS := $(filter $(RUN_ROOT)/e2m2/%,$(RUN_FILES))
+SHIFT_RUNS   := $(foreach m,e2m2 moma-td3,$(RUN_ROOT)/$(m)/seed$(SHIFT_SEED)/run.json)
+
 # RUNNER=ray (RAY_ADDRESS=host:port of a running cluster, else a local one) or RUNNER=slurm:
 # `python -m e2m2 launch` instead of the papermill chain, with the same variables: one Ray task
 # or Slurm array element per fleet, then the sweeps and figures here (e2m2/launch/cluster.py).
@@ -113,12 +130,13 @@ ifeq ($(filter $(RUNNER),local ray slurm),)
 $(error RUNNER=$(RUNNER) is not allowed: one of local, ray, slurm)
 endif
 ifeq ($(RUNNER),local)
-reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) ## PROFILE=paper|quick|smoke|suite [ENV_NAME= SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION= TOTAL_STEPS= RUNNER=local|ray|slurm RAY_ADDRESS=]: train, sweep, draw
+reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) $(ROUTING_FILES) $(SHIFT_FILES) ## PROFILE=paper|quick|smoke|suite [ENV_NAME= SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION= TOTAL_STEPS= RUNNER=local|ray|slurm RAY_ADDRESS=]: train, sweep, draw
 	@echo "reproduce: done -> $(RESULTS)/$(PROFILE)/summary.md and $(RESULTS)/$(PROFILE)/figures/"
 else
 reproduce: | $(STAMP)
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
 	$(PY) -m e2m2 launch --backend $(RUNNER) --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS)) $(LAUNCH_ARGS)
+	$(if $(ROUTING_FILES)$(SHIFT_FILES),$(MAKE) --no-print-directory routing shift RUNNER=local)
 endif
 
 plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
@@ -161,7 +179,7 @@ $(RUN_ROOT)/%/run.json: | plan $(STAMP) $(KERNEL)
 
 $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json
 	@mkdir -p $(EXECUTED)
-	$(PAPERMILL) notebooks/02_preference_sweep.ipynb $(EXECUTED)/02_preference_sweep_$(run_method)_seed$(run_seed).ipynb -p run_dir $(@D) -p n_preferences $(SWEEP_PREFERENCES) -p episodes_per_preference $(SWEEP_EPISODES) || { rm -f $@; exit 1; }
+	$(PAPERMILL) notebooks/02_preference_sweep.ipynb $(EXECUTED)/02_preference_sweep_$(run_method)_seed$(run_seed).ipynb -p run_dir $(@D) -p n_preferences $(SWEEP_PREFERENCES) -p episodes_per_preference $(SWEEP_EPISODES) -p render_steps $(RENDER_STEPS) || { rm -f $@; exit 1; }
 	@test -f $@ || { echo "02_preference_sweep finished without writing $@" >&2; exit 1; }
 
 define draw_figures
@@ -178,6 +196,45 @@ $(filter-out %/summary.md,$(FIGURE_FILES) $(SUMMARY_FILES)): $(RESULTS)/$(PROFIL
 $(RESULTS)/$(PROFILE)/summary.md: $(RUN_FILES) $(SWEEP_FILES) | plan $(STAMP) $(KERNEL)
 	$(draw_figures)
 endif
+
+# --- beyond the paper: what the router learned (04), preferences that change mid-episode (05) --
+# 04_routing reads every E2M2 seed of the env (router weights over the simplex, router statistics
+# over training, expert ablations over ROUTING_PREFERENCES preferences x ROUTING_EPISODES); 05
+# runs the SHIFT schedule on seed SHIFT_SEED of E2M2 and MOMA-TD3 side by side. Both are part
+# of `make reproduce` when METHODS has what they read; their targets are their figures.
+define routing_recipe
+@mkdir -p $(EXECUTED)
+$(PAPERMILL) notebooks/04_routing.ipynb $(EXECUTED)/04_routing_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES) || { rm -f $(ROUTING_FILES); exit 1; }
+endef
+define shift_recipe
+@mkdir -p $(EXECUTED)
+$(PAPERMILL) notebooks/05_preference_shift.ipynb $(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)" || { rm -f $(SHIFT_FILES); exit 1; }
+endef
+ifneq ($(filter grouped-target,$(.FEATURES)),)
+ifneq ($(ROUTING_FILES),)
+$(ROUTING_FILES) &: $(ROUTING_RUNS) | plan $(STAMP) $(KERNEL)
+	$(routing_recipe)
+endif
+ifneq ($(SHIFT_FILES),)
+$(SHIFT_FILES) &: $(SHIFT_RUNS) | plan $(STAMP) $(KERNEL)
+	$(shift_recipe)
+endif
+else
+# GNU make < 4.3: the last file a notebook writes (its PDF) stands for the group
+ifneq ($(ROUTING_FILES),)
+$(filter-out $(lastword $(ROUTING_FILES)),$(ROUTING_FILES)): $(lastword $(ROUTING_FILES))
+$(lastword $(ROUTING_FILES)): $(ROUTING_RUNS) | plan $(STAMP) $(KERNEL)
+	$(routing_recipe)
+endif
+ifneq ($(SHIFT_FILES),)
+$(firstword $(SHIFT_FILES)): $(lastword $(SHIFT_FILES))
+$(lastword $(SHIFT_FILES)): $(SHIFT_RUNS) | plan $(STAMP) $(KERNEL)
+	$(shift_recipe)
+endif
+endif
+
+routing: $(ROUTING_FILES) ## 04_routing for ENV_NAME of PROFILE (E2M2's routers, ablations) from existing runs
+shift: $(SHIFT_FILES) ## 05_preference_shift for ENV_NAME of PROFILE (SHIFT= schedule, SHIFT_SEED=) from existing runs
 
 sets: | $(STAMP) ## one table of every shipped set (a folder with summary.md) under RESULTS -> RESULTS/README.md
 	$(PY) -m e2m2 sets --results-dir $(RESULTS)

@@ -11,6 +11,9 @@ arXiv 2511.18181).
 - :func:`validate_preference` / :func:`validate_preferences` check user-given preferences
   (lists, tuples, arrays, or the JSON-like strings that papermill passes) and never renormalise:
   a preference that does not sum to 1 is a mistake to report, not to hide.
+- :class:`PreferenceSchedule` is a preference that changes while an episode runs (step changes
+  and linear ramps, parsed from text such as ``"0.9,0.1@0;0.1,0.9@500~700"``), the input of
+  the preference-shift protocol (:mod:`e2m2.eval.shift`).
 
 This module imports numpy only (figures and metrics depend on it and never import torch).
 """
@@ -19,6 +22,8 @@ from __future__ import annotations
 
 import json
 import numbers
+import re
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -193,3 +198,215 @@ def validate_preferences(ws: Any, n_objectives: int) -> np.ndarray:
     for i, row in enumerate(arr):
         _check_row(row, row, d, f"preference {i}")
     return arr
+
+
+# --- preferences that change within an episode -----------------------------------------------
+SCHEDULE_SYNTAX = ("segments 'w@step' (w in force from that step on) or 'w@start~end' (a "
+                   "linear ramp from the previous w to w, reached at step end), separated by "
+                   "';', the first 'w@0', steps strictly increasing, e.g. "
+                   "'0.9,0.1@0;0.1,0.9@500' or '0.9,0.1@0;0.1,0.9@500~700'")
+"""What :meth:`PreferenceSchedule.parse` accepts (quoted in its error messages)."""
+_STEP = re.compile(r"\d+")
+
+
+@dataclass(frozen=True)
+class PreferenceSchedule:
+    """A preference that changes at given steps of an episode (piecewise constant or ramped).
+
+    Segment ``k`` starts at step ``starts[k]``; from ``ends[k]`` on its preference
+    ``preferences[k]`` is in force. ``starts[k] == ends[k]`` is a step change; ``starts[k] <
+    ends[k]`` is a linear ramp from ``preferences[k - 1]`` (exactly that at ``starts[k]``) to
+    ``preferences[k]`` (exactly that at ``ends[k]``). The first segment starts and ends at step
+    0 (a policy needs a preference at the first step), and all the steps increase strictly:
+    ``0 = starts[0] < starts[1] <= ends[1] < starts[2] <= ...`` (a ramp is over before the next
+    change starts, so each change starts from one well-defined preference).
+
+    Build one with :meth:`parse` (text such as ``"0.9,0.1@0;0.1,0.9@500~700"``, see
+    :data:`SCHEDULE_SYNTAX`); ``str(schedule)`` gives that text back.
+    """
+
+    preferences: tuple[tuple[float, ...], ...]
+    """Each segment's preference, on the simplex."""
+    starts: tuple[int, ...]
+    """The step at which each segment starts (its switch); ``starts[0] == 0``."""
+    ends: tuple[int, ...]
+    """The step from which each segment's preference is fully in force (== start unless it
+    ramps)."""
+
+    def __post_init__(self) -> None:
+        n = len(self.preferences)
+        if n == 0 or len(self.starts) != n or len(self.ends) != n:
+            raise PreferenceError(f"a preference schedule needs one start and one end per "
+                                  f"preference; got {n} preferences, {len(self.starts)} starts "
+                                  f"and {len(self.ends)} ends")
+        validate_preferences([list(w) for w in self.preferences], len(self.preferences[0]))
+        ramps_ok = all(s <= e for s, e in zip(self.starts, self.ends, strict=True))
+        apart = all(e < s for e, s in zip(self.ends[:-1], self.starts[1:], strict=True))
+        if self.starts[0] != 0 or self.ends[0] != 0 or not (ramps_ok and apart):
+            raise PreferenceError(f"starts={list(self.starts)}, ends={list(self.ends)} are not "
+                                  "allowed: 0 = starts[0] = ends[0] < starts[1] <= ends[1] < "
+                                  "starts[2] <= ...")
+
+    # --- parsing ---
+    @classmethod
+    def parse(cls, text: Any, n_objectives: int, max_episode_steps: int | None = None,
+              what: str = "shift", scenario: str | None = None) -> PreferenceSchedule:
+        """Parse and check a schedule given as text (:data:`SCHEDULE_SYNTAX`).
+
+        Args:
+            text: e.g. ``"0.9,0.1@0;0.1,0.9@500"``: ``[0.9, 0.1]`` for steps 0-499, then
+                ``[0.1, 0.9]``; ``"0.9,0.1@0;0.1,0.9@500~700"`` ramps linearly between steps
+                500 and 700 instead. Weights may also be written ``[0.9, 0.1]``; spaces are
+                ignored.
+            n_objectives: the scenario's number of objectives (each w has that many weights).
+            max_episode_steps: the episode limit ``T``; every step must be ``< T`` (a change at
+                or after the last step would never be acted on). None: no limit.
+            what: the parameter's name in messages (``--shift`` on the command line).
+            scenario: the scenario's name, for the message about a wrong number of weights.
+
+        Raises:
+            PreferenceError: one line, ``<what>='<text>' is not allowed: segment <k> '<text>'
+                ...``, naming the offending segment and what is allowed.
+        """
+        d = _count("n_objectives", n_objectives, 1)
+
+        def fail(problem: str, expected: str = SCHEDULE_SYNTAX) -> PreferenceError:
+            return PreferenceError(f"{what}={text!r} is not allowed: {problem}; expected "
+                                   f"{expected}")
+
+        if not isinstance(text, str):
+            raise fail("it is not text")
+        if not text.strip():
+            raise fail("it is empty")
+        limit = None if max_episode_steps is None else _count("max_episode_steps",
+                                                               max_episode_steps, 1)
+        steps_allowed = ("integer steps >= 0" + (f" and < {limit} (episodes last {limit} "
+                                                 "steps)" if limit is not None else ""))
+        preferences, starts, ends = [], [], []
+        previous = None  # (the last step given, its description)
+        for k, raw in enumerate(text.split(";"), start=1):
+            segment = raw.strip()
+            where = f"segment {k} {segment!r}"
+            if not segment:
+                raise fail(f"segment {k} is empty")
+            weights, at, when = (part.strip() for part in segment.rpartition("@"))
+            if not at:
+                raise fail(f"{where} has no '@step'")
+            if not weights:
+                raise fail(f"{where} has no preference before '@'")
+            start_text, tilde, end_text = (part.strip() for part in when.partition("~"))
+            checks = [("step", start_text)] + ([("ramp end", end_text)] if tilde else [])
+            for name, value in checks:
+                if not _STEP.fullmatch(value):
+                    raise fail(f"{where} has {name} {value!r}, which is not an integer >= 0",
+                               steps_allowed)
+            start = int(start_text)
+            end = int(end_text) if tilde else start
+            if k == 1 and start != 0:
+                raise fail(f"{where} starts at step {start}, but the first segment gives the "
+                           "preference at the episode's start", "the first segment at step 0 "
+                           f"(e.g. '{weights}@0')")
+            if k == 1 and tilde:
+                raise fail(f"{where} is a ramp, but the first segment has no earlier "
+                           "preference to ramp from", f"'{weights}@0'")
+            if tilde and end <= start:
+                raise fail(f"{where} ramps from step {start} to step {end}",
+                           "a ramp 'w@start~end' with start < end")
+            if previous is not None and start <= previous[0]:
+                raise fail(f"{where} starts at step {start}, not after {previous[1]}",
+                           "steps that increase strictly from segment to segment")
+            if limit is not None and end >= limit:
+                raise fail(f"{where} has step {end}, past the episode's last step {limit - 1}",
+                           steps_allowed)
+            try:
+                given = _as_float_array(weights, "preference")
+                if given.ndim == 1 and given.size != d:
+                    example = ",".join(["0.5"] * 2 if d == 2 else ["1"] + ["0"] * (d - 1))
+                    raise fail(f"{where} has {given.size} weight(s), but "
+                               f"{scenario or 'the task'} has {d} objectives",
+                               f"{d} weights per preference, e.g. '{example}@0'")
+                w = validate_preference(weights, d)
+            except PreferenceError as err:
+                if str(err).startswith(f"{what}="):
+                    raise
+                reason = str(err).split(" is not allowed: ", 1)[-1]
+                joint = ": " if "expected" in reason else ", which is not allowed: "
+                raise PreferenceError(f"{what}={text!r} is not allowed: {where} has "
+                                      f"preference {weights!r}{joint}{reason}") from None
+            preferences.append(tuple(float(x) for x in w))
+            starts.append(start)
+            ends.append(end)
+            previous = (end, f"{'the ramp end' if tilde else 'step'} {end} of segment {k}")
+        return cls(tuple(preferences), tuple(starts), tuple(ends))
+
+    def __str__(self) -> str:
+        parts = []
+        for w, start, end in zip(self.preferences, self.starts, self.ends, strict=True):
+            when = f"{start}~{end}" if end > start else f"{start}"
+            parts.append(",".join(repr(x) for x in w) + "@" + when)
+        return ";".join(parts)
+
+    # --- queries ---
+    @property
+    def n_objectives(self) -> int:
+        """Weights per preference."""
+        return len(self.preferences[0])
+
+    @property
+    def n_segments(self) -> int:
+        """Segments (one more than the switches)."""
+        return len(self.preferences)
+
+    @property
+    def switch_steps(self) -> list[int]:
+        """The step at which each change starts (every segment's start but the first)."""
+        return list(self.starts[1:])
+
+    @property
+    def reached_steps(self) -> list[int]:
+        """The step from which each change's new preference is fully in force (its ramp's
+        end; the switch step itself for a step change)."""
+        return list(self.ends[1:])
+
+    @property
+    def segment_preferences(self) -> np.ndarray:
+        """Each segment's preference, shape ``(n_segments, d)``."""
+        return np.array(self.preferences, dtype=np.float64)
+
+    def segment_at(self, steps: Any) -> np.ndarray:
+        """The segment in force at each step (the last one started), shape ``(len,)``."""
+        t = self._steps(steps)
+        return np.searchsorted(np.asarray(self.starts), t, side="right") - 1
+
+    def at(self, steps: Any) -> np.ndarray:
+        """The preference at each step, shape ``(len(steps), d)``.
+
+        Inside a ramp ``start <= t < end`` it is ``w_prev + (t - start) / (end - start) *
+        (w - w_prev)``; elsewhere the segment's own ``w``. Steps past the episode keep the last
+        preference.
+        """
+        t = self._steps(steps)
+        prefs = self.segment_preferences
+        k = self.segment_at(t)
+        out = prefs[k].copy()
+        starts, ends = np.asarray(self.starts)[k], np.asarray(self.ends)[k]
+        ramp = t < ends
+        if ramp.any():
+            fraction = ((t[ramp] - starts[ramp]) / (ends[ramp] - starts[ramp]))[:, None]
+            before = prefs[k[ramp] - 1]
+            out[ramp] = before + fraction * (prefs[k[ramp]] - before)
+        return out
+
+    @staticmethod
+    def _steps(steps: Any) -> np.ndarray:
+        t = np.asarray(steps)
+        if t.ndim != 1 or (t.size and (t.dtype.kind not in "iu" or t.min() < 0)):
+            raise PreferenceError(f"steps {steps!r} are not allowed: a 1-D array of integers "
+                                  ">= 0")
+        return t.astype(np.int64)
+
+
+def parse_schedule(text: Any, n_objectives: int, max_episode_steps: int | None = None,
+                   what: str = "shift", scenario: str | None = None) -> PreferenceSchedule:
+    """:meth:`PreferenceSchedule.parse`."""
+    return PreferenceSchedule.parse(text, n_objectives, max_episode_steps, what, scenario)

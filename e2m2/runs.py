@@ -11,6 +11,15 @@ One run lives in ``results/<profile>/<env>/<method>/seed<k>/``::
     train_log.csv    training statistics in long form: step, name, agent, expert, value
     episodes.csv     one row per finished training episode
     sweep.csv        the final policy's preference sweep (columns of evaluations.csv)
+    shift.csv        the final policy under a preference that changes within the episode
+                     (:mod:`e2m2.eval.shift`): one row per (episode, switch): env, method,
+                     seed, step, episode, switch, schedule, switch_step, reached_step,
+                     episode_seed, episode_length, fall_step, baseline_fall_step,
+                     caused_by_switch, window, before_steps, after_steps,
+                     baseline_after_steps, before_utility, after_utility,
+                     baseline_after_utility, settle_window, settle_rtol, settling_steps, then
+                     per objective from_w_<o>, to_w_<o>, before_return_<o>,
+                     after_return_<o>, baseline_after_return_<o> (:data:`SHIFT_COLUMNS`)
     policy.pt        the final actor alone (no critics, replay or optimiser; shipped with
                      every committed set, so sweeps and notebooks run on a fresh clone)
     checkpoint/      what resuming needs (removed when the run completes)
@@ -92,6 +101,60 @@ EVALUATIONS_SCHEMA = CsvSchema((*EVALUATION_KEY_COLUMNS, *EVALUATION_TAIL_COLUMN
                                filled=EVALUATION_KEY_COLUMNS, per_objective=True, one_run=True)
 """``evaluations.csv`` and ``sweep.csv``: numbers but for env and method."""
 
+SHIFT_FILE = "shift.csv"
+"""The final policy under a preference schedule (:mod:`e2m2.eval.shift`): one row per
+(episode, switch)."""
+SHIFT_KEY_COLUMNS = (*RUN_KEY, "step", "episode", "switch")
+"""Leading columns of ``shift.csv``: the run, its policy's training step, the episode
+(``0..episodes-1``) and the switch (``1..``: segment ``switch`` of the schedule starts)."""
+SHIFT_COLUMNS = (
+    *SHIFT_KEY_COLUMNS, "schedule", "switch_step", "reached_step", "episode_seed",
+    "episode_length", "fall_step", "baseline_fall_step", "caused_by_switch", "window",
+    "before_steps", "after_steps", "baseline_after_steps", "before_utility", "after_utility",
+    "baseline_after_utility", "settle_window", "settle_rtol", "settling_steps")
+"""Required columns of ``shift.csv``, in file order; the per-objective columns
+(:data:`SHIFT_OBJECTIVE_PREFIXES`) follow. ``schedule`` is the schedule's text; the switch
+starts at ``switch_step`` and its new preference is in force from ``reached_step`` (the ramp's
+end). ``fall_step`` is the step at which the shift episode terminated (empty: it did not),
+``baseline_fall_step`` the same for the baseline episode that ran with the new preference from
+the start (same seed); ``caused_by_switch`` is true when the shift episode fell in this switch's
+segment and that baseline did not fall at all. The returns are sums over ``before_steps`` steps
+before ``switch_step`` and ``after_steps`` (``baseline_after_steps`` for the baseline) from
+``reached_step`` on, each window at most ``window`` steps and inside the segment;
+``*_utility`` are the sums of the per-step rewards scalarised by the preference in force (the
+baseline's by the new one). ``settling_steps`` counts the steps from ``reached_step`` until
+the shift episode's ``settle_window``-step average scalarised reward stays within
+``settle_rtol`` of the baseline's (empty: it never did within the segment); see
+:func:`e2m2.eval.shift.settling_time`."""
+SHIFT_OBJECTIVE_PREFIXES = ("from_w_", "to_w_", "before_return_", "after_return_",
+                            "baseline_after_return_")
+"""Per-objective columns of ``shift.csv``, ``<prefix><objective>`` for each prefix and
+objective: the preference before and after the switch, the shift episode's vector return in
+the windows before and after it, and the baseline's after it."""
+SHIFT_SCHEMA = CsvSchema(SHIFT_COLUMNS,
+                         numeric=tuple(c for c in SHIFT_COLUMNS[2:] if c != "schedule"),
+                         filled=(*SHIFT_KEY_COLUMNS, "schedule", "switch_step", "reached_step",
+                                 "episode_length", "caused_by_switch"), one_run=True)
+"""``shift.csv``: numbers but for env, method and schedule (its per-objective columns are
+checked as numbers too, :meth:`RunDir.read_shift`)."""
+
+
+def shift_objective_columns(objectives: Sequence[str]) -> list[str]:
+    """The per-objective columns of ``shift.csv`` for ``objectives``, in file order."""
+    return [prefix + o for prefix in SHIFT_OBJECTIVE_PREFIXES for o in objectives]
+
+
+def shift_objectives(columns: Iterable[str]) -> list[str]:
+    """The objectives of a ``shift.csv`` header (its ``from_w_<o>`` columns); a ValueError
+    unless every prefix of :data:`SHIFT_OBJECTIVE_PREFIXES` has the same objectives."""
+    columns = list(columns)
+    found = [[c[len(p):] for c in columns if c.startswith(p)] for p in SHIFT_OBJECTIVE_PREFIXES]
+    if not found[0] or any(f != found[0] for f in found):
+        wanted = ", ".join(p + "<objective>" for p in SHIFT_OBJECTIVE_PREFIXES)
+        raise ValueError(f"expected one {wanted} column per objective, in the same order; got "
+                         f"columns {columns}")
+    return found[0]
+
 
 TRAIN_LOG_FILE = "train_log.csv"
 """Training statistics in long form: one row per (step, name, agent, expert)."""
@@ -166,7 +229,7 @@ def checkpoint_step(name: str) -> int | None:
 LOCK_FILE = ".lock"
 """The ``flock`` of the process writing the run."""
 OUTPUT_FILES = (METRICS_FILE, EVALUATIONS_FILE, TRAIN_LOG_FILE, EPISODES_FILE, SWEEP_FILE,
-                POLICY_FILE)
+                POLICY_FILE, SHIFT_FILE)
 """Files a training writes; a fresh start removes stale ones of an abandoned attempt."""
 
 
@@ -760,6 +823,7 @@ class RunDir:
     train_log = property(lambda self: self.path / TRAIN_LOG_FILE, doc="``train_log.csv``")
     episodes = property(lambda self: self.path / EPISODES_FILE, doc="``episodes.csv``")
     sweep = property(lambda self: self.path / SWEEP_FILE, doc="``sweep.csv``")
+    shift = property(lambda self: self.path / SHIFT_FILE, doc="``shift.csv``")
     policy = property(lambda self: self.path / POLICY_FILE, doc="``policy.pt``")
     run_json = property(lambda self: self.path / RUN_FILE, doc="``run.json``")
     checkpoint_dir = property(lambda self: self.path / CHECKPOINT_DIR, doc="``checkpoint/``")
@@ -781,6 +845,10 @@ class RunDir:
     def has_sweep(self) -> bool:
         """True when the final policy's sweep (``sweep.csv``) is here."""
         return self.sweep.is_file()
+
+    def has_shift(self) -> bool:
+        """True when the final policy's preference-shift evaluation (``shift.csv``) is here."""
+        return self.shift.is_file()
 
     def has_checkpoint(self) -> bool:
         """True when ``checkpoint/`` holds a checkpoint, usable or not (a manifest or a
@@ -847,6 +915,19 @@ class RunDir:
     def write_sweep(self, frame: pd.DataFrame) -> None:
         """Write ``sweep.csv`` (the final policy's preference sweep)."""
         _write_csv(self.sweep, frame)
+
+    def write_shift(self, frame: pd.DataFrame) -> None:
+        """Write ``shift.csv`` (:data:`SHIFT_COLUMNS`, then the per-objective columns, then any
+        extra ones); replaces an earlier one. A ValueError when a column is missing or the
+        rows are another run's."""
+        missing = [c for c in SHIFT_COLUMNS if c not in frame.columns]
+        if missing:
+            raise ValueError(f"shift rows lack the column(s) {', '.join(missing)}; required: "
+                             f"{', '.join(SHIFT_COLUMNS)} and the per-objective columns")
+        per_objective = shift_objective_columns(shift_objectives(frame.columns))
+        _same_run(frame, self.run_key(), "the shift rows")
+        frame = frame[_ordered(frame.columns, [*SHIFT_COLUMNS, *per_objective])]
+        _write_csv(self.shift, frame.sort_values(["episode", "switch"], kind="stable"))
 
     def write_run_json(self, info: Mapping[str, Any]) -> None:
         """:func:`write_run_json`: the run is complete. Call it last."""
@@ -920,6 +1001,27 @@ class RunDir:
         if not self.sweep.is_file():
             raise FileNotFoundError(f"{self.sweep} not found: the run's final sweep is not made")
         return self._read(self.sweep, EVALUATIONS_SCHEMA)
+
+    def read_shift(self) -> pd.DataFrame:
+        """``shift.csv``; FileNotFoundError when the final policy was not evaluated under a
+        preference schedule yet. Checked (:data:`SHIFT_SCHEMA`, its per-objective columns as
+        numbers, rows of this folder's run)."""
+        if not self.shift.is_file():
+            raise FileNotFoundError(f"{self.shift} not found: the run's preference-shift "
+                                    "evaluation is not made (python -m e2m2 evaluate --run-dir "
+                                    f"{self.path} --shift ...)")
+        frame = self._read(self.shift, SHIFT_SCHEMA)
+        try:
+            per_objective = shift_objective_columns(shift_objectives(frame.columns))
+        except ValueError:
+            raise _fail(self.shift, "lacks its objective columns: expected one "
+                                    + ", ".join(p + "<objective>" for p in
+                                                SHIFT_OBJECTIVE_PREFIXES)
+                                    + " column per objective (its header: "
+                                    f"{', '.join(map(str, frame.columns))})") from None
+        return self._read(self.shift, CsvSchema(
+            SHIFT_SCHEMA.required, numeric=(*SHIFT_SCHEMA.numeric, *per_objective),
+            filled=SHIFT_SCHEMA.filled, one_run=True))
 
     def read_run_json(self) -> dict[str, Any]:
         """``run.json`` (what the finished run reported); checked (:func:`read_results_json`)."""

@@ -13,7 +13,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "e2m2"
 LIGHT_MODULES = (
     "e2m2.analysis.stats", "e2m2.analysis.report", "e2m2.analysis.plots",
     "e2m2.analysis.style", "e2m2.runs", "e2m2.io", "e2m2.methods", "e2m2.config",
-    "e2m2.metrics", "e2m2.preferences",
+    "e2m2.metrics", "e2m2.preferences", "e2m2.analysis.routing",
 )
 """Modules that must import without torch, mujoco or gymnasium."""
 HEAVY = ("torch", "mujoco", "gymnasium")

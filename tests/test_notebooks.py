@@ -24,6 +24,8 @@ EXPECTED_PARAMETERS = {
     "01_train.ipynb": notebook_support.TRAIN_PARAMETERS,
     "02_preference_sweep.ipynb": notebook_support.SWEEP_PARAMETERS,
     "03_figures.ipynb": notebook_support.FIGURES_PARAMETERS,
+    "04_routing.ipynb": notebook_support.ROUTING_PARAMETERS,
+    "05_preference_shift.ipynb": notebook_support.SHIFT_PARAMETERS,
 }
 # a run of the analytic task that takes a few seconds (tiny networks, 300 steps)
 TINY_RUN = ["-p", "env", "Analytic-2", "-p", "method", "e2m2", "-p", "seed", "0",

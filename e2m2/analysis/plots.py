@@ -450,3 +450,304 @@ def save_figure(fig: Figure, stem: str | os.PathLike) -> dict[str, Path]:
     return written
 
 
+# --- routing: what E2M2's router learned (notebook 04_routing) --------------------------------
+def _routing_rows(frame: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
+    """``(label, rows)`` per run of a stacked routing frame (``seed 0``, ...; one unnamed run
+    when it has no run columns)."""
+    from e2m2.runs import RUN_KEY
+
+    runs = [c for c in RUN_KEY if c in frame.columns and frame[c].nunique() > 1] or [
+        c for c in ("seed",) if c in frame.columns]
+    if not runs:
+        return [("", frame)]
+    out = []
+    for key, rows in frame.groupby(runs, sort=True):
+        values = key if isinstance(key, tuple) else (key,)
+        out.append((", ".join(f"{c} {v}" for c, v in zip(runs, values, strict=True)), rows))
+    return out
+
+
+def _routing_env(frame: pd.DataFrame, env: str | None) -> str | None:
+    if env is None and "env" in frame.columns and frame["env"].nunique() == 1:
+        return str(frame["env"].iloc[0])
+    return env
+
+
+def plot_routing_weights(weights: pd.DataFrame, env: str | None = None
+                         ) -> tuple[Figure, pd.DataFrame]:
+    """Each agent's router weights ``alpha_i(w)`` along the simplex: one panel per (run,
+    agent), agents side by side, runs (seeds) as rows; one line per expert.
+
+    Seeds are small multiples, never averaged: expert m of one seed has nothing to do with
+    expert m of another (:mod:`e2m2.analysis.routing`).
+
+    Args:
+        weights: :func:`e2m2.eval.routing.router_weights` rows (``pref_index``,
+            ``w_<objective>``..., agent, expert, alpha), stacked over runs with a ``seed``
+            column (or other run columns) when there are several.
+        env: names the agents (:data:`e2m2.analysis.routing.AGENT_LABELS`); default the
+            frame's ``env`` column.
+
+    Returns:
+        ``(fig, plotted)``: the rows drawn (run, agent, expert, ``w_<objective 0>``, alpha),
+        sorted.
+    """
+    from e2m2.analysis.routing import agent_label, weight_columns
+
+    if weights.empty:
+        raise ValueError("no router weights to plot")
+    env = _routing_env(weights, env)
+    first = weight_columns(weights)[0]
+    runs = _routing_rows(weights)
+    n_agents = int(weights["agent"].max()) + 1
+    n_experts = int(weights["expert"].max()) + 1
+    drawn = []
+    with paper_style():
+        fig = Figure(figsize=(WIDE_WIDTH_IN, 0.4 + 2.0 * len(runs)), layout="constrained")
+        axes = fig.subplots(len(runs), n_agents, squeeze=False, sharex=True, sharey=True)
+        for r, (label, rows) in enumerate(runs):
+            for agent in range(n_agents):
+                ax = axes[r, agent]
+                for expert in range(n_experts):
+                    line = rows[(rows["agent"] == agent) & (rows["expert"] == expert)]
+                    line = line.sort_values(first, kind="stable")
+                    ax.plot(line[first], line["alpha"], label=f"expert {expert}",
+                            color=EXPERT_COLOURS[expert % len(EXPERT_COLOURS)])
+                    drawn.append(line)
+                ax.set_ylim(0.0, 1.0)
+                ax.set_title(", ".join(x for x in (label, agent_label(env, agent)) if x))
+                if agent == 0:
+                    ax.set_ylabel("Router weight α")
+                if r == len(runs) - 1:
+                    ax.set_xlabel(f"Preference weight on {first[2:]}, {first}")
+        handles, labels = axes[0, 0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(n_experts, 8))
+        fig.suptitle(f"{env + ': ' if env else ''}router weights α_i(w) along the simplex")
+    return fig, pd.concat(drawn, ignore_index=True)
+
+
+def plot_routing_training(curves: pd.DataFrame, env: str | None = None
+                          ) -> tuple[Figure, pd.DataFrame]:
+    """Router entropy (top row) and sorted expert utilisation (bottom row) over training, one
+    column per agent: mean over seeds, ± SEM bands where there are several.
+
+    Args:
+        curves: :func:`e2m2.analysis.routing.routing_training_curves`' table.
+        env: names the agents.
+
+    Returns:
+        ``(fig, plotted)``: the ``router_entropy`` and ``expert_utilisation_sorted`` rows
+        drawn.
+    """
+    from e2m2.analysis.routing import agent_label
+
+    shown = curves[curves["name"].isin(["router_entropy", "expert_utilisation_sorted"])]
+    if shown.empty:
+        raise ValueError("no router statistics to plot: the training logs hold no "
+                         "router_entropy / expert_utilisation (a method without experts?)")
+    n_agents = int(shown["agent"].max()) + 1
+    usage = shown[shown["name"] == "expert_utilisation_sorted"]
+    n_experts = int(usage["expert"].max()) + 1 if len(usage) else 0
+    seeds = int(shown["n_seeds"].max())
+    with paper_style():
+        fig = Figure(figsize=(WIDE_WIDTH_IN, 4.4), layout="constrained")
+        axes = fig.subplots(2, n_agents, squeeze=False, sharex=True, sharey="row")
+        for agent in range(n_agents):
+            ax = axes[0, agent]
+            rows = shown[(shown["name"] == "router_entropy") & (shown["agent"] == agent)]
+            ax.plot(rows["step"], rows["mean"], color=OKABE_ITO["vermillion"],
+                    label="mean over seeds")
+            band = rows["sem"].notna().to_numpy()
+            if band.any():
+                ax.fill_between(rows["step"][band], (rows["mean"] - rows["sem"])[band],
+                                (rows["mean"] + rows["sem"])[band],
+                                color=OKABE_ITO["vermillion"], alpha=0.2, linewidth=0)
+            if n_experts > 1:
+                ax.axhline(math.log(n_experts), color=OKABE_ITO["black"], linestyle=":",
+                           linewidth=0.8, label=f"uniform (log {n_experts})")
+            ax.set_title(f"Router entropy, {agent_label(env, agent)}")
+            ax.set_ylabel("Entropy of α (nats)" if agent == 0 else "")
+            ax.set_ylim(0.0, 1.05 * max(math.log(max(n_experts, 2)), float(rows["mean"].max())))
+            ax.legend(loc="lower left")
+            ax = axes[1, agent]
+            for rank in range(n_experts):
+                rows = usage[(usage["agent"] == agent) & (usage["expert"] == rank)]
+                colour = EXPERT_COLOURS[rank % len(EXPERT_COLOURS)]
+                ax.plot(rows["step"], rows["mean"], color=colour,
+                        label="most used" if rank == 0 else f"rank {rank}")
+                band = rows["sem"].notna().to_numpy()
+                if band.any():
+                    ax.fill_between(rows["step"][band], (rows["mean"] - rows["sem"])[band],
+                                    (rows["mean"] + rows["sem"])[band], color=colour,
+                                    alpha=0.2, linewidth=0)
+            ax.set_title(f"Expert utilisation by rank, {agent_label(env, agent)}")
+            ax.set_ylabel("Mean router weight α" if agent == 0 else "")
+            ax.set_ylim(0.0, 1.0)
+            steps_axis(ax)
+            if n_experts:
+                ax.legend(loc="upper right", ncols=2)
+        fig.suptitle(f"{env + ': ' if env else ''}routing over training (mean over {seeds} "
+                     f"seed{'s' if seeds != 1 else ''})")
+    return fig, shown.reset_index(drop=True)
+
+
+def plot_expert_ablations(ablations: pd.DataFrame, env: str | None = None
+                          ) -> tuple[Figure, pd.DataFrame]:
+    """Hypervolume change of every expert ablation, as heat maps: one per kind (``only`` m,
+    ``without`` m), a row per (run, agent) and a column per expert, each cell the change
+    relative to the unablated policy's hypervolume (%), written in the cell.
+
+    Args:
+        ablations: :func:`e2m2.eval.routing.expert_ablations` rows, stacked over runs with a
+            ``seed`` column when there are several (each run's own ``none`` is its base).
+        env: names the agents.
+
+    Returns:
+        ``(fig, plotted)``: run label, ablation, agent, expert, hv_change, hv_change_rel and
+        ``value`` (what the cell shows: the relative change in %, or the absolute change
+        where the base hypervolume is 0).
+    """
+    from matplotlib.colors import TwoSlopeNorm
+
+    from e2m2.analysis.routing import agent_label
+
+    varied = ablations[ablations["ablation"] != "none"]
+    if varied.empty:
+        raise ValueError("no ablations to plot")
+    env = _routing_env(ablations, env)
+    kinds = [k for k in ("only", "without") if k in set(varied["ablation"])]
+    n_experts = int(varied["expert"].max()) + 1
+    relative = bool(varied["hv_change_rel"].notna().all())
+    records = []
+    for label, rows in _routing_rows(varied):
+        for agent in sorted(rows["agent"].dropna().astype(int).unique()):
+            row_label = ", ".join(x for x in (label, agent_label(env, agent)) if x)
+            for kind in kinds:
+                for expert in range(n_experts):
+                    cell = rows[(rows["agent"] == agent) & (rows["expert"] == expert)
+                                & (rows["ablation"] == kind)]
+                    if cell.empty:
+                        continue
+                    change, rel = float(cell["hv_change"].iloc[0]), float(
+                        cell["hv_change_rel"].iloc[0])
+                    records.append({"run": row_label, "ablation": kind, "agent": agent,
+                                    "expert": expert, "hv_change": change,
+                                    "hv_change_rel": rel,
+                                    "value": 100.0 * rel if relative else change})
+    plotted = pd.DataFrame(records)
+    row_labels = list(dict.fromkeys(plotted["run"]))
+    limit = float(np.nanmax(np.abs(plotted["value"]))) or 1.0
+    norm = TwoSlopeNorm(vcenter=0.0, vmin=-limit, vmax=limit)
+    with paper_style():
+        fig = Figure(figsize=(WIDE_WIDTH_IN, 1.2 + 0.45 * len(row_labels)),
+                     layout="constrained")
+        axes = fig.subplots(1, len(kinds), squeeze=False, sharey=True).ravel()
+        image = None
+        for ax, kind in zip(axes, kinds, strict=True):
+            grid = np.full((len(row_labels), n_experts), np.nan)
+            for rec in plotted[plotted["ablation"] == kind].itertuples():
+                grid[row_labels.index(rec.run), rec.expert] = rec.value
+            image = ax.imshow(grid, cmap="RdBu", norm=norm, aspect="auto")
+            for (r, m), value in np.ndenumerate(grid):
+                if np.isfinite(value):
+                    text = f"{value:+.0f}%" if relative else f"{value:+.3g}"
+                    text = "0%" if text in ("+0%", "-0%") else text
+                    ax.text(m, r, text, ha="center", va="center", fontsize=6.5,
+                            color="white" if abs(value) > 0.6 * limit else "black")
+            ax.set_xticks(range(n_experts), [f"expert {m}" for m in range(n_experts)])
+            ax.set_yticks(range(len(row_labels)), row_labels)
+            ax.grid(False)
+            ax.set_title({"only": "only expert m (one-hot α)",
+                          "without": "without expert m (renormalised α)"}[kind])
+        fig.colorbar(image, ax=list(axes), label="Hypervolume change (%)" if relative
+                     else "Hypervolume change", shrink=0.9)
+        fig.suptitle(f"{env + ': ' if env else ''}expert ablations, hypervolume change vs the "
+                     "unablated policy")
+    return fig, plotted
+
+
+# --- preference shift: w changes within the episode (notebook 05_preference_shift) -----------
+def _schedule_text(starts: pd.DataFrame, ramps: pd.DataFrame, weights: Sequence[str]) -> str:
+    """``(0.9, 0.1) from step 0, (0.1, 0.9) from 500-700``: each segment's preference and
+    where it takes over (a ramp's steps), from the first row of each segment."""
+    parts = []
+    for _, start in starts.iterrows():
+        w = ", ".join(f"{start[c]:g}" for c in weights)
+        ramp = ramps[ramps["segment"] == start["segment"]]
+        when = (f"{int(start['step'])}-{int(ramp['step'].max()) + 1}" if not ramp.empty
+                else f"{int(start['step'])}")
+        parts.append(f"({w}) from {'step ' if not parts else ''}{when}")
+    return ", ".join(parts)
+
+
+def plot_preference_shift(steps: pd.DataFrame, window: int = 20) -> tuple[Figure, pd.DataFrame]:
+    """Per-step scalarised reward of the shift episodes against their constant-w baselines,
+    one panel per method, with the switches marked (:mod:`e2m2.eval.shift`).
+
+    The solid line is the shift episodes' ``w(t) . r_t``; the dashed one the baseline that ran
+    with the preference of the segment in force from the start (``w_k . r_t``); both are
+    trailing moving averages over ``window`` steps (fewer at the start) of the means over
+    episodes, restarted at every switch so that one segment's rewards do not blur into the
+    next. Vertical lines mark the switches (shaded: a ramp); a line that stops is an episode
+    that ended (fell).
+
+    Args:
+        steps: :meth:`e2m2.eval.shift.ShiftResult.step_frame` rows with a ``method`` column,
+            stacked over methods (``env`` optional): method, step, segment, ramping,
+            ``w_<objective>``..., shift_utility, baseline_utility.
+        window: steps of the moving average (1: the per-step rewards themselves).
+
+    Returns:
+        ``(fig, plotted)``: method, step, segment, shift_average, baseline_average.
+    """
+    if steps.empty:
+        raise ValueError("no preference-shift steps to plot")
+    if not (isinstance(window, int) and not isinstance(window, bool) and window >= 1):
+        raise ValueError(f"window={window!r} is not allowed: an integer >= 1")
+    weights = [c for c in steps.columns if c.startswith("w_")]
+    order = method_order(steps["method"].unique().tolist())
+    drawn = []
+    for method in order:
+        rows = steps[steps["method"] == method].sort_values("step")
+        by_segment = rows.groupby("segment", sort=True)
+        averages = {}
+        for name, column in (("shift_average", "shift_utility"),
+                             ("baseline_average", "baseline_utility")):
+            mean = by_segment[column].transform(
+                lambda s: s.rolling(window, min_periods=1).mean())
+            averages[name] = mean.where(rows[column].notna()).to_numpy()  # none past an end
+        drawn.append(pd.DataFrame({"method": method, "step": rows["step"].to_numpy(),
+                                   "segment": rows["segment"].to_numpy(), **averages}))
+    plotted = pd.concat(drawn, ignore_index=True)
+    first = steps[steps["method"] == order[0]].sort_values("step")
+    # each segment's first step, and its own w (a ramp's first step still has the old one)
+    starts = first.groupby("segment", sort=True).agg(
+        step=("step", "min"), **{c: (c, "last") for c in weights}).reset_index()
+    ramps = first[first["ramping"].astype(bool)]
+    env = f"{steps['env'].iloc[0]}: " if "env" in steps and steps["env"].nunique() == 1 else ""
+    with paper_style():
+        fig = Figure(figsize=(WIDE_WIDTH_IN, 2.6), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(1, len(order), sharex=True, sharey=True)).ravel()
+        axes[0].set_xlim(0, int(steps["step"].max()) + 1)
+        for ax, method in zip(axes, order, strict=True):
+            style = method_style(method)
+            rows = plotted[plotted["method"] == method]
+            for k, segment in rows.groupby("segment", sort=True):
+                ax.plot(segment["step"], segment["shift_average"], color=style.colour,
+                        linestyle="-", label="preference shift" if k == 0 else None)
+                ax.plot(segment["step"], segment["baseline_average"], color=OKABE_ITO["black"],
+                        linestyle="--", linewidth=1.0,
+                        label="baseline (segment's w from the start)" if k == 0 else None)
+            for step in starts["step"][starts["step"] > 0]:
+                ax.axvline(step, color="#777777", linestyle=":", linewidth=1.0)
+            if not ramps.empty:
+                for _, ramp in ramps.groupby("segment"):
+                    ax.axvspan(ramp["step"].min(), ramp["step"].max() + 1, color="#777777",
+                               alpha=0.15, linewidth=0)
+            ax.set_title(style.label)
+            ax.set_xlabel("Step of the episode")
+            ax.legend(loc="best", fontsize="small")
+        axes[0].set_ylabel(f"Scalarised reward w·r ({window}-step mean)")
+        fig.suptitle(f"{env}preference shift against constant-w baselines\n"
+                     f"w = {_schedule_text(starts, ramps, weights)}")
+    return fig, plotted

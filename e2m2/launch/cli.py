@@ -1,4 +1,4 @@
-"""``python -m e2m2 train|evaluate|figures|bench|info|plan|launch``.
+"""``python -m e2m2 train|evaluate|figures|bench|info|plan|launch|render``.
 
 Exit codes: 0 done; 2 bad input (one line naming the value and what is allowed); 130
 interrupted (after a checkpoint was written); 1 anything else.
@@ -82,6 +82,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     if (args.policy is None) == (args.run_dir is None):
         raise BadInput("give exactly one of --policy {random,zero} or --run-dir RUN")
+    if args.shift is not None and args.run_dir is None:
+        raise BadInput(f"--shift={args.shift!r} needs --run-dir RUN (a trained run's policy), "
+                       "not --policy")
+    if args.shift is None and args.episodes is not None:
+        raise BadInput(f"--episodes={args.episodes} goes with --shift (episodes of a "
+                       "preference schedule); a sweep takes --episodes-per-preference")
     if args.n_preferences < 2:
         raise BadInput(f"--n-preferences={args.n_preferences} is not allowed: an integer >= 2")
     if args.episodes_per_preference < 1:
@@ -97,6 +103,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             trained.require_complete(policy=True, what="--run-dir")
         except IncompleteRunError as err:
             raise BadInput(str(err)) from None
+        if args.shift is not None:
+            return _evaluate_shift(trained, args.shift, args.episodes)
         from e2m2.learn.policy import sweep_trained_run
 
         _, row = sweep_trained_run(trained.path, args.n_preferences,
@@ -133,6 +141,32 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
           f"{args.episodes_per_preference}: hypervolume {row['hypervolume']:.6g}, eum "
           f"{row['eum']:.6g}, mean return {dict(zip(sweep.objective_names, mean, strict=True))}"
           f", {sweep.env_steps} env steps in {wall:.1f} s -> {run.path}")
+    return EXIT_OK
+
+
+def _evaluate_shift(run, text: str, episodes: int | None) -> int:
+    """``evaluate --run-dir RUN --shift TEXT [--episodes N]``: everything is checked before
+    the policy is loaded (exit 2, nothing written); then ``<run>/shift.csv`` and a summary."""
+    from e2m2.envs import SCENARIOS
+    from e2m2.eval.shift import RETURN_WINDOW, parse_shift, shift_summary, shift_trained_run
+
+    episodes = 1 if episodes is None else episodes
+    if episodes < 1:
+        raise BadInput(f"--episodes={episodes} is not allowed: an integer >= 1")
+    env = run.config_field("env")
+    if env not in SCENARIOS:
+        raise BadInput(f"--run-dir={str(run.path)!r} is not allowed: its {run.config.name} "
+                       f"names env {env!r}, which this version does not know; one of "
+                       f"{', '.join(SCENARIOS)}")
+    schedule = parse_shift(text, env, what="--shift")
+    frame, result = shift_trained_run(run.path, schedule, episodes, progress=True)
+    table = shift_summary(frame).drop(columns=["env"], errors="ignore")
+    print(f"{frame['method'].iloc[0]} seed {frame['seed'].iloc[0]} on {env}, schedule "
+          f"{schedule}, {episodes} episode(s) + {schedule.n_segments} constant-w baseline(s) "
+          f"each ({result.env_steps} env steps); utilities summed over {RETURN_WINDOW} steps "
+          "before / after each switch:")
+    print(table.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    print(f"wrote {run.shift}")
     return EXIT_OK
 
 
@@ -230,6 +264,71 @@ def cmd_launch(args: argparse.Namespace) -> int:
     return run_launch(args)
 
 
+def cmd_render(args: argparse.Namespace) -> int:
+    """``render --run-dir RUN``: GIFs of the final policy along the front. Every flag is
+    checked before anything is loaded or written (exit 2); no OpenGL backend is exit 1 with
+    the line that installs one."""
+    from pathlib import Path
+
+    from e2m2.envs import get_scenario
+    from e2m2.eval.render import (
+        FRONT_PREFERENCES,
+        GIF_DIR,
+        RenderBackendError,
+        gl_backend,
+        parse_preferences,
+        render_front,
+    )
+    from e2m2.runs import IncompleteRunError, RunDir, read_config
+
+    run = RunDir(args.run_dir)
+    try:
+        run.require_complete(policy=True, what="--run-dir")
+    except IncompleteRunError as err:
+        raise BadInput(str(err)) from None
+    env = read_config(run.path)["config"].get("env")
+    try:
+        scenario = get_scenario(env)
+    except ValueError as err:
+        raise BadInput(f"--run-dir={args.run_dir!r} is not allowed: {err}") from None
+    if scenario.kind != "mamujoco":
+        raise BadInput(f"--run-dir={args.run_dir!r} is not allowed: {env} is not a MuJoCo "
+                       "robot, there is nothing to render")
+    text = args.preferences
+    if text is None:
+        text = ";".join(",".join(f"{x:g}" for x in w) for w in FRONT_PREFERENCES)
+    preferences = parse_preferences(text, scenario.n_objectives, "--preferences")
+    for flag, value, low, high in (("--steps", args.steps, 1, None), ("--fps", args.fps, 1, 50),
+                                   ("--every", args.every, 1, None)):
+        if value < low or (high is not None and value > high):
+            allowed = f"in [{low}, {high}]" if high is not None else f">= {low}"
+            raise BadInput(f"{flag}={value} is not allowed: an integer {allowed}")
+    if args.seed is not None and args.seed < 0:
+        raise BadInput(f"--seed={args.seed} is not allowed: an integer >= 0")
+    width, sep, height = args.size.lower().partition("x")
+    if not (sep and width.isdigit() and height.isdigit()
+            and 16 <= int(width) <= 1920 and 16 <= int(height) <= 1080):
+        raise BadInput(f"--size={args.size!r} is not allowed: WIDTHxHEIGHT in pixels, each "
+                       "from 16 (at most 1920x1080), e.g. 240x180")
+    out = Path(args.out) if args.out else run.path / GIF_DIR
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"--out={str(out)!r} is not allowed: it is a file; a folder for the GIFs")
+    try:
+        gl_backend()
+    except RenderBackendError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_ERROR
+    written = render_front(run.path, out, preferences, steps=args.steps, seed=args.seed,
+                           width=int(width), height=int(height), fps=args.fps,
+                           frame_every=args.every, progress=True)
+    for gif in written:
+        returns = ", ".join(f"{k} {v:.4g}" for k, v in gif["returns"].items())
+        print(f"wrote {gif['path']} ({gif['bytes'] / 1024:.0f} kB, {gif['frames']} frames, "
+              f"{gif['seconds']:g} s): w={gif['preference']}, returns over {gif['steps']} "
+              f"steps: {returns}{' (fell)' if gif['terminated'] else ''}")
+    return EXIT_OK
+
+
 # --- entry point -----------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     from e2m2.config import PROFILES
@@ -246,7 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("evaluate", help="sweep a reference policy or a trained run")
+    p = sub.add_parser("evaluate", help="sweep a reference policy or a trained run, or run "
+                                        "a trained one under a preference shift (--shift)")
     p.add_argument("--env", default="Ant-2x4")
     p.add_argument("--policy", choices=("random", "zero"))
     p.add_argument("--run-dir", help="a trained run's folder: sweep its final policy")
@@ -255,6 +355,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-seed", type=int, default=1_000_000)
     p.add_argument("--reference-point", help="e.g. '[0, -3000]' (default: the paper's)")
     p.add_argument("--results-dir", default="results")
+    p.add_argument("--shift", metavar="SCHEDULE",
+                   help="with --run-dir: a preference that changes within the episode, e.g. "
+                        "'0.9,0.1@0;0.1,0.9@500' (a step change at step 500) or "
+                        "'0.9,0.1@0;0.1,0.9@500~700' (a ramp); writes <run-dir>/shift.csv")
+    p.add_argument("--episodes", type=int, metavar="N",
+                   help="with --shift: deterministic episodes (default: 1)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("figures", help="Figures 1 and 2 and the summary from results alone")
@@ -288,6 +394,23 @@ def build_parser() -> argparse.ArgumentParser:
                                       "per fleet, then the sweeps and figures")
     add_launch_arguments(p)
     p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("render", help="GIFs of a trained run's final policy at both ends of the "
+                                      "front and its middle (headless OpenGL: EGL or OSMesa)")
+    p.add_argument("--run-dir", required=True, help="a complete run with its policy.pt")
+    p.add_argument("--out", help="folder for front_w<w0>.gif/.json (default: <run-dir>/gifs)")
+    p.add_argument("--preferences", metavar="W;W;...",
+                   help="preferences separated by ';', weights by ',' (default: "
+                        "'0.99,0.01;0.5,0.5;0.01,0.99')")
+    p.add_argument("--steps", type=int, default=300, help="environment steps per GIF "
+                                                         "(default: 300; fewer if it falls)")
+    p.add_argument("--fps", type=int, default=20, help="GIF frames per second (default: 20)")
+    p.add_argument("--every", type=int, default=2,
+                   help="one frame every N environment steps (default: 2; with --fps 20 and "
+                        "the robots' 0.05 s steps, 2x real time)")
+    p.add_argument("--size", default="240x180", help="frame size WIDTHxHEIGHT (default: 240x180)")
+    p.add_argument("--seed", type=int, help="episode reset seed (default: the run's eval_seed)")
+    p.set_defaults(func=cmd_render)
     return parser
 
 

@@ -43,8 +43,8 @@ TRAIN_PARAMETERS = ("env", "method", "seed", "seeds", "profile", "results_dir",
                     *TRAIN_COMMON_PARAMETERS, "overrides")
 """Parameters of ``01_train.ipynb``: the run (or with ``seeds`` a fleet of runs), a few common
 knobs, and ``overrides`` for the rest of the config fields (:func:`parse_overrides`)."""
-SWEEP_PARAMETERS = ("run_dir", "n_preferences", "episodes_per_preference")
-"""Parameters of ``02_preference_sweep.ipynb``."""
+SWEEP_PARAMETERS = ("run_dir", "n_preferences", "episodes_per_preference", "render_steps")
+"""Parameters of ``02_preference_sweep.ipynb`` (``render_steps``: :func:`render_front_gifs`)."""
 FIGURES_PARAMETERS = ("results_dir", "profile")
 """Parameters of ``03_figures.ipynb``."""
 
@@ -206,8 +206,10 @@ def read_training_logs(run_dir: str | os.PathLike) -> tuple[pd.DataFrame, pd.Dat
 
 # --- 02_preference_sweep ---------------------------------------------------------------------
 def check_sweep_parameters(run_dir: Any, n_preferences: Any,
-                           episodes_per_preference: Any) -> tuple[Path, int, int]:
-    """Validate ``02``'s parameters: a complete run with its policy.pt and two counts.
+                           episodes_per_preference: Any,
+                           render_steps: Any = 0) -> tuple[Path, int, int]:
+    """Validate ``02``'s parameters: a complete run with its policy.pt and two counts (and
+    ``render_steps``, an integer >= 0, checked but not returned).
 
     Returns:
         ``(run_dir, n_preferences, episodes_per_preference)`` as a path and two integers.
@@ -218,6 +220,7 @@ def check_sweep_parameters(run_dir: Any, n_preferences: Any,
     """
     n = integer_parameter("n_preferences", n_preferences, 2)
     episodes = integer_parameter("episodes_per_preference", episodes_per_preference, 1)
+    integer_parameter("render_steps", render_steps, 0)
     run = RunDir(project_path(run_dir, "run_dir"))
     try:
         run.require_complete(policy=True, what="run_dir")
@@ -273,3 +276,323 @@ def check_figures_parameters(results_dir: Any, profile: Any) -> Path:
     root = project_path(results_dir, "results_dir")
     profile_dir(root, profile)
     return root
+
+
+# --- 04_routing ------------------------------------------------------------------------------
+ROUTING_PARAMETERS = ("results_dir", "profile", "env", "n_preferences",
+                      "episodes_per_preference", "ablations")
+"""Parameters of ``04_routing.ipynb``."""
+ROUTING_METHOD = "e2m2"
+"""The method whose routers ``04_routing`` reads (``<results_dir>/<profile>/<env>/e2m2/``)."""
+ROUTING_GRID_POINTS = 101
+"""Grid of the router weights (w_0 = 0, 0.01, ..., 1): read off the router, no rollout."""
+
+
+def boolean_parameter(name: str, value: Any) -> bool:
+    """A yes/no parameter: a bool, 0 / 1, or papermill's strings (``"True"``, ``"false"``,
+    ``"yes"``, ``"0"``, ...)."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, numbers.Integral) and value in (0, 1):
+        return bool(value)
+    if isinstance(value, str) and value.strip().lower() in ("true", "false", "yes", "no", "1",
+                                                            "0"):
+        return value.strip().lower() in ("true", "yes", "1")
+    raise ConfigError(f"{name}={value!r} is not allowed: True or False")
+
+
+def _seed_number(path: Path) -> int:
+    suffix = path.name[len("seed"):]
+    return int(suffix) if suffix.isdigit() else -1
+
+
+def routing_runs(results_dir: Any, profile: Any, env: Any) -> list[Path]:
+    """The complete E2M2 runs with their ``policy.pt`` under
+    ``<results_dir>/<profile>/<env>/e2m2/seed<k>``, by seed; incomplete ones are skipped with
+    one printed line each.
+
+    Raises:
+        ConfigError: an unknown profile or missing profile folder (:func:`e2m2.runs.
+            profile_dir`), an env with no E2M2 runs there (the message lists those that have
+            some), or no complete run with its policy.
+    """
+    root = profile_dir(project_path(results_dir, "results_dir"), profile)
+    if not isinstance(env, str) or not env or Path(env).name != env or env in (".", ".."):
+        raise ConfigError(f"env={env!r} is not allowed: a scenario name such as 'Ant-2x4'")
+    folder = root / env / ROUTING_METHOD
+    if not folder.is_dir():
+        available = sorted(p.parent.name for p in root.glob(f"*/{ROUTING_METHOD}") if p.is_dir())
+        raise ConfigError(f"env={env!r} is not allowed: {root} holds no {ROUTING_METHOD} runs of "
+                          f"{env} (no {folder}); envs with {ROUTING_METHOD} runs there: "
+                          f"{', '.join(available) or 'none'}")
+    runs = []
+    for seed_dir in sorted((p for p in folder.glob("seed*") if p.is_dir()), key=_seed_number):
+        try:
+            RunDir(seed_dir).require_complete(policy=True, what="run")
+        except IncompleteRunError as err:
+            print(f"skipping {err}")
+            continue
+        runs.append(seed_dir)
+    if not runs:
+        raise ConfigError(f"env={env!r} is not allowed: {folder} holds no complete "
+                          f"{ROUTING_METHOD} run with its policy.pt (train one first, e.g. "
+                          f"`make reproduce PROFILE={profile}`)")
+    return runs
+
+
+@dataclasses.dataclass
+class RoutingAnalysis:
+    """What :func:`routing_analysis` computed and wrote (its tables are stacked over seeds, with
+    ``env``, ``method`` and ``seed`` columns)."""
+
+    weights: pd.DataFrame
+    """:func:`e2m2.eval.routing.router_weights` of every seed."""
+    curves: pd.DataFrame
+    """:func:`e2m2.analysis.routing.routing_training_curves` (mean over seeds)."""
+    diagnostic: Any
+    """:func:`e2m2.analysis.routing.collapse_diagnostic` (dead experts, frozen agents,
+    dominant expert per preference and its segments)."""
+    ablations: pd.DataFrame | None
+    """:func:`e2m2.eval.routing.expert_ablations` of every seed (None when not asked)."""
+    written: dict[str, Path]
+    """Every file written: ``weights_csv``, ``ablations_csv``, ``<figure>_png`` /
+    ``<figure>_pdf`` for ``weights``, ``training`` and ``ablations``."""
+
+
+def routing_files(results_dir: str | os.PathLike, profile: str, env: str) -> dict[str, Path]:
+    """Where :func:`routing_analysis` writes: ``<results_dir>/<profile>/routing_<env>_weights.csv``,
+    ``routing_<env>_ablations.csv`` and ``figures/routing_<env>_{weights,training,ablations}``
+    (figure stems, ``.png`` and ``.pdf`` added when saved)."""
+    from e2m2.analysis.report import FIGURES_DIR
+
+    base = Path(results_dir) / profile
+    files = {f"{table}_csv": base / f"routing_{env}_{table}.csv"
+             for table in ("weights", "ablations")}
+    files.update({f"{figure}_figure": base / FIGURES_DIR / f"routing_{env}_{figure}"
+                  for figure in ("weights", "training", "ablations")})
+    return files
+
+
+def _write_table(path: Path, frame: pd.DataFrame) -> None:
+    from e2m2.io import atomic_write_text
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, frame.to_csv(index=False, lineterminator="\n"))
+
+
+def routing_analysis(results_dir: Any = "results", profile: Any = "quick", env: Any = "Ant-2x4",
+                     n_preferences: Any = 21, episodes_per_preference: Any = 1,
+                     ablations: Any = True, progress: bool = True) -> RoutingAnalysis:
+    """``04_routing``: what the routers of every E2M2 seed of one env learned.
+
+    Checks the parameters first (nothing is loaded before they pass), then for every complete
+    seed of ``<results_dir>/<profile>/<env>/e2m2/`` (:func:`routing_runs`): its router weights
+    on :data:`ROUTING_GRID_POINTS` points of the simplex, its training log's router entropy and
+    expert utilisation, and (with ``ablations``) every expert ablation over ``n_preferences``
+    preferences of the linear sweep, ``episodes_per_preference`` episodes each
+    (:func:`e2m2.eval.routing.expert_ablations`). Writes the tables and figures of
+    :func:`routing_files` (PNG and PDF) and returns them with the collapse diagnostic.
+
+    Raises:
+        ConfigError: naming the parameter that is not allowed.
+    """
+    n = integer_parameter("n_preferences", n_preferences, 2)
+    episodes = integer_parameter("episodes_per_preference", episodes_per_preference, 1)
+    ablate = boolean_parameter("ablations", ablations)
+    runs = routing_runs(results_dir, profile, env)
+    root = project_path(results_dir, "results_dir")
+
+    from e2m2.analysis import plots
+    from e2m2.analysis.routing import collapse_diagnostic, routing_training_curves
+    from e2m2.eval.routing import expert_ablations, router_weights
+    from e2m2.learn.policy import load_policy
+
+    weights, logs, ablated = [], [], []
+    for run_dir in runs:
+        learner, cfg = load_policy(run_dir)
+        key = {"env": cfg.env, "method": cfg.method, "seed": cfg.seed}
+        frame = router_weights(learner, ROUTING_GRID_POINTS, cfg=cfg)
+        weights.append(frame.assign(**key)[[*key, *frame.columns]])
+        log = RunDir(run_dir).read_train_log()
+        logs.append(log.assign(**key))
+        if ablate:
+            frame = expert_ablations(learner, cfg, n, episodes, progress=progress)
+            ablated.append(frame.assign(**key)[[*key, *frame.columns]])
+    weights_frame = pd.concat(weights, ignore_index=True)
+    curves = routing_training_curves(pd.concat(logs, ignore_index=True))
+    diagnostic = collapse_diagnostic(weights_frame)
+    ablations_frame = pd.concat(ablated, ignore_index=True) if ablated else None
+
+    files = routing_files(root, str(profile), env)
+    written: dict[str, Path] = {}
+    _write_table(files["weights_csv"], weights_frame)
+    written["weights_csv"] = files["weights_csv"]
+    figures = [("weights", plots.plot_routing_weights(weights_frame, env)[0])]
+    if not curves.empty:
+        figures.append(("training", plots.plot_routing_training(curves, env)[0]))
+    if ablations_frame is not None:
+        _write_table(files["ablations_csv"], ablations_frame)
+        written["ablations_csv"] = files["ablations_csv"]
+        figures.append(("ablations", plots.plot_expert_ablations(ablations_frame, env)[0]))
+    for name, figure in figures:
+        stem = files[f"{name}_figure"]
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        for fmt, path in plots.save_figure(figure, stem).items():
+            written[f"{name}_{fmt}"] = path
+    seeds = ", ".join(str(_seed_number(p)) for p in runs)
+    print(f"{env}: {len(runs)} E2M2 seed(s) ({seeds}); wrote {len(written)} files under "
+          f"{root / str(profile)}")
+    return RoutingAnalysis(weights_frame, curves, diagnostic, ablations_frame, written)
+
+
+# --- 05_preference_shift ---------------------------------------------------------------------
+SHIFT_PARAMETERS = ("results_dir", "profile", "env", "seed", "shift", "episodes")
+"""Parameters of ``05_preference_shift.ipynb``."""
+SHIFT_METHODS = ("e2m2", "moma-td3")
+"""The methods ``05_preference_shift`` compares (``<results_dir>/<profile>/<env>/<method>/
+seed<seed>``), the candidate and its baseline."""
+SHIFT_FIGURE = "preference_shift_{env}"
+"""The figure's file name (without ``.png`` / ``.pdf``) under ``<results_dir>/<profile>/
+figures/``."""
+
+
+@dataclasses.dataclass
+class PreferenceShiftOutcome:
+    """What ``05_preference_shift`` shows: every run's ``shift.csv`` rows, their summary per
+    (method, switch), the per-step curves drawn, the figure and the files written."""
+
+    rows: pd.DataFrame
+    summary: pd.DataFrame
+    steps: pd.DataFrame
+    figure: Any
+    written: dict[str, Path]
+
+
+def check_shift_parameters(results_dir: Any, profile: Any, env: Any, seed: Any, shift: Any,
+                           episodes: Any) -> tuple[dict[str, Path], Any, int, Path]:
+    """Validate ``05``'s parameters before any work.
+
+    Returns:
+        ``(runs, schedule, episodes, figure_stem)``: the run folder of each of
+        :data:`SHIFT_METHODS` (complete, with its ``policy.pt``), the parsed
+        :class:`e2m2.preferences.PreferenceSchedule`, the episode count, and where the figure
+        goes (``<results_dir>/<profile>/figures/preference_shift_<env>``).
+
+    Raises:
+        ConfigError: naming the parameter: an unknown profile or missing profile folder, an
+            unknown env, a seed or episode count below its minimum, a schedule that does not
+            parse or fit the env (:func:`e2m2.eval.shift.parse_shift`), or a method's run that
+            is missing, unfinished or without its policy.
+    """
+    from e2m2.envs import SCENARIOS
+    from e2m2.eval.shift import parse_shift
+    from e2m2.preferences import PreferenceError
+
+    root = project_path(results_dir, "results_dir")
+    profile_dir(root, profile)
+    if not isinstance(env, str) or env not in SCENARIOS:
+        raise ConfigError(f"env={env!r} is not allowed: one of {', '.join(SCENARIOS)}")
+    seed = integer_parameter("seed", seed, 0)
+    episodes = integer_parameter("episodes", episodes, 1)
+    try:
+        schedule = parse_shift(shift, env, what="shift")
+    except PreferenceError as err:
+        raise ConfigError(str(err)) from None
+    runs = {}
+    for method in SHIFT_METHODS:
+        run = RunDir(root / profile / env / method / f"seed{seed}")
+        try:
+            run.require_complete(policy=True, what="run_dir")
+        except IncompleteRunError as err:
+            raise ConfigError(f"env={env!r}, seed={seed}: the {method} run is missing: {err}"
+                              ) from None
+        runs[method] = run.path
+    return runs, schedule, episodes, root / profile / "figures" / SHIFT_FIGURE.format(env=env)
+
+
+def run_preference_shift(results_dir: Any = "results", profile: Any = "quick",
+                         env: Any = "Ant-2x4", seed: Any = 0,
+                         shift: Any = "0.9,0.1@0;0.1,0.9@500", episodes: Any = 1,
+                         progress: bool = True) -> PreferenceShiftOutcome:
+    """Evaluate the E2M2 and MOMA-TD3 runs of one seed on a preference schedule, side by side.
+
+    Each run's final policy (``policy.pt``) plays ``episodes`` deterministic episodes in which
+    the preference follows ``shift`` (:data:`e2m2.preferences.SCHEDULE_SYNTAX`), plus baseline
+    episodes that hold each segment's preference from the start (:mod:`e2m2.eval.shift`); each
+    run's ``shift.csv`` is written, and the figure
+    (:func:`e2m2.analysis.plots.plot_preference_shift`) is saved as PNG and PDF to
+    ``<results_dir>/<profile>/figures/preference_shift_<env>.{png,pdf}``. Imports torch.
+
+    Raises:
+        ConfigError: see :func:`check_shift_parameters` (raised before anything is loaded).
+    """
+    runs, schedule, episodes, stem = check_shift_parameters(results_dir, profile, env, seed,
+                                                            shift, episodes)
+    from e2m2.analysis.plots import plot_preference_shift, save_figure
+    from e2m2.eval.shift import SETTLE_WINDOW, shift_summary, shift_trained_run
+
+    frames, curves = [], []
+    for method, folder in runs.items():
+        frame, result = shift_trained_run(folder, schedule, episodes, progress=progress)
+        print(f"wrote {RunDir(folder).shift}: {len(frame)} (episode, switch) rows")
+        frames.append(frame)
+        curves.append(result.step_frame().assign(env=env, method=method, seed=seed))
+    rows = pd.concat(frames, ignore_index=True)
+    steps = pd.concat(curves, ignore_index=True)
+    figure, _ = plot_preference_shift(steps, SETTLE_WINDOW)  # the settling comparison's
+    written = save_figure(figure, stem)
+    print(f"wrote {written['png']} and {written['pdf']}")
+    return PreferenceShiftOutcome(rows, shift_summary(rows), steps, figure, written)
+
+
+# --- 02_preference_sweep: GIFs of the front --------------------------------------------------
+def render_front_gifs(run_dir: Any, steps: Any = 300) -> list[dict[str, Any]]:
+    """GIFs of ``02``'s run at both ends of the front and its middle, ``steps``
+    (``render_steps``) environment steps each, written to ``<run_dir>/gifs/``
+    (:func:`e2m2.eval.render.render_front`); returns their sidecars, each with ``path`` (the
+    GIF) and a one-line ``caption``.
+
+    Prints one line and returns [] instead of failing where there is nothing to render, so
+    the notebook's sweep and front stand: ``steps`` 0, a run of the analytic task, a run
+    without its policy.pt, or no headless OpenGL (the line says what to install).
+
+    Raises:
+        ConfigError: ``steps`` is not an integer >= 0, or ``run_dir`` is not a complete run.
+    """
+    n = integer_parameter("render_steps", steps, 0)
+    if n == 0:
+        print("render_steps=0: no GIFs rendered")
+        return []
+    run = RunDir(project_path(run_dir, "run_dir"))
+    try:
+        run.require_complete(what="run_dir")
+    except IncompleteRunError as err:
+        raise ConfigError(str(err)) from None
+    from e2m2.envs import get_scenario
+    from e2m2.runs import read_config
+
+    env = read_config(run.path)["config"]["env"]
+    if get_scenario(env).kind != "mamujoco":
+        print(f"{env} is not a MuJoCo robot: no GIFs to render")
+        return []
+    if not run.has_policy():
+        print(f"{run.policy.name} is not in {run.path}: retrain the run here to render it")
+        return []
+    from e2m2.eval.render import RenderBackendError, backend_problem, render_front
+
+    problem = backend_problem()
+    if problem is not None:
+        print(problem)
+        return []
+    try:
+        gifs = render_front(run.path, steps=n, progress=True)
+    except RenderBackendError as err:  # a context that draws nothing: the same one line
+        print(err)
+        return []
+    for gif in gifs:
+        returns = ", ".join(f"{k} {v:.4g}" for k, v in gif["returns"].items())
+        fell = f", fell at step {gif['steps']}" if gif["terminated"] else ""
+        gif["caption"] = (f"w = {gif['preference']}: returns over {gif['steps']} steps "
+                          f"{returns}{fell} ({Path(gif['path']).name}, "
+                          f"{gif['bytes'] / 1024:.0f} kB)")
+    return gifs
