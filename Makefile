@@ -136,7 +136,9 @@ else
 reproduce: | $(STAMP)
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
 	$(PY) -m e2m2 launch --backend $(RUNNER) --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS)) $(LAUNCH_ARGS)
-	$(if $(ROUTING_FILES)$(SHIFT_FILES),$(MAKE) --no-print-directory routing shift RUNNER=local)
+	@mkdir -p $(EXECUTED)
+	$(if $(ROUTING_FILES),$(ROUTING_CMD))
+	$(if $(SHIFT_FILES),$(SHIFT_CMD))
 endif
 
 plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
@@ -202,13 +204,15 @@ endif
 # over training, expert ablations over ROUTING_PREFERENCES preferences x ROUTING_EPISODES); 05
 # runs the SHIFT schedule on seed SHIFT_SEED of E2M2 and MOMA-TD3 side by side. Both are part
 # of `make reproduce` when METHODS has what they read; their targets are their figures.
+ROUTING_CMD = $(PAPERMILL) notebooks/04_routing.ipynb $(EXECUTED)/04_routing_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES) || { rm -f $(ROUTING_FILES); exit 1; }
+SHIFT_CMD   = $(PAPERMILL) notebooks/05_preference_shift.ipynb $(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)" || { rm -f $(SHIFT_FILES); exit 1; }
 define routing_recipe
 @mkdir -p $(EXECUTED)
-$(PAPERMILL) notebooks/04_routing.ipynb $(EXECUTED)/04_routing_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES) || { rm -f $(ROUTING_FILES); exit 1; }
+$(ROUTING_CMD)
 endef
 define shift_recipe
 @mkdir -p $(EXECUTED)
-$(PAPERMILL) notebooks/05_preference_shift.ipynb $(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)" || { rm -f $(SHIFT_FILES); exit 1; }
+$(SHIFT_CMD)
 endef
 ifneq ($(filter grouped-target,$(.FEATURES)),)
 ifneq ($(ROUTING_FILES),)

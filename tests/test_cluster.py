@@ -159,7 +159,13 @@ def test_make_runner(tmp_path):
                 f"RESULTS={tmp_path}")
     assert dry.returncode == 0, dry.stderr
     launch_line = [x for x in dry.stdout.splitlines() if "-m e2m2 launch" in x]
-    assert len(launch_line) == 1 and "papermill" not in dry.stdout
+    # training and sweeps run in the launch; only the analysis notebooks run here, after it
+    assert len(launch_line) == 1 and "01_train" not in dry.stdout
+    assert "02_preference_sweep" not in dry.stdout
+    notebooks = [x for x in dry.stdout.splitlines() if "papermill" in x]
+    assert [x.split("notebooks/")[1].split(".ipynb")[0] for x in notebooks] == [
+        "04_routing", "05_preference_shift"]
+    assert dry.stdout.index("-m e2m2 launch") < dry.stdout.index("04_routing")
     for flag in ("--backend ray", "--profile paper", '--seeds "0 1 2"', "--fleet-size 2",
                  "--precision bf16", "--ray-address 10.0.0.1:6379", f"--results-dir {tmp_path}"):
         assert flag in launch_line[0]

@@ -255,3 +255,41 @@ def test_sweep_parameters_name_run_dir_and_what_is_missing(tmp_path):
         "router_entropy"]
     with pytest.raises(FileNotFoundError, match="not a run folder"):
         notebook_support.read_training_logs(tmp_path)
+
+
+@pytest.mark.slow
+def test_analysis_notebooks_run_on_a_fresh_clone_from_shipped_files(tmp_path):
+    """02 (with GIFs), 04 and 05 run top to bottom on a copy of the shipped quick set alone:
+    its policy.pt files are all they need, nothing is trained."""
+    import shutil
+
+    from e2m2.eval.render import backend_problem
+
+    results = tmp_path / "results"
+    shutil.copytree(REPO / "results" / "quick", results / "quick",
+                    ignore=shutil.ignore_patterns("figures", "routing_*", "shift.csv"))
+    run_dir = results / "quick" / "Ant-2x4" / "e2m2" / "seed0"
+    shipped_sweep = pd.read_csv(run_dir / "sweep.csv")
+    render_steps = 0 if backend_problem() and not os.environ.get("CI") else 10
+    done = _papermill("02_preference_sweep.ipynb", tmp_path / "02.ipynb", "-p", "run_dir",
+                      str(run_dir), "-p", "n_preferences", "100", "-p", "render_steps",
+                      str(render_steps), timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    # the shipped actor sweeps to the shipped sweep, bit for bit
+    pd.testing.assert_frame_equal(pd.read_csv(run_dir / "sweep.csv"), shipped_sweep)
+    if render_steps:
+        assert len(list((run_dir / "gifs").glob("front_w*.gif"))) == 3
+    done = _papermill("04_routing.ipynb", tmp_path / "04.ipynb", "-p", "results_dir",
+                      str(results), "-p", "n_preferences", "3", timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    ablations = pd.read_csv(results / "quick" / "routing_Ant-2x4_ablations.csv")
+    assert len(ablations) == 2 * (1 + 2 * 2 * 4)  # 2 seeds x (unablated + 2 x agents x experts)
+    done = _papermill("05_preference_shift.ipynb", tmp_path / "05.ipynb", "-p", "results_dir",
+                      str(results), timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    figures = results / "quick" / "figures"
+    assert {p.name for p in figures.glob("*.png")} == {
+        "routing_Ant-2x4_weights.png", "routing_Ant-2x4_training.png",
+        "routing_Ant-2x4_ablations.png", "preference_shift_Ant-2x4.png"}
+    for method in ("e2m2", "moma-td3"):
+        assert (results / "quick" / "Ant-2x4" / method / "seed0" / "shift.csv").is_file()

@@ -59,14 +59,13 @@ from e2m2.config import (
     PROFILE_DEFAULTS,
     PROFILE_SEEDS,
     PROFILE_SWEEP_PREFERENCES,
-    PROFILES,
     ConfigError,
     RunConfig,
     build_config,
     parse_seeds,
 )
 from e2m2.launch.cli import EXIT_ERROR, EXIT_OK, BadInput
-from e2m2.launch.plan import RunPlan, fleets_of, parse_words
+from e2m2.launch.plan import RunPlan, add_selection_arguments, fleets_of, parse_words
 from e2m2.runs import POLICY_FILE, RUN_FILE, RunDir, check_profile, fleet_dir
 
 try:  # the Slurm task is submitit's Checkpointable where submitit is installed
@@ -626,26 +625,10 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     """The ``launch`` options (``python -m e2m2 launch``)."""
     parser.add_argument("--backend", required=True, choices=BACKENDS,
                         help="where the fleets train: here, on Ray or on Slurm (submitit)")
-    parser.add_argument("--profile", default="paper", choices=PROFILES,
-                        help="profile of the reproduction (default: paper)")
-    parser.add_argument("--env", default="Ant-2x4", help="scenario (default: Ant-2x4)")
-    parser.add_argument("--methods", default=" ".join(DEFAULT_METHODS),
-                        help='methods, space- or comma-separated (default: "e2m2 moma-td3")')
-    parser.add_argument("--seeds", default=None,
-                        help="seeds, space- or comma-separated (default: the profile's)")
-    parser.add_argument("--fleet-size", type=int, default=None,
-                        help="runs per fleet, as make's FLEET_SIZE (default: all of a "
-                             "method's seeds in one fleet)")
-    parser.add_argument("--precision", default=None,
-                        help="fp32 or bf16, as make's PRECISION (default: the profile's)")
-    parser.add_argument("--total-steps", type=int, default=None,
-                        help="training steps per run, as make's TOTAL_STEPS (default: the "
-                             "profile's)")
+    add_selection_arguments(parser)
     parser.add_argument("--device", default=None,
                         help="cpu or cuda: a cuda fleet asks Ray / Slurm for one GPU "
                              "(default: the profile's, cpu)")
-    parser.add_argument("--results-dir", default="results",
-                        help="results root (default: results)")
     parser.add_argument("--ray-address", default=None,
                         help="an existing Ray cluster, host:port of its head (default: "
                              "$RAY_ADDRESS, else a new local cluster on this machine)")

@@ -391,8 +391,9 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
           "slower.")
 
 
-def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The ``plan`` options (for ``python -m e2m2 plan`` and ``python -m e2m2.launch.plan``)."""
+def add_selection_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """What to reproduce, as ``make reproduce``'s variables name it (``plan`` and ``launch``
+    share these): profile, env, methods, seeds, results root, fleet size, precision, steps."""
     parser.add_argument("--profile", default="paper", choices=PROFILES,
                         help="profile of the reproduction (default: paper)")
     parser.add_argument("--env", default="Ant-2x4", help="scenario (default: Ant-2x4)")
@@ -402,10 +403,6 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
                         help="seeds, space- or comma-separated (default: the profile's)")
     parser.add_argument("--results-dir", default="results",
                         help="results root (default: results)")
-    parser.add_argument("--sweep-preferences", type=int, default=None,
-                        help="preferences of each final sweep (default: the profile's)")
-    parser.add_argument("--jobs", type=int, default=2,
-                        help="also estimate make -jJOBS (default: 2)")
     parser.add_argument("--fleet-size", type=int, default=None,
                         help="runs per fleet, as make's FLEET_SIZE (default: all of a "
                              "method's seeds in one fleet)")
@@ -414,6 +411,16 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     parser.add_argument("--total-steps", type=int, default=None,
                         help="training steps per run, as make's TOTAL_STEPS (default: the "
                              "profile's)")
+    return parser
+
+
+def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The ``plan`` options (for ``python -m e2m2 plan`` and ``python -m e2m2.launch.plan``)."""
+    add_selection_arguments(parser)
+    parser.add_argument("--sweep-preferences", type=int, default=None,
+                        help="preferences of each final sweep (default: the profile's)")
+    parser.add_argument("--jobs", type=int, default=2,
+                        help="also estimate make -jJOBS (default: 2)")
     return parser
 
 
