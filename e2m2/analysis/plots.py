@@ -223,8 +223,8 @@ def figure2_pareto_fronts(evaluations: pd.DataFrame, seed: int, step: int | None
             ax.scatter([reference_point[0]], [reference_point[1]], marker="x", s=18,
                        color=OKABE_ITO["black"], linewidths=0.8,
                        label=f"HV reference {format_point(reference_point)}")
-        ax.set_xlabel(objective_axis_label(objectives[0]))
-        ax.set_ylabel(objective_axis_label(objectives[1]))
+        ax.set_xlabel(objective_axis_label(objectives[0], env_name))
+        ax.set_ylabel(objective_axis_label(objectives[1], env_name))
         ax.set_title(f"{env_name}: final Pareto fronts (episode returns),\n"
                      f"seed {seed}, {format_steps(step)} steps")
         _legend_below(fig, ax)

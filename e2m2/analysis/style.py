@@ -43,11 +43,20 @@ PAPER_RC: dict[str, Any] = {
 embedded in PDFs (editable, accepted by publishers)."""
 
 OBJECTIVE_AXIS_LABELS = {
-    "speed": "Speed return (forward + survival)",
+    "speed": "Speed return",
     "efficiency": "Efficiency return (−control cost)",
+    "height": "Height return (10 x rise − control cost + survival)",
+    "forward": "Forward return (x velocity − control cost)",
+    "backward": "Backward return (−x velocity − control cost)",
 }
 """Axis labels of the known objectives (undiscounted episode returns); others get
 ``"<Name> return"``."""
+SPEED_TERMS = {
+    "Ant": "forward + survival", "Walker2d": "forward + survival",
+    "Hopper": "forward − control cost + survival", "HalfCheetah": "forward velocity",
+}
+"""What ``speed`` sums on each robot (the scenario registry's objectives; this module cannot
+import the registry): the part of an env name before its first ``-``."""
 
 
 @contextlib.contextmanager
@@ -57,9 +66,12 @@ def paper_style() -> Iterator[None]:
         yield
 
 
-def objective_axis_label(name: str) -> str:
-    """The axis label of objective ``name`` (its return, with what it measures)."""
-    return OBJECTIVE_AXIS_LABELS.get(name, f"{name.capitalize()} return")
+def objective_axis_label(name: str, env: str | None = None) -> str:
+    """The axis label of objective ``name`` of scenario ``env`` (its return, with what it
+    measures: ``speed`` sums other terms on each robot)."""
+    label = OBJECTIVE_AXIS_LABELS.get(name, f"{name.capitalize()} return")
+    terms = SPEED_TERMS.get(str(env).split("-")[0]) if name == "speed" and env else None
+    return f"{label} ({terms})" if terms else label
 
 
 def format_steps(value: float, _position: Any = None) -> str:
