@@ -212,6 +212,27 @@ def test_render_front_writes_a_gif_and_a_sidecar_per_preference(backend, tmp_pat
     assert not (CHEETAH / render.GIF_DIR).exists()
 
 
+def test_render_shift_follows_the_schedule_into_one_gif(backend, tmp_path):
+    """One episode whose w switches at step 4 of 8: the sidecar names the schedule and its
+    segments, the policy saw (0.9, 0.1) before the switch and (0.1, 0.9) from it on."""
+    gif = render.render_shift(CHEETAH, "0.9,0.1@0;0.1,0.9@4", tmp_path / "gifs", steps=8,
+                              width=96, height=72, frame_every=2)
+    sidecar = json.loads((tmp_path / "gifs" / "shift.json").read_text())
+    assert gif["path"] == str(tmp_path / "gifs" / "shift.gif")
+    assert sidecar["schedule"] == "0.9,0.1@0;0.1,0.9@4" and sidecar["switch_steps"] == [4]
+    assert sidecar["segments"] == [
+        {"preference": [0.9, 0.1], "from_step": 0, "in_force_from_step": 0},
+        {"preference": [0.1, 0.9], "from_step": 4, "in_force_from_step": 4}]
+    assert (sidecar["steps"], sidecar["frames"]) == (8, 5)  # the start, then every 2nd step
+    assert iio.imread(gif["path"], index=None).shape[1:3] == (72, 96)
+    episode = render.render_episode(CHEETAH, render.preference_schedule(
+        np.repeat([[0.9, 0.1], [0.1, 0.9]], 4, axis=0), 2), max_steps=8, frame_every=8)
+    np.testing.assert_allclose(list(sidecar["returns"].values()), episode.returns)
+    with pytest.raises(PreferenceError, match="the switch at step 4 would not be rendered"):
+        render.render_shift(CHEETAH, "0.9,0.1@0;0.1,0.9@4", tmp_path / "late", steps=4)
+    assert not (tmp_path / "late").exists()
+
+
 # --- the OpenGL backend ---------------------------------------------------------------------
 def test_backend_choice_respects_the_user_and_falls_back(monkeypatch):
     monkeypatch.delenv("MUJOCO_GL", raising=False)
@@ -252,6 +273,7 @@ def no_work(monkeypatch):
         raise AssertionError("work started although a value is wrong")
 
     monkeypatch.setattr(render, "render_front", refuse)
+    monkeypatch.setattr(render, "render_shift", refuse)
     monkeypatch.setattr(render, "gl_backend", refuse)
     monkeypatch.setattr(e2m2.learn.policy, "load_policy", refuse)
 
@@ -288,6 +310,12 @@ def test_render_command_checks_every_flag_before_any_work(no_work, tmp_path, cap
         ([*run, "--every", "0"], "--every=0 is not allowed"),
         ([*run, "--size", "240by180"], "--size='240by180' is not allowed"),
         ([*run, "--seed", "-1"], "--seed=-1 is not allowed"),
+        ([*run, "--shift", "0.9,0.1@0;0.1,0.9@150", "--preferences", "0.5,0.5"],
+         "--shift and --preferences are not allowed together"),
+        ([*run, "--shift", "0.9,0.1@0;0.1,0.9@150", "--steps", "100"],
+         "the switch at step 150 would not be rendered"),
+        ([*run, "--shift", "0.9,0.1@0"], "--shift='0.9,0.1@0' is not allowed"),
+        ([*run, "--shift", "0.9,0.1@0;0.1,0.9@1000"], "past the episode's last step 999"),
         (["--run-dir", str(CHEETAH), "--out", str(tmp_path / "a_file")], "it is a file"),
     ]
     for argv, message in cases:

@@ -597,3 +597,56 @@ def render_front(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None =
             bar.close()
         stage.close()
     return written
+
+
+SHIFT_GIF = "shift"
+"""File stem of a rendered preference-shift episode (``shift.gif`` and ``shift.json``)."""
+
+
+def render_shift(run_dir: str | os.PathLike, schedule: Any,
+                 out_dir: str | os.PathLike | None = None, *, steps: int = DEFAULT_STEPS,
+                 seed: int | None = None, width: int = WIDTH, height: int = HEIGHT,
+                 fps: int = FPS, frame_every: int = FRAME_EVERY, camera: Any = None,
+                 progress: bool = False) -> dict[str, Any]:
+    """A GIF of one episode whose preference follows ``schedule`` (a
+    :class:`e2m2.preferences.PreferenceSchedule` or its text, e.g.
+    ``"0.9,0.1@0;0.1,0.9@150"``) for ``steps`` steps, into ``out_dir`` (default
+    ``<run_dir>/gifs``): ``shift.gif`` and ``shift.json`` (the schedule, its switch steps, the
+    returns before and after each switch, steps, terminated, seed, frames, size).
+
+    Raises:
+        PreferenceError: a schedule that does not fit the run's scenario, or a switch at or
+            after ``steps`` (it would not be seen).
+    """
+    from e2m2.eval.shift import parse_shift
+    from e2m2.runs import read_config
+
+    run_dir = Path(run_dir)
+    out = run_dir / GIF_DIR if out_dir is None else Path(out_dir)
+    _check_video(fps, frame_every)
+    env = read_config(run_dir)["config"]["env"]
+    if isinstance(schedule, str):
+        schedule = parse_shift(schedule, env, what="shift")
+    late = [s for s in schedule.switch_steps if s >= steps]
+    if late:
+        raise PreferenceError(f"shift={str(schedule)!r} is not allowed with steps={steps}: the "
+                              f"switch at step {late[0]} would not be rendered; switches below "
+                              f"{steps}, or more steps")
+    start = time.perf_counter()
+    episode = render_episode(run_dir, schedule, seed=seed, width=width, height=height, fps=fps,
+                             max_steps=steps, camera=camera, frame_every=frame_every,
+                             progress=progress)
+    gif = write_gif(episode.frames, out / f"{SHIFT_GIF}.gif", fps)
+    sidecar = {
+        "env": env, "schedule": str(schedule), "switch_steps": list(schedule.switch_steps),
+        "segments": [{"preference": list(w), "from_step": a, "in_force_from_step": b}
+                     for w, a, b in zip(schedule.preferences, schedule.starts, schedule.ends,
+                                        strict=True)],
+        "objectives": list(episode.objective_names),
+        "returns": dict(zip(episode.objective_names, episode.returns.tolist(), strict=True)),
+        "steps": episode.steps, "terminated": episode.terminated, "episode_seed": episode.seed,
+        "frames": len(episode.frames), "fps": fps, "frame_every": frame_every, "width": width,
+        "height": height, "seconds": round(episode.seconds, 2), "gif": gif.name,
+        "bytes": gif.stat().st_size, "render_s": round(time.perf_counter() - start, 2)}
+    atomic_write_json(out / f"{SHIFT_GIF}.json", sidecar)
+    return {**sidecar, "path": str(gif)}

@@ -278,6 +278,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         gl_backend,
         parse_preferences,
         render_front,
+        render_shift,
     )
     from e2m2.runs import IncompleteRunError, RunDir, read_config
 
@@ -294,6 +295,19 @@ def cmd_render(args: argparse.Namespace) -> int:
     if scenario.kind != "mamujoco":
         raise BadInput(f"--run-dir={args.run_dir!r} is not allowed: {env} is not a MuJoCo "
                        "robot, there is nothing to render")
+    if args.shift is not None and args.preferences is not None:
+        raise BadInput("--shift and --preferences are not allowed together: --shift renders "
+                       "one episode whose w follows the schedule, --preferences one GIF per w")
+    schedule = None
+    if args.shift is not None:
+        from e2m2.eval.shift import parse_shift
+
+        schedule = parse_shift(args.shift, env, what="--shift")
+        late = [step for step in schedule.switch_steps if step >= args.steps]
+        if late:
+            raise BadInput(f"--shift={args.shift!r} is not allowed with --steps={args.steps}: "
+                           f"the switch at step {late[0]} would not be rendered; switches "
+                           f"below --steps, or more --steps")
     text = args.preferences
     if text is None:
         text = ";".join(",".join(f"{x:g}" for x in w) for w in FRONT_PREFERENCES)
@@ -318,9 +332,16 @@ def cmd_render(args: argparse.Namespace) -> int:
     except RenderBackendError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_ERROR
-    written = render_front(run.path, out, preferences, steps=args.steps, seed=args.seed,
-                           width=int(width), height=int(height), fps=args.fps,
-                           frame_every=args.every, progress=True)
+    if schedule is not None:
+        written = [render_shift(run.path, schedule, out, steps=args.steps, seed=args.seed,
+                                width=int(width), height=int(height), fps=args.fps,
+                                frame_every=args.every, progress=True)]
+        for gif in written:
+            gif["preference"] = gif["schedule"]
+    else:
+        written = render_front(run.path, out, preferences, steps=args.steps, seed=args.seed,
+                               width=int(width), height=int(height), fps=args.fps,
+                               frame_every=args.every, progress=True)
     for gif in written:
         returns = ", ".join(f"{k} {v:.4g}" for k, v in gif["returns"].items())
         print(f"wrote {gif['path']} ({gif['bytes'] / 1024:.0f} kB, {gif['frames']} frames, "
@@ -410,6 +431,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the robots' 0.05 s steps, 2x real time)")
     p.add_argument("--size", default="240x180", help="frame size WIDTHxHEIGHT (default: 240x180)")
     p.add_argument("--seed", type=int, help="episode reset seed (default: the run's eval_seed)")
+    p.add_argument("--shift", metavar="W@STEP;...",
+                   help='render one episode whose w follows this schedule instead (as evaluate '
+                        '--shift, e.g. "0.9,0.1@0;0.1,0.9@150"): <out>/shift.gif and shift.json')
     p.set_defaults(func=cmd_render)
     return parser
 
