@@ -155,6 +155,11 @@ def test_settling_time():
     # a blip after a good stretch restarts the count
     assert settling_time([0, 1, 1, 0, 1, 1], base, window=1) == 4
     assert settling_time([], [], window=2) is None
+    # a baseline whose own (1-step) average swings between 0 and 1 (std 0.5): the band is
+    # 2 x 0.5 = 1.0, not 10% of its mean 0.5, so a shift episode 0.8 off has settled, 1.2 not
+    swinging = np.array([0.0, 1.0] * 3)
+    assert settling_time(swinging + 0.8, swinging, window=1) == 0
+    assert settling_time(np.r_[swinging[:2] + 1.2, swinging[2:]], swinging, window=1) == 2
     with pytest.raises(ValueError, match="same length"):
         settling_time([1.0], [1.0, 1.0])
 

@@ -28,8 +28,11 @@ its baseline:
   fall after the switch; it is *caused by the switch* when the baseline episode with
   ``w_k`` (same seed) did not terminate at all;
 - *settling time* (:func:`settling_time`): the steps from ``r`` until the leading
-  ``settle_window``-step average of :math:`u_t` stays within
-  ``settle_rtol * mean|b_t| + SETTLE_ATOL`` of the same average of :math:`b_t`, compared over
+  ``settle_window``-step average of :math:`u_t` stays within ``max(settle_rtol * mean|b_t|,
+  SETTLE_NOISE * std(bbar_t)) + SETTLE_ATOL`` of the same average ``bbar_t`` of :math:`b_t`
+  (10% of the baseline's level, or twice the baseline's own swings where its gait swings by
+  more than that: a reward near 0 per step would otherwise ask for a band narrower than the
+  constant-w episode itself keeps), compared over
   the steps from ``r`` at which both episodes still run and before ``n``. A *leading* average
   (steps ``t .. t + window - 1``) is used so that a window does not delay the settling time
   by its own length, as a trailing one would: a policy whose reward matches the baseline's
@@ -68,6 +71,10 @@ SETTLE_WINDOW = 20
 """Steps of the leading average that settling compares (about one Ant gait cycle)."""
 SETTLE_RTOL = 0.1
 """Settling tolerance, relative to the baseline's mean absolute per-step scalarised reward."""
+SETTLE_NOISE = 2.0
+"""The settling band is at least this many standard deviations of the baseline's own leading
+average over the compared steps (a gait's reward swings step to step; the shift episode is
+settled once it stays within the swings of the episode that held the new w from the start)."""
 SETTLE_ATOL = 1e-9
 """Absolute slack of the settling tolerance (float rounding when the rewards are equal)."""
 
@@ -101,7 +108,8 @@ def settling_time(shift: Any, baseline: Any, window: int = SETTLE_WINDOW,
         shift, baseline: per-step scalarised rewards of the two episodes over the compared
             steps (index 0 = the step from which the new preference is in force), same length.
         window: steps of the leading average (:func:`leading_average`).
-        rtol, atol: the tolerance is ``rtol * mean(|baseline|) + atol``.
+        rtol, atol: the tolerance is ``max(rtol * mean(|baseline|), SETTLE_NOISE *
+            std(leading average of baseline)) + atol``.
 
     Returns:
         The first index ``k`` such that the leading averages of the two series differ by at
@@ -116,8 +124,9 @@ def settling_time(shift: Any, baseline: Any, window: int = SETTLE_WINDOW,
         raise ValueError(f"rtol={rtol!r}, atol={atol!r} are not allowed: numbers >= 0")
     if len(a) == 0:
         return None
-    tolerance = rtol * float(np.mean(np.abs(b))) + atol
-    off = np.abs(leading_average(a, window) - leading_average(b, window)) > tolerance
+    level = leading_average(b, window)
+    tolerance = max(rtol * float(np.mean(np.abs(b))), SETTLE_NOISE * float(np.std(level))) + atol
+    off = np.abs(leading_average(a, window) - level) > tolerance
     if not off.any():
         return 0
     last = int(np.flatnonzero(off)[-1])
