@@ -107,7 +107,7 @@ run_seed       = $(patsubst seed%,%,$(notdir $*))
 
 # what 04_routing and 05_preference_shift (rules below) read and write
 comma := ,
-ROUTING_PREFERENCES ?= 21
+ROUTING_PREFERENCES ?= $(if $(filter smoke,$(PROFILE)),5,21)
 ROUTING_EPISODES    ?= 1
 # w switches from (0.9, 0.1) to (0.1, 0.9) half-way through the episode (1000 steps; 5 analytic)
 SHIFT      ?= 0.9$(comma)0.1@0;0.1$(comma)0.9@$(if $(filter Analytic-2,$(ENV_NAME)),2,500)
