@@ -337,8 +337,10 @@ def test_a_training_does_not_append_to_a_damaged_file(tmp_path):
 
 
 def test_the_sweep_notebook_stops_on_a_damaged_stored_sweep(results):
-    """02 on a shipped run (sweep, no policy) shows the stored sweep: read checked."""
+    """02 on a run trained elsewhere (sweep, no policy) shows the stored sweep: read checked.
+    (Shipped runs carry their policy.pt, so this copy drops it.)"""
     expected = DAMAGES["not_a_number_in_an_objective"](results)
+    _run(results, "moma-td3", 1).policy.unlink()
     with pytest.raises(ConfigError) as info:
         notebook_support.sweep_policy(_run(results, "moma-td3", 1).path, 100, 1)
     assert expected in str(info.value) and "\n" not in str(info.value)
