@@ -113,6 +113,9 @@ def _failing_cell_id(output: Path) -> str:
     raise AssertionError("no cell failed")
 
 
+# each case starts a papermill kernel (10-16 s here); the same checks run in-process in
+# tests/test_cli_inputs.py, so these run in make test-slow
+@pytest.mark.slow
 @pytest.mark.parametrize("notebook_name, parameters, message", [
     ("01_train.ipynb", ["-p", "total_steps", "-5"], "total_steps=-5 is not allowed"),
     # (every other parameter of every notebook: tests/test_cli_inputs.py, in-process)

@@ -56,6 +56,8 @@ def _targets(results_dir: Path) -> list[Path]:
             + [results_dir / "smoke" / f for f in (*FIGURE_FILES, "summary.csv", "summary.md")])
 
 
+# the whole smoke reproduction (~3.5 min here; CI's first step runs it too): make test-slow
+@pytest.mark.slow
 def test_pipeline_writes_every_file_with_its_schema(pipeline):
     results_dir, done = pipeline
     assert PROFILE_SEEDS["smoke"] == (0,)
@@ -82,6 +84,16 @@ def test_pipeline_writes_every_file_with_its_schema(pipeline):
         data = (results_dir / "smoke" / name).read_bytes()
         assert data.startswith(b"\x89PNG" if name.endswith("png") else b"%PDF")
         assert len(data) > 10_000
+    # the analysis notebooks ran too: the router (04) and the preference shift (05)
+    figures = results_dir / "smoke" / "figures"
+    for stem in ("routing_Ant-2x4_weights", "routing_Ant-2x4_training",
+                 "routing_Ant-2x4_ablations", "preference_shift_Ant-2x4"):
+        assert (figures / f"{stem}.png").read_bytes().startswith(b"\x89PNG"), stem
+        assert (figures / f"{stem}.pdf").read_bytes().startswith(b"%PDF"), stem
+    ablations = pd.read_csv(results_dir / "smoke" / "routing_Ant-2x4_ablations.csv")
+    assert len(ablations) == 1 + 2 * 2 * 4  # unablated + (only, without) x 2 agents x 4 experts
+    for method in METHODS:
+        assert (_run_dir(results_dir, method) / "shift.csv").is_file()
     summary = pd.read_csv(results_dir / "smoke" / "summary.csv")
     assert summary["method"].tolist() == ["e2m2", "moma-td3"]
     assert summary["final_step"].tolist() == [cfg.total_steps] * 2
@@ -95,6 +107,8 @@ def test_pipeline_writes_every_file_with_its_schema(pipeline):
     assert out.index("Estimated time") < out.index("notebooks/01_train.ipynb")
 
 
+# the whole smoke reproduction (~3.5 min here; CI's first step runs it too): make test-slow
+@pytest.mark.slow
 def test_second_reproduce_trains_nothing(pipeline):
     results_dir, _ = pipeline
     dry = _make("-n", "reproduce", "PROFILE=smoke", f"RESULTS={results_dir}")
@@ -109,6 +123,8 @@ def test_second_reproduce_trains_nothing(pipeline):
     assert {p: p.stat().st_mtime_ns for p in _targets(results_dir)} == before
 
 
+# the whole smoke reproduction (~3.5 min here; CI's first step runs it too): make test-slow
+@pytest.mark.slow
 def test_make_figures_redraws_from_results_in_seconds(pipeline):
     results_dir, _ = pipeline
     figure = results_dir / "smoke" / "figures" / "figure1_hypervolume.png"
@@ -121,6 +137,8 @@ def test_make_figures_redraws_from_results_in_seconds(pipeline):
     assert seconds < 60, seconds  # a notebook start and two figures, no training
 
 
+# the whole smoke reproduction (~3.5 min here; CI's first step runs it too): make test-slow
+@pytest.mark.slow
 def test_a_failed_notebook_leaves_no_target(pipeline):
     results_dir, _ = pipeline
     target = results_dir / "smoke" / "Ant-2x4" / "no-such-method" / "seed0" / "run.json"
