@@ -422,12 +422,7 @@ class Learner:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` (same method, dims and number of runs required; which
         seeds a checkpoint belongs to is checked with its settings)."""
-        if state["method"] != self.cfg.method or list(state["dims"]) != self.dims.as_list():
-            raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
-                             f" this learner is {self.cfg.method} with {self.dims.as_list()}")
-        if len(state["seeds"]) != self.runs:
-            raise ValueError(f"learner state is for {len(state['seeds'])} runs (seeds "
-                             f"{list(state['seeds'])}); this learner trains {self.runs}")
+        _check_state_header(state, self.cfg.method, self.dims.as_list(), self.runs)
         for name, module in self._modules().items():
             module.load_state_dict(state[name])
         self.actor_optim.load_state_dict(state["actor_optim"])
@@ -435,6 +430,17 @@ class Learner:
         for generator, saved in zip(self.generators, state["generators"], strict=True):
             generator.set_state(saved)
         self.updates = int(state["updates"])
+
+
+def _check_state_header(state: dict[str, Any], method: str, dims: list[int], runs: int) -> None:
+    """A learner checkpoint's method, dims and number of runs must be this learner's (which
+    seeds it belongs to is checked with its settings)."""
+    if state["method"] != method or list(state["dims"]) != dims:
+        raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
+                         f" this learner is {method} with {dims}")
+    if len(state["seeds"]) != runs:
+        raise ValueError(f"learner state is for {len(state['seeds'])} runs (seeds "
+                         f"{list(state['seeds'])}); this learner trains {runs}")
 
 
 # --- IND MO-TD3: independent learners ------------------------------------------------------------
@@ -466,12 +472,7 @@ class _SubRunLearner:
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        if state["method"] != self.cfg.method or list(state["dims"]) != self.dims.as_list():
-            raise ValueError(f"learner state is for {state['method']} with dims {state['dims']};"
-                             f" this learner is {self.cfg.method} with {self.dims.as_list()}")
-        if len(state["seeds"]) != self.runs:
-            raise ValueError(f"learner state is for {len(state['seeds'])} runs (seeds "
-                             f"{list(state['seeds'])}); this learner trains {self.runs}")
+        _check_state_header(state, self.cfg.method, self.dims.as_list(), self.runs)
         inner = dict(state, method=self.inner.cfg.method, dims=self.inner.dims.as_list(),
                      seeds=list(self.inner.seeds))
         self.inner.load_state_dict(inner)
