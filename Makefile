@@ -62,10 +62,10 @@ $(KERNEL): $(STAMP)
 setup: $(STAMP) $(KERNEL) ## build .venv from environment.lock and register the `e2m2` Jupyter kernel
 
 lint: setup ## ruff check
-	$(VENV)/bin/ruff check e2m2 tests
+	$(VENV)/bin/ruff check e2m2 tests notebooks
 
 test: setup ## setup + ruff + pytest (slow tests excluded: make test-slow)
-	$(VENV)/bin/ruff check e2m2 tests
+	$(VENV)/bin/ruff check e2m2 tests notebooks
 	$(VENV)/bin/python -m pytest -q tests -m "not slow"
 
 test-slow: setup ## the slow tests (CI): the full fault battery (12 SIGKILLs, killed kernels, two makes at once), packaging

@@ -123,8 +123,9 @@ before ``switch_step`` and ``after_steps`` (``baseline_after_steps`` for the bas
 ``reached_step`` on, each window at most ``window`` steps and inside the segment;
 ``*_utility`` are the sums of the per-step rewards scalarised by the preference in force (the
 baseline's by the new one). ``settling_steps`` counts the steps from ``reached_step`` until
-the shift episode's ``settle_window``-step average scalarised reward stays within
-``settle_rtol`` of the baseline's (empty: it never did within the segment); see
+the shift episode's ``settle_window``-step average scalarised reward no longer falls below
+the baseline's by more than ``settle_rtol`` of its level (or twice its own swings; above it is
+settled; empty: it never did within the segment); see
 :func:`e2m2.eval.shift.settling_time`."""
 SHIFT_OBJECTIVE_PREFIXES = ("from_w_", "to_w_", "before_return_", "after_return_",
                             "baseline_after_return_")

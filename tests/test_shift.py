@@ -158,8 +158,13 @@ def test_settling_time():
     # a baseline whose own (1-step) average swings between 0 and 1 (std 0.5): the band is
     # 2 x 0.5 = 1.0, not 10% of its mean 0.5, so a shift episode 0.8 off has settled, 1.2 not
     swinging = np.array([0.0, 1.0] * 3)
-    assert settling_time(swinging + 0.8, swinging, window=1) == 0
-    assert settling_time(np.r_[swinging[:2] + 1.2, swinging[2:]], swinging, window=1) == 2
+    assert settling_time(swinging - 0.8, swinging, window=1) == 0
+    assert settling_time(np.r_[swinging[:2] - 1.2, swinging[2:]], swinging, window=1) == 2
+    # the band is one-sided: doing better than the baseline is no deficit, so a policy that
+    # overtakes the constant-w episode has settled (2 above for ever would never be "near" it)
+    assert settling_time([0, 3, 3, 3, 3, 3], base, window=1) == 1
+    assert settling_time(base + 2.0, base, window=2) == 0
+    assert settling_time([3, 3, 3, 3, 3, 0.5], base, window=1) is None  # lagging at the end
     with pytest.raises(ValueError, match="same length"):
         settling_time([1.0], [1.0, 1.0])
 

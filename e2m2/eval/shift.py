@@ -28,11 +28,14 @@ its baseline:
   fall after the switch; it is *caused by the switch* when the baseline episode with
   ``w_k`` (same seed) did not terminate at all;
 - *settling time* (:func:`settling_time`): the steps from ``r`` until the leading
-  ``settle_window``-step average of :math:`u_t` stays within ``max(settle_rtol * mean|b_t|,
-  SETTLE_NOISE * std(bbar_t)) + SETTLE_ATOL`` of the same average ``bbar_t`` of :math:`b_t`
-  (10% of the baseline's level, or twice the baseline's own swings where its gait swings by
-  more than that: a reward near 0 per step would otherwise ask for a band narrower than the
-  constant-w episode itself keeps), compared over
+  ``settle_window``-step average of :math:`u_t` no longer falls below the same average
+  ``bbar_t`` of :math:`b_t` by more than ``max(settle_rtol * mean|b_t|, SETTLE_NOISE *
+  std(bbar_t)) + SETTLE_ATOL`` (10% of the baseline's level, or twice the baseline's own
+  swings where its gait swings by more than that: a reward near 0 per step would otherwise ask
+  for a band narrower than the constant-w episode itself keeps). The band is one-sided: a
+  shift episode that does *better* than the episode that held the new w from the start has
+  no deficit left to recover (a two-sided band would call a policy that overtakes its
+  baseline unsettled for ever). Compared over
   the steps from ``r`` at which both episodes still run and before ``n``. A *leading* average
   (steps ``t .. t + window - 1``) is used so that a window does not delay the settling time
   by its own length, as a trailing one would: a policy whose reward matches the baseline's
@@ -74,7 +77,8 @@ SETTLE_RTOL = 0.1
 SETTLE_NOISE = 2.0
 """The settling band is at least this many standard deviations of the baseline's own leading
 average over the compared steps (a gait's reward swings step to step; the shift episode is
-settled once it stays within the swings of the episode that held the new w from the start)."""
+settled once it no longer lags by more than the swings of the episode that held the new w
+from the start)."""
 SETTLE_ATOL = 1e-9
 """Absolute slack of the settling tolerance (float rounding when the rewards are equal)."""
 
@@ -102,7 +106,7 @@ def leading_average(values: Any, window: int) -> np.ndarray:
 
 def settling_time(shift: Any, baseline: Any, window: int = SETTLE_WINDOW,
                   rtol: float = SETTLE_RTOL, atol: float = SETTLE_ATOL) -> int | None:
-    """Steps after which the shift episode's scalarised reward stays on the baseline's.
+    """Steps after which the shift episode's scalarised reward no longer lags the baseline's.
 
     Args:
         shift, baseline: per-step scalarised rewards of the two episodes over the compared
@@ -112,9 +116,10 @@ def settling_time(shift: Any, baseline: Any, window: int = SETTLE_WINDOW,
             std(leading average of baseline)) + atol``.
 
     Returns:
-        The first index ``k`` such that the leading averages of the two series differ by at
-        most the tolerance at every ``t >= k``; ``None`` when they differ at the last one (the
-        shift episode did not settle in the compared steps) or there is nothing to compare.
+        The first index ``k`` such that the shift episode's leading average is at least the
+        baseline's minus the tolerance at every ``t >= k`` (above the baseline is settled);
+        ``None`` when it lags at the last one (the shift episode did not settle in the
+        compared steps) or there is nothing to compare.
     """
     a, b = np.asarray(shift, dtype=np.float64), np.asarray(baseline, dtype=np.float64)
     if a.shape != b.shape or a.ndim != 1:
@@ -126,7 +131,7 @@ def settling_time(shift: Any, baseline: Any, window: int = SETTLE_WINDOW,
         return None
     level = leading_average(b, window)
     tolerance = max(rtol * float(np.mean(np.abs(b))), SETTLE_NOISE * float(np.std(level))) + atol
-    off = np.abs(leading_average(a, window) - level) > tolerance
+    off = leading_average(a, window) < level - tolerance  # one-sided: a lead is no deficit
     if not off.any():
         return 0
     last = int(np.flatnonzero(off)[-1])
