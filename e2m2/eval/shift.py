@@ -64,7 +64,7 @@ import numpy as np
 import pandas as pd
 
 from e2m2.envs import get_scenario, make_batched
-from e2m2.eval.sweep import Policy
+from e2m2.eval.rollout import Policy, lockstep_rollout
 from e2m2.preferences import PreferenceError, PreferenceSchedule
 from e2m2.runs import RunDir, preference_column
 
@@ -348,39 +348,30 @@ class ShiftEvaluator:
         """Run every shift and baseline episode to its end; see the module docstring."""
         env, k = self.env, self.episodes
         copies, horizon, d = env.num_envs, env.max_episode_steps, env.n_objectives
-        obs, _ = env.reset(seed=[self.eval_seed + c % k for c in range(copies)])
         w_t = self.schedule.at(np.arange(horizon))
         preferences = np.zeros((copies, d))
         preferences[k:] = self._held
-        rewards = np.zeros((copies, horizon, d))
-        lengths = np.zeros(copies, dtype=np.int64)
-        terminated = np.zeros(copies, dtype=bool)
-        active = np.ones(copies, dtype=bool)
-        actions = np.zeros((copies, env.n_agents, env.action_dim))
-        steps = 0
+
+        def preferences_at(t: int) -> np.ndarray:
+            # block 0 follows the schedule; the baseline blocks hold their segment's w
+            preferences[:k] = w_t[t]
+            return preferences
+
         bar = None
         if progress:
             from tqdm.auto import tqdm
 
             bar = tqdm(total=horizon, desc="preference shift", unit="step", leave=False,
                        mininterval=1.0, miniters=max(1, horizon // 20))
-        t = 0
-        while active.any() and t < horizon:
-            idx = np.flatnonzero(active)
-            preferences[:k] = w_t[t]
-            actions[:] = 0.0
-            actions[idx] = policy(obs[idx], preferences[idx])
-            obs, reward, term, trunc, _ = env.step(actions, active=active)
-            rewards[idx, t] = reward[idx]
-            lengths[idx] += 1
-            steps += len(idx)
-            terminated |= term & active
-            active &= ~(term | trunc)
-            t += 1
+        try:
+            rollout = lockstep_rollout(
+                env, policy, [self.eval_seed + c % k for c in range(copies)], preferences_at,
+                keep_rewards=True,
+                on_step=None if bar is None else lambda t, ended: bar.update(1))
+        finally:
             if bar is not None:
-                bar.update(1)
-        if bar is not None:
-            bar.close()
+                bar.close()
+        rewards, lengths, terminated = rollout.rewards, rollout.lengths, rollout.terminated
         n = self.schedule.n_segments
         return ShiftResult(
             schedule=self.schedule, objective_names=tuple(env.objective_names),
@@ -388,7 +379,7 @@ class ShiftEvaluator:
             baseline_rewards=rewards[k:].reshape(n, k, horizon, d),
             baseline_lengths=lengths[k:].reshape(n, k),
             baseline_terminated=terminated[k:].reshape(n, k),
-            eval_seed=self.eval_seed, env_steps=steps)
+            eval_seed=self.eval_seed, env_steps=rollout.env_steps)
 
 
 def evaluate_shift(env_name: str, policy: Policy, schedule: PreferenceSchedule | str,

@@ -13,18 +13,18 @@ A *policy* is any callable ``policy(obs [B, agents, obs_dim], w [B, d]) -> actio
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
 from e2m2.envs import get_scenario, make_batched
+from e2m2.eval.rollout import Policy, lockstep_rollout
 from e2m2.preferences import validate_preferences
 from e2m2.runs import objective_columns
 
-Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
-
+__all__ = ["Policy", "SweepEvaluator", "SweepResult", "evaluate_sweep", "random_policy",
+           "zero_policy"]
 
 def random_policy(action_dim: int, seed: int = 0) -> Policy:
     """Uniform random torques in [-1, 1] (ignores the preference), from its own generator."""
@@ -98,43 +98,28 @@ class SweepEvaluator:
 
     def run(self, policy: Policy, progress: bool = False) -> SweepResult:
         """Run every (preference, episode) to its end; see the module docstring."""
-        env = self.env
-        n, k, copies = len(self.preferences), self.episodes, env.num_envs
-        obs, _ = env.reset(seed=[self.eval_seed + c for c in range(copies)])
-        returns = np.zeros((copies, env.n_objectives))
-        lengths = np.zeros(copies, dtype=np.int64)
-        terminated = np.zeros(copies, dtype=bool)
-        active = np.ones(copies, dtype=bool)
-        actions = np.zeros((copies, env.n_agents, env.action_dim))
-        steps = 0
+        n, k, copies = len(self.preferences), self.episodes, self.env.num_envs
         bar = None
         if progress:
             from tqdm.auto import tqdm
 
             bar = tqdm(total=copies, desc="sweep", unit="episode", leave=False)
-        while active.any():
-            idx = np.flatnonzero(active)
-            actions[:] = 0.0
-            actions[idx] = policy(obs[idx], self._copy_preferences[idx])
-            obs, rewards, term, trunc, _ = env.step(actions, active=active)
-            returns[idx] += rewards[idx]
-            lengths[idx] += 1
-            steps += len(idx)
-            terminated |= term
-            done = (term | trunc) & active
-            active &= ~done
-            if bar is not None and done.any():
-                bar.update(int(done.sum()))
-        if bar is not None:
-            bar.close()
+        try:
+            rollout = lockstep_rollout(
+                self.env, policy, [self.eval_seed + c for c in range(copies)],
+                self._copy_preferences,
+                on_step=None if bar is None else lambda t, ended: bar.update(ended))
+        finally:
+            if bar is not None:
+                bar.close()
         shape = (k, n)
         return SweepResult(
             preferences=self.preferences,
-            episode_returns=returns.reshape(k, n, -1).transpose(1, 0, 2),
-            episode_lengths=lengths.reshape(shape).T,
-            terminated=terminated.reshape(shape).T,
-            objective_names=tuple(env.objective_names),
-            env_steps=steps)
+            episode_returns=rollout.returns.reshape(k, n, -1).transpose(1, 0, 2),
+            episode_lengths=rollout.lengths.reshape(shape).T,
+            terminated=rollout.terminated.reshape(shape).T,
+            objective_names=tuple(self.env.objective_names),
+            env_steps=rollout.env_steps)
 
 
 def evaluate_sweep(env_name: str, policy: Policy, preferences: np.ndarray,

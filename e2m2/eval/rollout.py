@@ -1,0 +1,79 @@
+"""Lockstep rollouts: every copy of a batched environment runs one evaluation episode at once.
+
+The preference sweep (:mod:`e2m2.eval.sweep`) and the preference shift (:mod:`e2m2.eval.shift`)
+both run N deterministic episodes on one batched environment built with ``autoreset=False``:
+each step the policy acts for the copies still running, finished copies drop out (the stepper
+skips them at no cost) and the loop ends when every episode has ended. They differ only in the
+preference each copy sees at a step (held for the whole episode, or switched on a schedule)
+and in what they keep (summed returns, or every step's reward vector), so both are this one
+function with those two choices as arguments.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""``policy(obs [B, agents, obs_dim], w [B, d]) -> actions [B, agents, action_dim]``."""
+
+
+@dataclass(frozen=True)
+class Rollout:
+    """What :func:`lockstep_rollout` measured, one row per env copy."""
+
+    returns: np.ndarray
+    """``[N, d]`` summed reward vectors (undiscounted episode returns)."""
+    lengths: np.ndarray
+    """``[N]`` steps each episode lasted."""
+    terminated: np.ndarray
+    """``[N]`` True where the episode ended by termination (the robot fell), not truncation."""
+    rewards: np.ndarray | None
+    """``[N, T, d]`` every step's reward vector (``T`` = the env's episode horizon, zeros after an
+    episode's end) when ``keep_rewards``, else None."""
+    env_steps: int
+    """Environment steps simulated over all copies."""
+
+
+def lockstep_rollout(env, policy: Policy, seeds: list[int],
+                     preferences: np.ndarray | Callable[[int], np.ndarray], *,
+                     keep_rewards: bool = False,
+                     on_step: Callable[[int, int], None] | None = None) -> Rollout:
+    """Run one episode in each of ``env``'s copies, all in lockstep, to its end.
+
+    ``env`` is a batched environment built with ``autoreset=False`` (``make_batched``), reset
+    with ``seeds`` (one per copy). ``preferences`` is the ``[N, d]`` weights each copy's policy
+    sees throughout, or a function of the step ``t`` returning them (a schedule). ``on_step(t,
+    ended)`` is called after each step with the number of episodes that ended at it (for
+    progress bars). Episodes never outlive ``env.max_episode_steps``.
+    """
+    copies, d, horizon = env.num_envs, env.n_objectives, env.max_episode_steps
+    held = None if callable(preferences) else np.asarray(preferences, dtype=float)
+    obs, _ = env.reset(seed=seeds)
+    returns = np.zeros((copies, d))
+    rewards = np.zeros((copies, horizon, d)) if keep_rewards else None
+    lengths = np.zeros(copies, dtype=np.int64)
+    terminated = np.zeros(copies, dtype=bool)
+    active = np.ones(copies, dtype=bool)
+    actions = np.zeros((copies, env.n_agents, env.action_dim))
+    steps = t = 0
+    while active.any() and t < horizon:
+        idx = np.flatnonzero(active)
+        w = held if held is not None else preferences(t)
+        actions[:] = 0.0
+        actions[idx] = policy(obs[idx], w[idx])
+        obs, reward, term, trunc, _ = env.step(actions, active=active)
+        returns[idx] += reward[idx]
+        if rewards is not None:
+            rewards[idx, t] = reward[idx]
+        lengths[idx] += 1
+        steps += len(idx)
+        terminated |= term & active
+        ended = (term | trunc) & active
+        active &= ~ended
+        t += 1
+        if on_step is not None:
+            on_step(t, int(ended.sum()))
+    return Rollout(returns=returns, lengths=lengths, terminated=terminated, rewards=rewards,
+                   env_steps=steps)
