@@ -55,7 +55,6 @@ from pathlib import Path
 from typing import Any
 
 from e2m2.config import (
-    METHODS,
     PROFILE_DEFAULTS,
     PROFILE_SEEDS,
     PROFILE_SWEEP_PREFERENCES,
@@ -65,8 +64,8 @@ from e2m2.config import (
     parse_seeds,
 )
 from e2m2.launch.cli import EXIT_ERROR, EXIT_OK, BadInput
-from e2m2.launch.plan import RunPlan, add_selection_arguments, fleets_of, parse_words
-from e2m2.runs import POLICY_FILE, RUN_FILE, RunDir, check_profile, fleet_dir
+from e2m2.launch.plan import RunPlan, add_selection_arguments, parse_words, plan_runs
+from e2m2.runs import POLICY_FILE, RUN_FILE, check_profile
 
 try:  # the Slurm task is submitit's Checkpointable where submitit is installed
     from submitit.helpers import Checkpointable as _Checkpointable
@@ -96,14 +95,19 @@ class LaunchError(RuntimeError):
 
 
 # --- tasks -----------------------------------------------------------------------------------
-def task_configs(profile: str, env: str, method: str, seeds: Sequence[int], results_dir: str,
-                 overrides: dict[str, Any] | None = None) -> list[RunConfig]:
-    """The validated configs of one fleet task (ConfigError names a bad value)."""
-    overrides = dict(overrides or {})
+def check_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` when it sets none of :data:`TASK_FIELDS`; ConfigError otherwise."""
     clash = sorted(set(overrides) & set(TASK_FIELDS))
     if clash:
         raise ConfigError(f"overrides may not set {', '.join(clash)}: the launch sets them "
                           "itself")
+    return overrides
+
+
+def task_configs(profile: str, env: str, method: str, seeds: Sequence[int], results_dir: str,
+                 overrides: dict[str, Any] | None = None) -> list[RunConfig]:
+    """The validated configs of one fleet task (ConfigError names a bad value)."""
+    overrides = check_overrides(dict(overrides or {}))
     from e2m2.learn.loop import fleet_configs
 
     seeds = [int(s) for s in seeds]
@@ -235,27 +239,14 @@ def plan_tasks(profile: str, env: str, methods: Sequence[str], seeds: Sequence[i
         raise ConfigError(f"results_dir={results_dir!r} is not allowed: a non-empty path")
     results_dir = os.fspath(results_dir)
     seeds = parse_seeds(seeds if isinstance(seeds, str) else list(seeds), "seeds")
-    methods = list(methods)
-    if not methods:
-        raise ConfigError(f"methods={methods!r} is not allowed: at least one of "
-                          f"{', '.join(METHODS)}")
-    groups = [(method, fleet, task_configs(profile, env, method, fleet, results_dir, overrides))
-              for method in methods for fleet in fleets_of(seeds, fleet_size)]
-    plans, tasks = [], []
-    for method, fleet, cfgs in groups:  # every value is checked before a folder is read
-        runs = [RunDir(c.run_dir()) for c in cfgs]
-        left = [c for c, run in zip(cfgs, runs, strict=True) if not run.is_complete()]
-        checkpoint = (fleet_dir([c.run_dir() for c in left], [c.seed for c in left])
-                      if left else None)
-        for cfg, run in zip(cfgs, runs, strict=True):
-            resume = 0
-            if cfg in left and checkpoint.has_checkpoint() and run.metrics.is_file():
-                steps = run.read_metrics()["step"]
-                resume = int(steps.max()) if len(steps) else 0
-            plans.append(RunPlan(method, cfg.seed, cfg, run.is_complete(), resume,
-                                 run.has_sweep(), tuple(fleet)))
-        if left:
-            tasks.append(FleetTask(profile, env, method, tuple(fleet), results_dir, overrides))
+    check_overrides(overrides)
+    plans = plan_runs(profile, env, list(methods), seeds, results_dir, fleet_size,
+                      overrides=overrides)
+    # one task per fleet with a run left (the task gets the whole fleet, as make's rule does)
+    fleets = dict.fromkeys((p.method, p.fleet) for p in plans)
+    tasks = [FleetTask(profile, env, method, fleet, results_dir, overrides)
+             for method, fleet in fleets
+             if any(not p.complete for p in plans if (p.method, p.fleet) == (method, fleet))]
     return plans, tasks
 
 

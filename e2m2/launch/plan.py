@@ -105,12 +105,15 @@ def parse_seeds(text: str | Sequence[int | str]) -> list[int]:
 
 def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[int],
               results_dir: str, fleet_size: int | None = None,
-              precision: str | None = None, total_steps: int | None = None
-              ) -> list[RunPlan]:
+              precision: str | None = None, total_steps: int | None = None,
+              overrides: dict[str, Any] | None = None) -> list[RunPlan]:
     """The state of every (method, seed) run, the seeds grouped into fleets of
     ``fleet_size`` (None: one fleet per method), at ``precision`` and ``total_steps`` (None:
-    the profile's); validates the names (ConfigError)."""
-    extra: dict[str, Any] = {} if precision is None else {"precision": precision}
+    the profile's) and with any other config fields of ``overrides``; validates the names and
+    values (ConfigError)."""
+    extra: dict[str, Any] = dict(overrides or {})
+    if precision is not None:
+        extra["precision"] = precision
     if total_steps is not None:
         extra["total_steps"] = total_steps
     if not methods:
