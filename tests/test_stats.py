@@ -20,6 +20,7 @@ from e2m2.analysis.stats import (
     paired_differences,
     sample_std,
     summarize,
+    welch_detectable_difference,
     welch_test,
 )
 
@@ -220,11 +221,16 @@ def test_comparison_section_exact_lines(summary):
     assert lines[0] == "### E2M2 vs MOMA-AC (TD3, parameter-matched) on Ant-2x4"
     assert lines[2:6] == [
         "| metric | paired difference (e2m2 - moma-td3) | bootstrap 95% CI | Welch t | Welch p "
-        "| seeds |",
-        "|---|---|---|---|---|---|",
-        f"| HV | +4.00e+00 | [+2.00e+00, +5.00e+00] | +1.44 | {p:.3g} | 3 vs 3 (3 paired) |",
-        f"| EUM | +0.67 | [-2.00, +3.00] | +0.46 | {eum_p:.3g} | 3 vs 3 (3 paired) |",
+        "| seeds | detected with 80% power |",
+        "|---|---|---|---|---|---|---|",
+        # HV: std 4 and 2.65 over 3 seeds -> 12.28 (122.8% of the baseline's mean, 10);
+        # EUM's baseline mean is negative, so no share of it is given
+        f"| HV | +4.00e+00 | [+2.00e+00, +5.00e+00] | +1.44 | {p:.3g} | 3 vs 3 (3 paired) "
+        "| ±1.23e+01 (122.8%) |",
+        f"| EUM | +0.67 | [-2.00, +3.00] | +0.46 | {eum_p:.3g} | 3 vs 3 (3 paired) | ±6.99 |",
     ]
+    assert welch_detectable_difference(4.0, 3, math.sqrt(7.0), 3) == pytest.approx(12.276,
+                                                                                 abs=1e-3)
     assert "With 3 seeds per method, these tests have little power" in text
     # a summary without a baseline has no comparison
     assert comparison_markdown(summary[summary["method"] == "moma-td3"]) == ""
@@ -320,3 +326,40 @@ def test_sets_document_refuses_a_mixed_set_and_an_empty_folder(tmp_path):
     _fake_set(tmp_path / "dirty", "c" * 40, dirty=True)
     with pytest.raises(runs.ResultsFileError, match="not from one clean commit"):
         sets_document(tmp_path)
+
+
+# --- what a few seeds can detect ----------------------------------------------------------------
+@pytest.mark.parametrize("std_a, n_a, std_b, n_b", [
+    (1.0, 3, 1.0, 3), (1.0, 2, 1.0, 2), (1.0, 3, 2.0, 3), (3.0, 4, 1.0, 6), (1.0, 2, 0.0, 2)])
+def test_detectable_difference_is_found_by_welch_test_at_the_stated_power(std_a, n_a, std_b,
+                                                                          n_b):
+    # independent draws (not the function's own) through scipy's Welch test: the share of
+    # p < 0.05 at that true difference is 0.8 up to Monte Carlo error (about 0.002 each)
+    delta = welch_detectable_difference(std_a, n_a, std_b, n_b)
+    rng = np.random.default_rng(12345)
+    a = rng.normal(delta, std_a, size=(40_000, n_a))
+    b = rng.normal(0.0, std_b, size=(40_000, n_b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = scipy_stats.ttest_ind(a, b, axis=1, equal_var=False).pvalue
+    assert np.mean(p < 0.05) == pytest.approx(0.8, abs=0.01)
+
+
+def test_detectable_difference_known_values_and_edges():
+    # 3 seeds per method need 3.5 sigma with Welch's test; the pooled noncentral-t formula's
+    # 3.07 sigma (Cohen's table) is too optimistic for it; 2 seeds need 10.4 sigma
+    assert welch_detectable_difference(1.0, 3, 1.0, 3) == pytest.approx(3.51, abs=0.02)
+    assert welch_detectable_difference(1.0, 2, 1.0, 2) == pytest.approx(10.4, abs=0.1)
+    # large samples: (z_0.975 + z_0.8) * se (10,000 simulations: about 0.5% Monte Carlo error)
+    se = math.sqrt(2 / 500)
+    assert welch_detectable_difference(1.0, 500, 1.0, 500, n_simulations=10_000) == \
+        pytest.approx((scipy_stats.norm.ppf(0.975) + scipy_stats.norm.ppf(0.8)) * se, rel=1.5e-2)
+    # scale equivariance, determinism, the edges
+    assert welch_detectable_difference(100.0, 3, 100.0, 3) == pytest.approx(
+        100 * welch_detectable_difference(1.0, 3, 1.0, 3), rel=1e-9)
+    assert welch_detectable_difference(2.0, 4, 1.0, 3) == welch_detectable_difference(2.0, 4,
+                                                                                     1.0, 3)
+    assert welch_detectable_difference(0.0, 3, 0.0, 3) == 0.0
+    assert math.isnan(welch_detectable_difference(1.0, 1, 1.0, 3))
+    assert math.isnan(welch_detectable_difference(math.nan, 3, 1.0, 3))
+    with pytest.raises(ValueError, match="power=1.5 are not allowed"):
+        welch_detectable_difference(1.0, 3, 1.0, 3, power=1.5)

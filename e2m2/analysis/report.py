@@ -18,7 +18,13 @@ from typing import Any
 import pandas as pd
 
 from e2m2.analysis import plots
-from e2m2.analysis.stats import COMPARED_METRICS, summarize
+from e2m2.analysis.stats import (
+    COMPARED_METRICS,
+    DETECTION_ALPHA,
+    DETECTION_POWER,
+    summarize,
+    welch_detectable_difference,
+)
 from e2m2.analysis.style import format_point
 from e2m2.config import ConfigError
 from e2m2.io import atomic_write_text
@@ -175,6 +181,19 @@ def _signed(value: float, scientific: bool, magnitude: float) -> str:
     return text if text.startswith("-") else "+" + text
 
 
+def _detectable(row: dict[str, Any], base: dict[str, Any], name: str, scientific: bool,
+                magnitude: float) -> str:
+    """The cell of the 80%-power difference of metric ``name`` (candidate ``row`` against
+    ``base``, from their std and seeds; :func:`e2m2.analysis.stats.welch_detectable_difference`),
+    with its share of the baseline's mean where that is positive."""
+    delta = welch_detectable_difference(float(row[f"{name}_std"]), int(row["n_seeds"]),
+                                        float(base[f"{name}_std"]), int(base["n_seeds"]))
+    if not math.isfinite(delta):
+        return "n/a"
+    text = _scientific(delta) if scientific else _format_number(delta, magnitude)
+    return f"±{text} ({delta / magnitude:.1%})" if magnitude > 0 else f"±{text}"
+
+
 def comparison_markdown(summary: pd.DataFrame) -> str:
     """Per env, the candidate against its baseline (the rows of
     :func:`e2m2.analysis.stats.summarize` that name a baseline): for HV and EUM the paired
@@ -192,7 +211,8 @@ def comparison_markdown(summary: pd.DataFrame) -> str:
         n_common = row.get("n_common_seeds")
         n_common = int(n_common) if n_common is not None and math.isfinite(n_common) else 0
         header = ["metric", f"paired difference ({row['method']} - {baseline})",
-                  "bootstrap 95% CI", "Welch t", "Welch p", "seeds"]
+                  "bootstrap 95% CI", "Welch t", "Welch p", "seeds",
+                  f"detected with {DETECTION_POWER:.0%} power"]
         lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
         for name in COMPARED_METRICS:
             scientific = name == "hypervolume"
@@ -207,13 +227,18 @@ def comparison_markdown(summary: pd.DataFrame) -> str:
                      interval,
                      f"{welch_t:+.2f}" if math.isfinite(welch_t) else "n/a",
                      f"{welch_p:.3g}" if math.isfinite(welch_p) else "n/a",
-                     f"{n_cand} vs {n_base} ({n_common} paired)"]
+                     f"{n_cand} vs {n_base} ({n_common} paired)",
+                     _detectable(row, base, name, scientific, magnitude)]
             lines.append("| " + " | ".join(cells) + " |")
         seeds = (f"{n_cand} seeds per method" if n_cand == n_base
                  else f"{n_cand} seeds of {row['method']} and {n_base} of {baseline}")
-        warning = (f"With {seeds}, these tests have little power: a large p is not evidence "
-                   "that the methods perform alike, and the percentile bootstrap interval over "
-                   "so few seeds is too narrow.")
+        warning = (f"With {seeds}, these tests have little power. The last column is the "
+                   "smallest true difference (either sign) that Welch's test at "
+                   f"p < {DETECTION_ALPHA:g} finds {DETECTION_POWER:.0%} of the time if the "
+                   "seeds' spread seen here were the true one (simulated; that spread is itself "
+                   "estimated from these few seeds); smaller true differences mostly give a "
+                   "large p. A large p is not evidence that the methods perform alike, and the "
+                   "percentile bootstrap interval over so few seeds is too narrow.")
         sections.append(f"### {method_style(row['method']).label} vs "
                         f"{method_style(baseline).label} on {row['env']}\n\n"
                         + "\n".join(lines) + "\n\n" + warning + "\n")

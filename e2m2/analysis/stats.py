@@ -184,6 +184,69 @@ def welch_test(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(result.statistic), float(result.pvalue)
 
 
+DETECTION_ALPHA = 0.05
+"""Level of the two-sided tests whose power :func:`welch_detectable_difference` reports."""
+DETECTION_POWER = 0.8
+"""Power at which :func:`welch_detectable_difference` reports the detectable difference."""
+
+
+def welch_detectable_difference(std_a: float, n_a: int, std_b: float, n_b: int,
+                                alpha: float = DETECTION_ALPHA,
+                                power: float = DETECTION_POWER,
+                                n_simulations: int = 100_000, seed: int = 0) -> float:
+    """The smallest true difference of two means that Welch's two-sided test at level
+    ``alpha`` (:func:`welch_test`) detects (p < ``alpha``) with probability ``power``, if the
+    two samples of ``n_a`` and ``n_b`` values were normal with standard deviations ``std_a``
+    and ``std_b``: what a set of that many seeds with that spread can and cannot resolve.
+
+    Welch's test estimates both variances and its degrees of freedom from the samples, so with
+    a few seeds its power is well below the noncentral-t formula of the pooled test (Cohen,
+    1988, ch. 2): at 3 seeds per method that formula's 80%-power difference (3.07 sigma) is
+    detected 69% of the time. The power is therefore computed by simulation, with common random
+    numbers: ``n_simulations`` pairs of normal samples (``np.random.default_rng(seed)``) whose
+    t statistic, degrees of freedom (Welch-Satterthwaite) and critical value do not depend on
+    the true difference ``delta``; sample ``i`` rejects at ``delta`` when ``|m_i + delta| >
+    t_{1-alpha/2, df_i} se_i``, and the returned ``delta`` is where the share of rejections
+    reaches ``power`` (bisection). Deterministic for a given ``seed``; its Monte Carlo error in
+    power is about ``sqrt(power (1 - power) / n_simulations)`` (0.0013 by default). For large
+    samples it tends to ``(z_{1-alpha/2} + z_{power}) se = 2.80 se``.
+
+    Returns NaN when either sample has fewer than 2 values or a non-finite standard deviation,
+    and 0 when both standard deviations are 0 (every difference is detected). With a few
+    seeds the standard deviations are themselves rough estimates: the result is an order of
+    magnitude, not a guarantee.
+    """
+    if not (0 < alpha < 1 and 0 < power < 1):
+        raise ValueError(f"alpha={alpha!r}, power={power!r} are not allowed: both in (0, 1)")
+    if not isinstance(n_simulations, numbers.Integral) or n_simulations < 100:
+        raise ValueError(f"n_simulations={n_simulations!r} is not allowed: an integer >= 100")
+    if n_a < 2 or n_b < 2 or not (math.isfinite(std_a) and math.isfinite(std_b)):
+        return math.nan
+    std_a, std_b = abs(float(std_a)), abs(float(std_b))
+    if std_a == 0 and std_b == 0:
+        return 0.0
+    rng = np.random.default_rng(seed)
+    a = rng.standard_normal((int(n_simulations), int(n_a))) * std_a
+    b = rng.standard_normal((int(n_simulations), int(n_b))) * std_b
+    var_a, var_b = a.var(axis=1, ddof=1) / n_a, b.var(axis=1, ddof=1) / n_b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        df = (var_a + var_b) ** 2 / (var_a ** 2 / (n_a - 1) + var_b ** 2 / (n_b - 1))
+    cutoff = scipy_stats.t.ppf(1 - alpha / 2, df) * np.sqrt(var_a + var_b)
+    centred = a.mean(axis=1) - b.mean(axis=1)
+
+    def detected(delta: float) -> float:
+        return float(np.mean(np.abs(centred + delta) > cutoff))
+
+    scale = math.sqrt(std_a ** 2 / n_a + std_b ** 2 / n_b)
+    low, high = 0.0, 4.0 * scale
+    while detected(high) < power:  # few seeds: heavy tails need a large difference
+        low, high = high, 2.0 * high
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        low, high = (low, middle) if detected(middle) >= power else (middle, high)
+    return float(high)
+
+
 COMPARED_METRICS = ("hypervolume", "eum")
 """Metrics whose candidate-minus-baseline difference :func:`summarize` tests."""
 COMPARISON_STATS = ("paired_diff_mean", "paired_diff_ci_low", "paired_diff_ci_high", "welch_t",
