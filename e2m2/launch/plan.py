@@ -149,7 +149,10 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
 
 def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
     """Time the units of :class:`Calibration` for a fleet of ``runs`` of ``cfg``'s method
-    (its network sizes and precision)."""
+    (its network sizes and precision), in this process's CPU seconds: a fleet is
+    single-threaded, so that is its wall time on a core of its own, whatever else the machine
+    is running while it calibrates (wall time would charge the calibration for that load)."""
+    cpu_clock = time.process_time
     import numpy as np
     import torch
 
@@ -179,27 +182,27 @@ def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
     counts = {"random": 0, "policy": 0}
     for step in range(n_steps):  # the training loop's collect-and-store, timed per kind
         kind = "random" if step < n_steps // 2 else "policy"
-        start = time.perf_counter()
+        start = cpu_clock()
         transitions, _ = collector.step(None if kind == "random" else learner.act)
         replay.add(*transitions.replay_rows())
-        durations[kind] += time.perf_counter() - start
+        durations[kind] += cpu_clock() - start
         counts[kind] += 1
     for _ in range(3):  # untimed: first calls allocate
         learner.update(replay.sample(algo.batch_size))
-    start = time.perf_counter()
+    start = cpu_clock()
     for _ in range(CALIBRATION_UPDATES):
         learner.update(replay.sample(algo.batch_size))
-    update_s = (time.perf_counter() - start) / CALIBRATION_UPDATES
+    update_s = (cpu_clock() - start) / CALIBRATION_UPDATES
 
     copies = cfg.n_eval_preferences * cfg.episodes_per_preference
     sweep_env = make_batched(cfg.env, copies, autoreset=False, observations=cfg.observations)
     sweep_obs, _ = sweep_env.reset(seed=list(range(copies)))
     weights = sample_simplex(rng, copies, dims.n_objectives)
     policy = learner.run_policy(0)  # a sweep acts with one run's policy
-    start = time.perf_counter()
+    start = cpu_clock()
     for _ in range(CALIBRATION_EVAL_STEPS):
         sweep_obs, *_ = sweep_env.step(policy(sweep_obs, weights))
-    eval_copy_step_s = (time.perf_counter() - start) / (CALIBRATION_EVAL_STEPS * copies)
+    eval_copy_step_s = (cpu_clock() - start) / (CALIBRATION_EVAL_STEPS * copies)
     return Calibration(durations["random"] / counts["random"],
                        durations["policy"] / counts["policy"], update_s, eval_copy_step_s)
 
@@ -388,10 +391,11 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     print(f"Assumptions: calibrated just now on this machine in {calibration_s:.1f} s "
           f"({CALIBRATION_ENV_STEPS} fleet steps and {CALIBRATION_UPDATES} fleet updates per "
           f"method and fleet size at the profile's network sizes and precision, one torch "
-          f"thread per fleet); every evaluation episode "
+          f"thread per fleet, timed in CPU seconds: a core of its own per fleet, so other "
+          f"load on the machine does not enter the estimate but makes the run slower); "
+          f"every evaluation episode "
           f"lasts the full {_episode_limit(env)} steps (an upper bound); "
-          f"{NOTEBOOK_START_S:.0f} s per notebook start; other load on the machine makes it "
-          "slower.")
+          f"{NOTEBOOK_START_S:.0f} s per notebook start.")
 
 
 def add_selection_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
