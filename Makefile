@@ -133,8 +133,8 @@ ifeq ($(RUNNER),local)
 reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) $(ROUTING_FILES) $(SHIFT_FILES) ## PROFILE=paper|quick|smoke|suite [ENV_NAME= SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION= TOTAL_STEPS= RUNNER=local|ray|slurm RAY_ADDRESS=]: train, sweep, draw
 	@echo "reproduce: done -> $(RESULTS)/$(PROFILE)/summary.md and $(RESULTS)/$(PROFILE)/figures/"
 else
-reproduce: | $(STAMP)
-	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
+reproduce: | $(STAMP) $(KERNEL)
+	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick, suite or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
 	$(PY) -m e2m2 launch --backend $(RUNNER) --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS)) $(LAUNCH_ARGS)
 	@mkdir -p $(EXECUTED)
 	$(if $(ROUTING_FILES),$(ROUTING_CMD))

@@ -36,6 +36,18 @@ def test_module_loads_no_training_stack(module):
     assert done.returncode == 0, done.stderr[-2000:]
 
 
+@pytest.mark.parametrize("module", ["e2m2.eval.rollout", "e2m2.eval.sweep"])
+def test_rollouts_sit_upstream_of_learn(module):
+    # the training loop evaluates through these: importing learn from them would be a cycle
+    code = (f"import sys\nimport {module}\n"
+            "later = sorted(m for m in sys.modules if m.startswith(('e2m2.learn', "
+            "'e2m2.analysis', 'e2m2.launch', 'e2m2.bench', 'torch')))\n"
+            "assert not later, later\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
 def test_run_file_names_live_in_runs_only():
     offenders = []
     for path in sorted(PACKAGE.rglob("*.py")):
