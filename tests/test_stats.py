@@ -13,9 +13,16 @@ import pytest
 from scipy import stats as scipy_stats
 
 from e2m2 import runs
-from e2m2.analysis.report import comparison_markdown, make_figures, moma_table, summary_document
+from e2m2.analysis.report import (
+    comparison_markdown,
+    curve_markdown,
+    make_figures,
+    moma_table,
+    summary_document,
+)
 from e2m2.analysis.stats import (
     SUMMARY_COLUMNS,
+    aggregate,
     paired_bootstrap_ci,
     paired_differences,
     sample_std,
@@ -249,6 +256,26 @@ def test_summary_document_keeps_its_tables_and_appends_moma_and_the_comparison(s
     with_sweep = summary_document(summary, "smoke", (0.0, -3000.0), 3, summary, 5)
     assert "## MOMA-AC's format: mean ± std over seeds (the final policies' sweeps)" in with_sweep
     assert with_sweep.count("### E2M2 vs MOMA-AC") == 2
+
+
+def test_curve_tables_are_the_mean_and_sem_at_every_step():
+    metrics = metrics_frame()
+    # moma-td3 misses the step-500 evaluation that e2m2 has: its cell is a dash
+    extra = metrics[(metrics["method"] == "e2m2") & (metrics["step"] == 1000)].assign(step=500)
+    curves = aggregate(pd.concat([metrics, extra], ignore_index=True))
+    assert curve_markdown(curves).splitlines() == [
+        "### Ant-2x4", "",
+        "| step | E2M2 | MOMA-AC (TD3, parameter-matched) |",
+        "|---|---|---|",
+        "| 0 | 0 ± 0 | 0 ± 0 |",
+        "| 500 | 14.0 ± 2.3 | – |",
+        "| 1,000 | 14.0 ± 2.3 | 10.0 ± 1.5 |",  # SEM sqrt(16 / 3) and sqrt(7 / 3)
+    ]
+    text = summary_document(summarize(metrics), "smoke", (0.0, -3000.0), 3,
+                            curves=aggregate(metrics))
+    assert text.endswith(curve_markdown(aggregate(metrics)))
+    assert "## Hypervolume at every training evaluation (Figure 1's data)" in text
+    assert curve_markdown(aggregate(metrics.iloc[:0])) == ""
 
 
 def test_make_figures_writes_the_moma_table_into_summary_md(tmp_path: Path):

@@ -22,6 +22,7 @@ from e2m2.analysis.stats import (
     COMPARED_METRICS,
     DETECTION_ALPHA,
     DETECTION_POWER,
+    aggregate,
     summarize,
     welch_detectable_difference,
 )
@@ -262,15 +263,36 @@ def _moma_sections(summary: pd.DataFrame, source: str) -> str:
     return text
 
 
+def curve_markdown(curves: pd.DataFrame) -> str:
+    """Figure 1's data as tables, one per env: a row per evaluation step, a column per method,
+    each cell the mean ± SEM across seeds (:func:`e2m2.analysis.stats.aggregate`'s frame;
+    "–" where a method was not evaluated at that step). "" for an empty frame."""
+    sections = []
+    for env, rows in curves.groupby("env", sort=True):
+        methods = list(dict.fromkeys(rows["method"]))
+        cells = {(r.method, int(r.step)): _mean_pm_sem(float(r.mean), float(r.sem))
+                 for r in rows.itertuples()}
+        header = ["step", *(method_style(m).label for m in methods)]
+        lines = [f"### {env}\n", "| " + " | ".join(header) + " |",
+                 "|" + "|".join(["---"] * len(header)) + "|"]
+        for step in sorted(set(rows["step"].astype(int))):
+            lines.append(f"| {step:,} | "
+                         + " | ".join(cells.get((m, step), "–") for m in methods) + " |")
+        sections.append("\n".join(lines) + "\n")
+    return "\n".join(sections)
+
+
 def summary_document(summary: pd.DataFrame, profile: str, reference_point: Sequence[float],
                      n_preferences: int | None = None,
                      sweep_summary: pd.DataFrame | None = None,
-                     sweep_preferences: int | None = None) -> str:
+                     sweep_preferences: int | None = None,
+                     curves: pd.DataFrame | None = None) -> str:
     """``summary.md``: a heading, :func:`summary_markdown`'s table of the runs' last training
     evaluation and, when every run has one, a second table of the final policies' own sweeps
     (``sweep.csv``, the data of Figure 2); then, for each of these summaries, MOMA-AC's table
     (:func:`moma_table`) and the candidate-vs-baseline tests per env
-    (:func:`comparison_markdown`)."""
+    (:func:`comparison_markdown`); last, with ``curves`` (:func:`e2m2.analysis.stats.aggregate`
+    of the hypervolume), the mean ± SEM at every evaluation (:func:`curve_markdown`)."""
     prefs = f", {n_preferences} preferences" if n_preferences else ""
     text = (f"# Summary: profile `{profile}`\n\n"
             f"Hypervolume reference point {format_point(reference_point)}; "
@@ -284,6 +306,10 @@ def summary_document(summary: pd.DataFrame, profile: str, reference_point: Seque
     text += _moma_sections(summary, "last training evaluation")
     if sweep_summary is not None:
         text += _moma_sections(sweep_summary, "the final policies' sweeps")
+    if curves is not None and not curves.empty:
+        text += ("\n## Hypervolume at every training evaluation (Figure 1's data)\n\n"
+                 "Mean ± SEM (ddof=1) across seeds at each evaluation step.\n\n"
+                 + curve_markdown(curves))
     return text
 
 
@@ -392,7 +418,8 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
             sweep_preferences = int(
                 sweeps.groupby(["method", "seed"])["pref_index"].nunique().max())
         document = summary_document(summary, profile, reference_point, n_preferences,
-                                    sweep_summary, sweep_preferences)
+                                    sweep_summary, sweep_preferences,
+                                    curves=aggregate(metrics.drop(columns="run_dir")))
     except ConfigError:
         raise
     except ValueError as err:
