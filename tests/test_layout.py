@@ -24,28 +24,30 @@ RUN_FILE_NAMES = ("metrics.csv", "evaluations.csv", "sweep.csv", "policy.pt", "r
 """File names of a run folder that only e2m2/runs.py may spell out."""
 
 
-@pytest.mark.parametrize("module", LIGHT_MODULES)
-def test_module_loads_no_training_stack(module):
+def assert_import_loads_none_of(module: str, exact: tuple[str, ...],
+                                prefixes: tuple[str, ...]) -> None:
+    """Import ``module`` in a fresh interpreter: none of the modules ``exact`` nor any module
+    whose name starts with one of ``prefixes`` may be loaded."""
     code = (f"import sys\nimport {module}\n"
-            f"heavy = sorted(m for m in {HEAVY!r} if m in sys.modules)\n"
+            f"heavy = sorted(m for m in {exact!r} if m in sys.modules)\n"
             "assert not heavy, heavy\n"
-            f"downstream = sorted(m for m in sys.modules if m.startswith({DOWNSTREAM!r}))\n"
-            "assert not downstream, downstream\n")
+            f"later = sorted(m for m in sys.modules if m.startswith({prefixes!r}))\n"
+            "assert not later, later\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120, check=False)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+@pytest.mark.parametrize("module", LIGHT_MODULES)
+def test_module_loads_no_training_stack(module):
+    assert_import_loads_none_of(module, HEAVY, DOWNSTREAM)
 
 
 @pytest.mark.parametrize("module", ["e2m2.eval.rollout", "e2m2.eval.sweep"])
 def test_rollouts_sit_upstream_of_learn(module):
     # the training loop evaluates through these: importing learn from them would be a cycle
-    code = (f"import sys\nimport {module}\n"
-            "later = sorted(m for m in sys.modules if m.startswith(('e2m2.learn', "
-            "'e2m2.analysis', 'e2m2.launch', 'e2m2.bench', 'torch')))\n"
-            "assert not later, later\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120, check=False)
-    assert done.returncode == 0, done.stderr[-2000:]
+    assert_import_loads_none_of(module, ("torch",), ("e2m2.learn", "e2m2.analysis",
+                                                     "e2m2.launch", "e2m2.bench"))
 
 
 def test_run_file_names_live_in_runs_only():

@@ -22,7 +22,6 @@ from e2m2.analysis.stats import (
     COMPARED_METRICS,
     DETECTION_ALPHA,
     DETECTION_POWER,
-    aggregate,
     summarize,
     welch_detectable_difference,
 )
@@ -406,7 +405,7 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
             evaluations = sweeps
         # everything is read and computed before the first file is written: a damaged input
         # leaves the previous figures and summary as they were
-        fig1, _ = plots.figure1_hypervolume(metrics, reference_point)
+        fig1, curves = plots.figure1_hypervolume(metrics, reference_point)
         fig2, _ = plots.figure2_pareto_fronts(evaluations, seed=seed,
                                               reference_point=reference_point)
         summary = summarize(metrics.drop(columns="run_dir"), baseline=BASELINE,
@@ -419,7 +418,7 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
                 sweeps.groupby(["method", "seed"])["pref_index"].nunique().max())
         document = summary_document(summary, profile, reference_point, n_preferences,
                                     sweep_summary, sweep_preferences,
-                                    curves=aggregate(metrics.drop(columns="run_dir")))
+                                    curves=curves)
     except ConfigError:
         raise
     except ValueError as err:

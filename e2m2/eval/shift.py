@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from tqdm.auto import tqdm
 
 from e2m2.envs import get_scenario, make_batched
 from e2m2.eval.rollout import Policy, lockstep_rollout
@@ -357,20 +358,11 @@ class ShiftEvaluator:
             preferences[:k] = w_t[t]
             return preferences
 
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=horizon, desc="preference shift", unit="step", leave=False,
-                       mininterval=1.0, miniters=max(1, horizon // 20))
-        try:
+        with tqdm(total=horizon, desc="preference shift", unit="step", leave=False,
+                  mininterval=1.0, miniters=max(1, horizon // 20), disable=not progress) as bar:
             rollout = lockstep_rollout(
                 env, policy, [self.eval_seed + c % k for c in range(copies)], preferences_at,
-                keep_rewards=True,
-                on_step=None if bar is None else lambda t, ended: bar.update(1))
-        finally:
-            if bar is not None:
-                bar.close()
+                keep_rewards=True, on_step=lambda t, ended: bar.update(1))
         rewards, lengths, terminated = rollout.rewards, rollout.lengths, rollout.terminated
         n = self.schedule.n_segments
         return ShiftResult(

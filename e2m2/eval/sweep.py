@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from tqdm.auto import tqdm
 
 from e2m2.envs import get_scenario, make_batched
 from e2m2.eval.rollout import Policy, lockstep_rollout
@@ -25,6 +26,7 @@ from e2m2.runs import objective_columns
 
 __all__ = ["Policy", "SweepEvaluator", "SweepResult", "evaluate_sweep", "random_policy",
            "zero_policy"]
+
 
 def random_policy(action_dim: int, seed: int = 0) -> Policy:
     """Uniform random torques in [-1, 1] (ignores the preference), from its own generator."""
@@ -99,19 +101,11 @@ class SweepEvaluator:
     def run(self, policy: Policy, progress: bool = False) -> SweepResult:
         """Run every (preference, episode) to its end; see the module docstring."""
         n, k, copies = len(self.preferences), self.episodes, self.env.num_envs
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=copies, desc="sweep", unit="episode", leave=False)
-        try:
+        with tqdm(total=copies, desc="sweep", unit="episode", leave=False,
+                  disable=not progress) as bar:
             rollout = lockstep_rollout(
                 self.env, policy, [self.eval_seed + c for c in range(copies)],
-                self._copy_preferences,
-                on_step=None if bar is None else lambda t, ended: bar.update(ended))
-        finally:
-            if bar is not None:
-                bar.close()
+                self._copy_preferences, on_step=lambda t, ended: bar.update(ended))
         shape = (k, n)
         return SweepResult(
             preferences=self.preferences,

@@ -243,10 +243,9 @@ def plan_tasks(profile: str, env: str, methods: Sequence[str], seeds: Sequence[i
     plans = plan_runs(profile, env, list(methods), seeds, results_dir, fleet_size,
                       overrides=overrides)
     # one task per fleet with a run left (the task gets the whole fleet, as make's rule does)
-    fleets = dict.fromkeys((p.method, p.fleet) for p in plans)
+    left = dict.fromkeys((p.method, p.fleet) for p in plans if not p.complete)
     tasks = [FleetTask(profile, env, method, fleet, results_dir, overrides)
-             for method, fleet in fleets
-             if any(not p.complete for p in plans if (p.method, p.fleet) == (method, fleet))]
+             for method, fleet in left]
     return plans, tasks
 
 
