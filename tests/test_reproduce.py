@@ -201,9 +201,14 @@ def test_plan_resumes_a_run_whose_checkpoint_folder_holds_a_checkpoint(tmp_path)
     [state] = plan.plan_runs("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
     assert (state.complete, state.resume_step, state.swept) == (False, 0, False)
     run.checkpoint_dir.mkdir()
-    (run.checkpoint_dir / runs.checkpoint_name(250)).write_bytes(b"")
+    (run.checkpoint_dir / runs.CHECKPOINT_MANIFEST).write_text("{}")
     [state] = plan.plan_runs("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
-    assert (state.complete, state.resume_step) == (False, 1500)
+    assert (state.complete, state.resume_step) == (False, 1500)  # no step file: last evaluation
+    # an interrupted run checkpoints between evaluations: it resumes from the newest file
+    for step in (1500, 1873):
+        (run.checkpoint_dir / runs.checkpoint_name(step)).write_bytes(b"")
+    [state] = plan.plan_runs("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
+    assert (state.complete, state.resume_step) == (False, 1873)
     assert state.run.path == run.path
 
 

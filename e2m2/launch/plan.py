@@ -37,7 +37,15 @@ from e2m2.config import (
     RunConfig,
     build_config,
 )
-from e2m2.runs import POLICY_FILE, RUN_FILE, SWEEP_FILE, RunDir, check_profile, fleet_dir
+from e2m2.runs import (
+    POLICY_FILE,
+    RUN_FILE,
+    SWEEP_FILE,
+    RunDir,
+    check_profile,
+    checkpoint_step,
+    fleet_dir,
+)
 
 NOTEBOOK_START_S = 5.0
 """Assumed start-up cost of one papermill notebook: kernel start and package imports."""
@@ -73,7 +81,8 @@ class RunPlan:
     complete: bool
     """``run.json`` exists: training is done (shipped results count)."""
     resume_step: int
-    """Steps already trained (0 unless a checkpoint exists; then its last evaluation)."""
+    """Steps already trained: 0 unless a checkpoint exists, then the step of the newest
+    checkpoint file (else the last evaluation)."""
     swept: bool
     """``sweep.csv`` exists."""
     fleet: tuple[int, ...] = ()
@@ -138,13 +147,23 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
                 run = RunDir(cfg.run_dir())
                 complete = run.is_complete()
                 resume = 0
-                if not complete and fleet is not None and fleet.has_checkpoint() \
-                        and run.metrics.is_file():
-                    steps = run.read_metrics()["step"]
-                    resume = int(steps.max()) if len(steps) else 0
+                if not complete and fleet is not None and fleet.has_checkpoint():
+                    resume = _resume_step(fleet, run)
                 plans.append(RunPlan(method, int(cfg.seed), cfg, complete, resume,
                                      run.has_sweep(), tuple(c.seed for c in cfgs)))
     return plans
+
+
+def _resume_step(fleet: RunDir, run: RunDir) -> int:
+    """The step a run resumes from: its fleet's newest checkpoint file (what training loads;
+    an interrupted run checkpoints between evaluations), else its last evaluation."""
+    files = fleet.checkpoint_files()
+    if files:
+        return int(checkpoint_step(files[0].name))
+    if run.metrics.is_file():
+        steps = run.read_metrics()["step"]
+        return int(steps.max()) if len(steps) else 0
+    return 0
 
 
 def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
