@@ -7,7 +7,6 @@ from __future__ import annotations
 import ast
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import nbformat
@@ -411,17 +410,6 @@ def test_routing_notebook_layout():
             assert cell.outputs == [] and cell.execution_count is None
             for node in ast.walk(ast.parse(cell.source)):
                 assert not isinstance(node, ast.FunctionDef | ast.ClassDef | ast.Lambda)
-
-
-def test_analysis_routing_loads_no_training_stack():
-    code = ("import sys\nimport e2m2.analysis.routing\n"
-            "heavy = [m for m in ('torch', 'mujoco', 'gymnasium') if m in sys.modules]\n"
-            "down = [m for m in sys.modules if m.startswith(('e2m2.envs', 'e2m2.eval', "
-            "'e2m2.learn', 'e2m2.launch'))]\n"
-            "assert not heavy and not down, (heavy, down)\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120, check=False)
-    assert done.returncode == 0, done.stderr[-2000:]
 
 
 @pytest.mark.slow

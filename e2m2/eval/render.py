@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from e2m2.envs import get_scenario
 from e2m2.io import atomic_write_bytes, atomic_write_json
@@ -404,7 +405,7 @@ class _Stage:
 
     def episode(self, policy: Callable[[np.ndarray, np.ndarray], np.ndarray],
                 schedule: np.ndarray, seed: int, fps: int, frame_every: int,
-                bar: Any = None) -> RenderedEpisode:
+                bar: Any) -> RenderedEpisode:
         env, data = self.env, self.env.datas[0]
         obs, _ = env.reset(seed=[int(seed)])
         frames = [self.renderer(data)]
@@ -413,8 +414,7 @@ class _Stage:
             raise RenderBackendError(
                 f"MUJOCO_GL={self.renderer.backend} drew a blank frame (std {stats['std']:.1f},"
                 f" {stats['distinct_colors']} colours): the GL driver is broken; {INSTALL_HINT}")
-        if bar is not None:
-            bar.update(1)
+        bar.update(1)
         returns = np.zeros(env.n_objectives)
         steps, terminated = 0, False
         for t, w in enumerate(schedule):
@@ -426,8 +426,7 @@ class _Stage:
             ended = terminated or bool(trunc[0])
             if steps % frame_every == 0 or ended or steps == len(schedule):
                 frames.append(self.renderer(data))
-                if bar is not None:
-                    bar.update(1)
+                bar.update(1)
             if ended:
                 break
         return RenderedEpisode(frames=np.stack(frames), returns=returns,
@@ -467,17 +466,11 @@ def render_policy(env_name: str, policy: Callable[[np.ndarray, np.ndarray], np.n
     _check_video(fps, frame_every)
     schedule = preference_schedule(preferences, get_scenario(env_name).n_objectives, max_steps)
     stage = _Stage(env_name, observations, width, height, camera, renderer)
-    bar = None
     try:
-        if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=_frames_of(schedule, frame_every), desc="render", unit="frame",
-                       leave=False)
-        return stage.episode(policy, schedule, seed, fps, frame_every, bar)
+        with tqdm(total=_frames_of(schedule, frame_every), desc="render", unit="frame",
+                  leave=False, disable=not progress) as bar:
+            return stage.episode(policy, schedule, seed, fps, frame_every, bar)
     finally:
-        if bar is not None:
-            bar.close()
         stage.close()
 
 
@@ -564,14 +557,10 @@ def render_front(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None =
     learner, cfg = load_policy(run_dir)
     episode_seed = cfg.eval_seed if seed is None else int(seed)
     stage = _Stage(cfg.env, cfg.observations, width, height, camera, None)
-    bar = None
     written = []
+    bar = tqdm(total=sum(_frames_of(s, frame_every) for s in schedules), desc="render",
+               unit="frame", leave=False, disable=not progress)
     try:
-        if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=sum(_frames_of(s, frame_every) for s in schedules), desc="render",
-                       unit="frame", leave=False)
         for w, schedule in zip(prefs, schedules, strict=True):
             start = time.perf_counter()
             with rollout_threads(cfg.torch_threads):
@@ -593,8 +582,7 @@ def render_front(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None =
             atomic_write_json(out / f"{stem}.json", sidecar)
             written.append({**sidecar, "path": str(gif)})
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
         stage.close()
     return written
 

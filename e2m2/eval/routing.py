@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 import torch
 from torch import Tensor
+from tqdm.auto import tqdm
 
 from e2m2.config import ConfigError, RunConfig
 from e2m2.eval.sweep import Policy, SweepEvaluator
@@ -288,30 +289,21 @@ def expert_ablations(source: Source, cfg: RunConfig | None = None,
     evaluator = SweepEvaluator(cfg.env, prefs, episodes_per_preference, cfg.eval_seed,
                                observations=cfg.observations)
     variants = ablation_variants(actor.dims.n_agents, actor.num_experts)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(variants), desc=f"ablations ({cfg.env} seed {cfg.seed})",
-                   unit="variant")
     rows = []
     from e2m2.learn.policy import rollout_threads  # e2m2.learn.policy imports e2m2.eval
 
-    try:
-        with rollout_threads(cfg.torch_threads):
-            for ablation, agent, expert in variants:
-                sweep = evaluator.run(ablation_policy(actor, agent, expert, ablation))
-                metrics = sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point)
-                row: dict[str, Any] = {"agent": agent, "expert": expert, "ablation": ablation,
-                                       **metrics}
-                row.update({return_column(o): float(v) for o, v in
-                            zip(sweep.objective_names, sweep.returns.mean(axis=0), strict=True)})
-                rows.append(row)
-                if bar is not None:
-                    bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
+    with tqdm(total=len(variants), desc=f"ablations ({cfg.env} seed {cfg.seed})",
+              unit="variant", disable=not progress) as bar, \
+            rollout_threads(cfg.torch_threads):
+        for ablation, agent, expert in variants:
+            sweep = evaluator.run(ablation_policy(actor, agent, expert, ablation))
+            metrics = sweep_metrics(sweep.returns, sweep.preferences, cfg.reference_point)
+            row: dict[str, Any] = {"agent": agent, "expert": expert, "ablation": ablation,
+                                   **metrics}
+            row.update({return_column(o): float(v) for o, v in
+                        zip(sweep.objective_names, sweep.returns.mean(axis=0), strict=True)})
+            rows.append(row)
+            bar.update(1)
     frame = pd.DataFrame(rows)
     base = frame.iloc[0]
     frame["hv_change"] = frame["hypervolume"] - base["hypervolume"]
