@@ -100,7 +100,8 @@ SWEEP_FILES   := $(addsuffix /sweep.csv,$(RUN_DIRS))
 FIGURE_FILES  := $(foreach f,figure1_hypervolume figure2_pareto_fronts,$(foreach x,png pdf,$(RESULTS)/$(PROFILE)/figures/$(f).$(x)))
 SUMMARY_FILES := $(RESULTS)/$(PROFILE)/summary.csv $(RESULTS)/$(PROFILE)/summary.md
 # progress bars of long runs: one line per 30 s in the log and the executed notebook
-PAPERMILL     := TQDM_MININTERVAL=30 $(VENV)/bin/papermill -k e2m2 --log-output --no-progress-bar
+# through kernel_retry: a kernel whose port another starting kernel took is started again
+PAPERMILL     := TQDM_MININTERVAL=30 $(VENV)/bin/python -m e2m2.launch.kernel_retry -- $(VENV)/bin/papermill -k e2m2 --log-output --no-progress-bar
 # in a pattern rule with stem <method>/seed<k>
 run_method     = $(patsubst %/,%,$(dir $*))
 run_seed       = $(patsubst seed%,%,$(notdir $*))
