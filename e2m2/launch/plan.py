@@ -156,14 +156,14 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
 
 def _resume_step(fleet: RunDir, run: RunDir) -> int:
     """The step a run resumes from: its fleet's newest checkpoint file (what training loads;
-    an interrupted run checkpoints between evaluations), else its last evaluation."""
-    files = fleet.checkpoint_files()
-    if files:
-        return int(checkpoint_step(files[0].name))
+    an interrupted run checkpoints between evaluations), else its last evaluation. The run's
+    metrics are read either way, so a damaged file stops the plan (as it would the run)."""
+    last_evaluation = 0
     if run.metrics.is_file():
         steps = run.read_metrics()["step"]
-        return int(steps.max()) if len(steps) else 0
-    return 0
+        last_evaluation = int(steps.max()) if len(steps) else 0
+    files = fleet.checkpoint_files()
+    return int(checkpoint_step(files[0].name)) if files else last_evaluation
 
 
 def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
