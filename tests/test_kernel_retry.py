@@ -6,8 +6,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from e2m2.launch import kernel_retry
 
 REPO = Path(__file__).resolve().parent.parent
@@ -67,11 +65,20 @@ def test_the_command_line_validates_its_arguments(tmp_path):
     assert done.returncode == 0 and runs_of(counter) == 1
 
 
-@pytest.mark.parametrize("target", ["01_train", "02_preference_sweep", "03_figures",
-                                    "04_routing", "05_preference_shift"])
-def test_every_notebook_of_make_reproduce_runs_through_the_wrapper(target):
+def test_every_notebook_of_make_reproduce_runs_through_the_wrapper():
     done = subprocess.run(["make", "-n", "reproduce", "PROFILE=smoke", "RESULTS=/nonexistent"],
                           cwd=REPO, capture_output=True, text=True, check=False)
-    lines = [line for line in done.stdout.splitlines() if f"notebooks/{target}.ipynb" in line]
-    assert lines, done.stdout[-2000:] + done.stderr[-2000:]
-    assert all("-m e2m2.launch.kernel_retry -- " in line for line in lines)
+    for target in ("01_train", "02_preference_sweep", "03_figures", "04_routing",
+                   "05_preference_shift"):
+        lines = [line for line in done.stdout.splitlines()
+                 if f"notebooks/{target}.ipynb" in line]
+        assert lines, (target, done.stdout[-2000:] + done.stderr[-2000:])
+        assert all("-m e2m2.launch.kernel_retry -- " in line for line in lines), target
+
+
+def test_a_missing_command_is_one_clear_line():
+    done = subprocess.run([sys.executable, "-m", "e2m2.launch.kernel_retry", "--",
+                           "/nonexistent/papermill"], cwd=REPO, capture_output=True, text=True,
+                          check=False)
+    assert done.returncode == 127
+    assert done.stderr.strip() == "kernel_retry: '/nonexistent/papermill' not found"

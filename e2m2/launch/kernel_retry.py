@@ -47,7 +47,7 @@ def run_with_retries(command: Sequence[str], tries: int = DEFAULT_TRIES) -> int:
         print(f"kernel_retry: the kernel did not start (a port taken by another process "
               f"starting at the same time); try {attempt + 1} of {tries}", file=sys.stderr,
               flush=True)
-    return status
+    raise AssertionError("unreachable: the last try returns")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -69,6 +69,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError:
         print(f"kernel_retry: {command[0]!r} not found", file=sys.stderr)
         return 127
+    except KeyboardInterrupt:  # Ctrl-C reached the command too; it has exited by now
+        return 130
 
 
 if __name__ == "__main__":
