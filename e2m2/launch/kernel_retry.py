@@ -40,14 +40,14 @@ def run_once(command: Sequence[str]) -> tuple[int, bool]:
 def run_with_retries(command: Sequence[str], tries: int = DEFAULT_TRIES) -> int:
     """Run ``command`` up to ``tries`` times while it fails only because its kernel did not
     start; return the exit status of the last try."""
-    for attempt in range(1, tries + 1):
+    for attempt in range(1, tries):
         status, failed_start = run_once(command)
-        if status == 0 or not failed_start or attempt == tries:
+        if status == 0 or not failed_start:
             return status
         print(f"kernel_retry: the kernel did not start (a port taken by another process "
               f"starting at the same time); try {attempt + 1} of {tries}", file=sys.stderr,
               flush=True)
-    raise AssertionError("unreachable: the last try returns")
+    return run_once(command)[0]  # the last try: its status, whatever the cause
 
 
 def main(argv: Sequence[str] | None = None) -> int:
