@@ -19,7 +19,6 @@ from e2m2.analysis import plots, style
 from e2m2.analysis.plots import (
     figure1_hypervolume,
     figure2_pareto_fronts,
-    plot_router_weights,
     plot_sweep,
     plot_training_curves,
 )
@@ -241,21 +240,6 @@ def test_training_curves_reject_the_old_wide_log(loaded):
     wide = pd.DataFrame({"step": [100], "critic_loss": [1.0], "router_entropy_agent0": [1.0]})
     with pytest.raises(ValueError, match="long form"):
         plot_training_curves(metrics[metrics["seed"] == 0], wide)
-
-
-def test_router_weights_plot_the_given_arrays():
-    prefs = np.array([[0.9, 0.1], [0.1, 0.9], [0.5, 0.5]])
-    alpha = np.zeros((3, 2, 2))
-    alpha[:, 0, 0] = prefs[:, 0]  # agent 0: expert 0's weight grows with w_speed
-    alpha[:, 0, 1] = 1 - prefs[:, 0]
-    alpha[:, 1, :] = 0.5
-    fig, plotted = plot_router_weights(prefs, alpha)
-    agent0_expert0 = plotted[(plotted["agent"] == 0) & (plotted["expert"] == 0)]
-    assert agent0_expert0["w_speed"].tolist() == [0.1, 0.5, 0.9]  # sorted by the weight
-    assert agent0_expert0["alpha"].tolist() == [0.1, 0.5, 0.9]
-    assert len(fig.axes) == 2
-    with pytest.raises(ValueError, match="same n"):
-        plot_router_weights(prefs, alpha[:2])
 
 
 def test_sweep_plot(loaded):

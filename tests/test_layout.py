@@ -174,3 +174,15 @@ def test_nothing_under_analysis_imports_torch_or_mujoco():
     assert "e2m2.analysis.report" in analysis and "matplotlib" in outside["e2m2.analysis.plots"]
     assert {m: sorted(outside[m] & {"torch", "mujoco"}) for m in analysis
             if outside[m] & {"torch", "mujoco"}} == {}
+
+
+def test_eval_works_on_policy_callables_and_imports_nothing_from_learn():
+    # a run folder's entry points (load policy.pt, then sweep, shift, render) live downstream,
+    # in e2m2.learn.policy; eval itself rolls out any policy(obs, w)
+    graph, _ = import_graph()
+    assert "e2m2.eval.rollout" in graph["e2m2.learn.policy"]  # the graph sees these edges
+    offenders = {module: sorted(t for t in targets if t.startswith("e2m2.learn"))
+                 for module, targets in graph.items()
+                 if module.startswith("e2m2.eval") and any(t.startswith("e2m2.learn")
+                                                           for t in targets)}
+    assert offenders == {}

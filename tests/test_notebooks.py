@@ -15,7 +15,7 @@ import nbformat
 import pandas as pd
 import pytest
 
-from e2m2.launch import notebook_support
+from e2m2.launch import inputs, notebook_support
 from e2m2.launch.verify import SET_HV_RTOL
 from e2m2.runs import READER_DIR_VARIABLE
 
@@ -86,7 +86,7 @@ def test_parameters_cell_holds_scalars_matching_the_package(notebook):
     position = nb.cells.index(cell)
     assert all(c.cell_type == "markdown" for c in nb.cells[:position])
     following = nb.cells[position + 1]
-    assert following.cell_type == "code" and "support." in following.source
+    assert following.cell_type == "code" and "from e2m2." in following.source  # the package
 
 
 def test_no_definitions_in_notebooks(notebook):
@@ -223,17 +223,17 @@ def test_notebooks_run_end_to_end_on_the_analytic_task(tmp_path):
 
 
 def test_parameter_helpers(tmp_path, monkeypatch):
-    assert notebook_support.integer_parameter("n", "1e2", 2) == 100  # papermill strings
-    assert notebook_support.integer_parameter("n", 7.0, 2) == 7
+    assert inputs.integer_parameter("n", "1e2", 2) == 100  # papermill strings
+    assert inputs.integer_parameter("n", 7.0, 2) == 7
     for bad in (1, "many", 2.5, True):
         with pytest.raises(notebook_support.ConfigError, match="n=.* is not allowed"):
-            notebook_support.integer_parameter("n", bad, 2)
+            inputs.integer_parameter("n", bad, 2)
     # JupyterLab runs kernels in notebooks/: relative paths still mean the repository root
     monkeypatch.chdir(NOTEBOOKS)
-    assert notebook_support.project_path("results") == REPO / "results"
+    assert inputs.project_path("results") == REPO / "results"
     monkeypatch.chdir(tmp_path)
-    assert notebook_support.project_path("results") == Path("results")
-    assert notebook_support.project_path(tmp_path) == tmp_path
+    assert inputs.project_path("results") == Path("results")
+    assert inputs.project_path(tmp_path) == tmp_path
     cfg = notebook_support.train_config(env="Analytic-2", profile="smoke", seed="3",
                                         results_dir=str(tmp_path), total_steps="2e3",
                                         overrides="hidden_sizes=[8, 8]; reference_point=[0, 0]")

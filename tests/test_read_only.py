@@ -11,6 +11,8 @@ import pytest
 
 from e2m2.config import build_config
 from e2m2.launch import notebook_support as support
+from e2m2.launch import routing as routing_pipeline
+from e2m2.launch import shift as shift_pipeline
 from e2m2.learn.loop import train
 from e2m2.runs import READER_DIR_VARIABLE, RunDir, reader_copy
 
@@ -24,7 +26,7 @@ TINY = dict(env="Analytic-2", seed=0, total_steps=300, start_steps=100, eval_eve
 def shipped(tmp_path_factory) -> Path:
     """A results root with an E2M2 and a MOMA-TD3 run of the analytic task (trained here)."""
     root = tmp_path_factory.mktemp("shipped") / "results"
-    for method in support.SHIFT_METHODS:
+    for method in shift_pipeline.SHIFT_METHODS:
         train(build_config("smoke", method=method, results_dir=str(root), **TINY),
               progress=False)
     return root
@@ -77,39 +79,39 @@ def test_a_stored_sweep_is_shown_and_a_recomputed_one_goes_to_the_readers_folder
 
 def test_a_stored_preference_shift_is_shown_and_not_run_again(shipped, reader, capsys):
     args = (str(shipped), "smoke", "Analytic-2", 0, "1,0@0;0,1@2", 1)
-    computed = support.run_preference_shift(*args, progress=False)
+    computed = shift_pipeline.run_preference_shift(*args, progress=False)
     assert computed.steps is not None
     before = _snapshot(shipped)
     capsys.readouterr()
-    stored = support.run_preference_shift(*args, progress=False)
+    stored = shift_pipeline.run_preference_shift(*args, progress=False)
     assert "showing the stored preference-shift episodes" in capsys.readouterr().out
     assert stored.steps is None and _snapshot(shipped) == before
     pd.testing.assert_frame_equal(stored.rows, computed.rows, check_dtype=False)
     pd.testing.assert_frame_equal(stored.summary, computed.summary, check_dtype=False)
     assert stored.written["png"] == computed.written["png"]
-    support.run_preference_shift(*args, progress=False, recompute=True)
+    shift_pipeline.run_preference_shift(*args, progress=False, recompute=True)
     assert _snapshot(shipped) == before
     copies = sorted(p.relative_to(reader) for p in reader.rglob("shift.csv"))
     assert len(copies) == 2 and list(reader.rglob("preference_shift_Analytic-2.png"))
     # another schedule than the stored one runs too, into the reader's folder
-    support.run_preference_shift(str(shipped), "smoke", "Analytic-2", 0, "0,1@0;1,0@2", 1,
-                                 progress=False)
+    shift_pipeline.run_preference_shift(str(shipped), "smoke", "Analytic-2", 0, "0,1@0;1,0@2",
+                                        1, progress=False)
     assert _snapshot(shipped) == before
 
 
 @pytest.mark.slow  # expert ablations: make test stays under 5 minutes
 def test_a_stored_routing_analysis_is_read_not_rolled_out_again(shipped, reader, capsys):
     args = (str(shipped), "smoke", "Analytic-2", 3, 1, True)
-    computed = support.routing_analysis(*args, progress=False)
+    computed = routing_pipeline.routing_analysis(*args, progress=False)
     before = _snapshot(shipped)
     capsys.readouterr()
-    stored = support.routing_analysis(*args, progress=False)
+    stored = routing_pipeline.routing_analysis(*args, progress=False)
     assert "showing the stored routing analysis" in capsys.readouterr().out
     assert _snapshot(shipped) == before
     assert set(stored.written) == set(computed.written)
     assert stored.ablations.shape == computed.ablations.shape
     assert stored.diagnostic.agents.equals(computed.diagnostic.agents)
-    support.routing_analysis(*args, progress=False, recompute=True)
+    routing_pipeline.routing_analysis(*args, progress=False, recompute=True)
     assert _snapshot(shipped) == before and list(reader.rglob("routing_Analytic-2_weights.csv"))
 
 
@@ -122,7 +124,7 @@ def test_verify_reproduces_a_set_here_and_names_the_runs_beyond_the_tolerance(
 
     root = tmp_path / "results"
     shutil.copytree(shipped, root)
-    for method in support.SHIFT_METHODS:  # every run ships its sweep
+    for method in shift_pipeline.SHIFT_METHODS:  # every run ships its sweep
         run_dir = root / "smoke" / "Analytic-2" / method / "seed0"
         if not RunDir(run_dir).has_sweep():
             support.sweep_policy(run_dir, 3, 1, progress=False)

@@ -18,7 +18,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-import e2m2.learn.policy
+import e2m2.learn.policy as trained
 from e2m2.eval import render
 from e2m2.launch.cli import main
 from e2m2.preferences import PreferenceError
@@ -45,7 +45,7 @@ def backend() -> str:
 def cheetah_episode(backend) -> render.RenderedEpisode:
     """16 steps of the shipped HalfCheetah policy running (w = [0.99, 0.01]), a frame every
     4th step: 5 frames."""
-    return render.render_episode(CHEETAH, [0.99, 0.01], max_steps=16, frame_every=4)
+    return trained.render_trained_episode(CHEETAH, [0.99, 0.01], max_steps=16, frame_every=4)
 
 
 def _moving_square(t: int = 12, h: int = 48, w: int = 64) -> np.ndarray:
@@ -197,8 +197,9 @@ def test_preference_schedules_are_checked():
 
 # --- the front ------------------------------------------------------------------------------
 def test_render_front_writes_a_gif_and_a_sidecar_per_preference(backend, tmp_path):
-    written = render.render_front(CHEETAH, tmp_path / "gifs", [[0.99, 0.01], [0.01, 0.99]],
-                                  steps=6, width=96, height=72, frame_every=3)
+    written = trained.render_trained_front(CHEETAH, tmp_path / "gifs",
+                                           [[0.99, 0.01], [0.01, 0.99]], steps=6, width=96,
+                                           height=72, frame_every=3)
     names = sorted(p.name for p in (tmp_path / "gifs").iterdir())
     assert names == ["front_w0.01.gif", "front_w0.01.json", "front_w0.99.gif",
                      "front_w0.99.json"]
@@ -215,8 +216,8 @@ def test_render_front_writes_a_gif_and_a_sidecar_per_preference(backend, tmp_pat
 def test_render_shift_follows_the_schedule_into_one_gif(backend, tmp_path):
     """One episode whose w switches at step 4 of 8: the sidecar names the schedule and its
     segments, the policy saw (0.9, 0.1) before the switch and (0.1, 0.9) from it on."""
-    gif = render.render_shift(CHEETAH, "0.9,0.1@0;0.1,0.9@4", tmp_path / "gifs", steps=8,
-                              width=96, height=72, frame_every=2)
+    gif = trained.render_trained_shift(CHEETAH, "0.9,0.1@0;0.1,0.9@4", tmp_path / "gifs",
+                                       steps=8, width=96, height=72, frame_every=2)
     sidecar = json.loads((tmp_path / "gifs" / "shift.json").read_text())
     assert gif["path"] == str(tmp_path / "gifs" / "shift.gif")
     assert sidecar["schedule"] == "0.9,0.1@0;0.1,0.9@4" and sidecar["switch_steps"] == [4]
@@ -225,11 +226,12 @@ def test_render_shift_follows_the_schedule_into_one_gif(backend, tmp_path):
         {"preference": [0.1, 0.9], "from_step": 4, "in_force_from_step": 4}]
     assert (sidecar["steps"], sidecar["frames"]) == (8, 5)  # the start, then every 2nd step
     assert iio.imread(gif["path"], index=None).shape[1:3] == (72, 96)
-    episode = render.render_episode(CHEETAH, render.preference_schedule(
+    episode = trained.render_trained_episode(CHEETAH, render.preference_schedule(
         np.repeat([[0.9, 0.1], [0.1, 0.9]], 4, axis=0), 2), max_steps=8, frame_every=8)
     np.testing.assert_allclose(list(sidecar["returns"].values()), episode.returns)
     with pytest.raises(PreferenceError, match="the switch at step 4 would not be rendered"):
-        render.render_shift(CHEETAH, "0.9,0.1@0;0.1,0.9@4", tmp_path / "late", steps=4)
+        trained.render_trained_shift(CHEETAH, "0.9,0.1@0;0.1,0.9@4", tmp_path / "late",
+                                     steps=4)
     assert not (tmp_path / "late").exists()
 
 
@@ -272,10 +274,10 @@ def no_work(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("work started although a value is wrong")
 
-    monkeypatch.setattr(render, "render_front", refuse)
-    monkeypatch.setattr(render, "render_shift", refuse)
+    monkeypatch.setattr(trained, "render_trained_front", refuse)
+    monkeypatch.setattr(trained, "render_trained_shift", refuse)
     monkeypatch.setattr(render, "gl_backend", refuse)
-    monkeypatch.setattr(e2m2.learn.policy, "load_policy", refuse)
+    monkeypatch.setattr(trained, "load_policy", refuse)
 
 
 def _fake_run(folder: Path, env: str | None = None, policy: bool = True) -> Path:
@@ -335,7 +337,7 @@ def test_render_command_without_a_backend_says_what_to_install(monkeypatch, tmp_
         raise render.RenderBackendError(render.INSTALL_HINT)
 
     monkeypatch.setattr(render, "gl_backend", missing)
-    monkeypatch.setattr(render, "render_front", lambda *a, **k: pytest.fail("rendered"))
+    monkeypatch.setattr(trained, "render_trained_front", lambda *a, **k: pytest.fail("rendered"))
     code = main(["render", "--run-dir", str(CHEETAH), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert code == 1 and err == f"error: {render.INSTALL_HINT}\n"
@@ -347,7 +349,7 @@ def test_notebook_gifs_print_one_line_where_there_is_nothing_to_render(monkeypat
                                                                        capsys):
     from e2m2.launch import notebook_support
 
-    monkeypatch.setattr(render, "render_front", lambda *a, **k: pytest.fail("rendered"))
+    monkeypatch.setattr(trained, "render_trained_front", lambda *a, **k: pytest.fail("rendered"))
     assert notebook_support.render_front_gifs(CHEETAH, 0) == []
     assert capsys.readouterr().out == "render_steps=0: no GIFs rendered\n"
     with pytest.raises(notebook_support.ConfigError, match="render_steps='-3' is not allowed"):

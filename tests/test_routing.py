@@ -5,7 +5,9 @@ training curves on hand-made frames, the plots, the notebook's parameter checks 
 from __future__ import annotations
 
 import ast
+import inspect
 import math
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -26,13 +28,17 @@ from e2m2.analysis.routing import (
 from e2m2.config import ConfigError, build_config
 from e2m2.eval.routing import (
     ABLATION_COLUMNS,
+    ROUTER_GRID_POINTS,
     ablated_alpha,
     ablation_policy,
     ablation_variants,
     expert_ablations,
     router_weights,
 )
+from e2m2.launch import cli
 from e2m2.launch import notebook_support as support
+from e2m2.launch import routing as pipeline
+from e2m2.launch.inputs import boolean_parameter
 from e2m2.learn.learner import build_learner
 from e2m2.learn.networks import Dims
 from e2m2.metrics import sweep_metrics
@@ -133,10 +139,8 @@ def test_methods_without_experts_are_refused():
         router_weights(learner, cfg=cfg)
     with pytest.raises(ConfigError, match="no experts"):
         expert_ablations(learner, cfg, progress=False)
-    shipped = REPO / "results" / "quick" / "Ant-2x4" / "moma-td3" / "seed0"
-    if shipped.is_dir():  # refused from its config.json, before its policy is loaded
-        with pytest.raises(ConfigError, match=f"{shipped} is a moma-td3 run"):
-            router_weights(shipped)
+    with pytest.raises(ConfigError, match="is a path: pass its learner, .*load_policy"):
+        router_weights(REPO / "results" / "quick" / "Ant-2x4" / "e2m2" / "seed0")
     with pytest.raises(ConfigError, match="pass cfg"):
         expert_ablations(_hand_built()[0], None, progress=False)
 
@@ -326,11 +330,11 @@ def test_routing_plots_draw_their_frames(tmp_path):
 
 # --- the notebook's package function and its parameters ------------------------------------------
 def test_boolean_parameter():
-    assert support.boolean_parameter("ablations", "False") is False
-    assert support.boolean_parameter("ablations", "yes") is True
-    assert support.boolean_parameter("ablations", 1) is True
+    assert boolean_parameter("ablations", "False") is False
+    assert boolean_parameter("ablations", "yes") is True
+    assert boolean_parameter("ablations", 1) is True
     with pytest.raises(ConfigError, match="ablations='maybe' is not allowed: True or False"):
-        support.boolean_parameter("ablations", "maybe")
+        boolean_parameter("ablations", "maybe")
 
 
 @pytest.mark.parametrize("parameters, message", [
@@ -346,7 +350,7 @@ def test_routing_parameters_are_checked_first(tmp_path, parameters, message):
     (tmp_path / "quick" / "Ant-2x4" / "e2m2" / "seed0").mkdir(parents=True)  # unfinished
     values = {"results_dir": tmp_path, "profile": "quick", "env": "Ant-2x4", **parameters}
     with pytest.raises(ConfigError, match=message):
-        support.routing_analysis(**values)
+        pipeline.routing_analysis(**values)
 
 
 @pytest.fixture(scope="module")
@@ -365,9 +369,9 @@ def tiny_results(tmp_path_factory):
 
 
 def test_routing_analysis_writes_its_tables_and_figures(tiny_results):
-    result = support.routing_analysis(tiny_results, "smoke", "Analytic-2", n_preferences=3,
-                                      progress=False)
-    files = support.routing_files(tiny_results, "smoke", "Analytic-2")
+    result = pipeline.routing_analysis(tiny_results, "smoke", "Analytic-2", n_preferences=3,
+                                       progress=False)
+    files = pipeline.routing_files(tiny_results, "smoke", "Analytic-2")
     assert set(result.written) == {"weights_csv", "ablations_csv", *(
         f"{f}_{fmt}" for f in ("weights", "training", "ablations") for fmt in ("png", "pdf"))}
     assert result.written["weights_csv"] == files["weights_csv"]
@@ -375,7 +379,7 @@ def test_routing_analysis_writes_its_tables_and_figures(tiny_results):
     weights = pd.read_csv(files["weights_csv"])
     assert list(weights.columns) == ["env", "method", "seed", "pref_index", "w_x", "w_y",
                                      "agent", "expert", "alpha"]
-    assert len(weights) == 2 * support.ROUTING_GRID_POINTS * 2 * 4
+    assert len(weights) == 2 * ROUTER_GRID_POINTS * 2 * 4
     ablations = pd.read_csv(files["ablations_csv"])
     assert list(ablations.columns) == ["env", "method", "seed", *ABLATION_COLUMNS, "return_x",
                                        "return_y"]
@@ -384,10 +388,33 @@ def test_routing_analysis_writes_its_tables_and_figures(tiny_results):
     assert len(result.diagnostic.agents) == 4 and len(result.diagnostic.experts) == 16
     assert set(result.curves["name"]) >= {"router_entropy", "expert_utilisation_sorted"}
     # the stacked weights are each seed's own router_weights
-    seed1 = router_weights(tiny_results / "smoke" / "Analytic-2" / "e2m2" / "seed1", 101)
+    from e2m2.learn.policy import load_policy
+
+    seed1 = router_weights(load_policy(tiny_results / "smoke" / "Analytic-2" / "e2m2" /
+                                       "seed1")[0], 101)
     np.testing.assert_array_equal(
         result.weights.loc[result.weights["seed"] == 1, "alpha"].to_numpy(),
         seed1["alpha"].to_numpy())
+
+
+def test_routing_command_is_the_notebooks_pipeline(tiny_results, tmp_path, capsys):
+    # the notebook's parameters are the pipeline's arguments, by name and order
+    arguments = list(inspect.signature(pipeline.routing_analysis).parameters)
+    assert [a for a in arguments if a != "progress"] == list(support.ROUTING_PARAMETERS)
+    copy = tmp_path / "results"
+    shutil.copytree(tiny_results, copy, ignore=shutil.ignore_patterns("routing_*", "figures"))
+    code = cli.main(["routing", "--results-dir", str(copy), "--profile", "smoke", "--env",
+                     "Analytic-2", "--no-ablations", "--no-progress"])
+    out = capsys.readouterr().out
+    assert code == 0 and "router weights at the two ends of the simplex" in out
+    files = pipeline.routing_files(copy, "smoke", "Analytic-2")
+    assert files["weights_csv"].is_file() and not files["ablations_csv"].exists()
+    assert str(files["weights_csv"]) in out
+    assert len(pd.read_csv(files["weights_csv"])) == 2 * ROUTER_GRID_POINTS * 2 * 4
+    code = cli.main(["routing", "--results-dir", str(copy), "--profile", "smoke", "--env",
+                     "Analytic-2", "--n-preferences", "1"])
+    assert code == 2
+    assert "n_preferences=1 is not allowed: an integer >= 2" in capsys.readouterr().err
 
 
 def test_routing_notebook_layout():
@@ -403,7 +430,7 @@ def test_routing_notebook_layout():
     assert tuple(names) == support.ROUTING_PARAMETERS
     position = nb.cells.index(tagged[0])
     assert all(c.cell_type == "markdown" for c in nb.cells[:position])
-    assert "support.routing_analysis(" in nb.cells[position + 1].source
+    assert "= routing_analysis(" in nb.cells[position + 1].source
     for cell in nb.cells:
         assert "papermill" not in cell.metadata and "execution" not in cell.metadata
         if cell.cell_type == "code":

@@ -4,6 +4,7 @@ checks, and shift.csv through its schema."""
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 
@@ -11,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import e2m2.eval.shift as shift_module
+import e2m2.learn.policy as policy_module
 from e2m2.config import ConfigError, build_config
 from e2m2.envs.analytic import optimal_action
 from e2m2.eval.shift import (
@@ -25,6 +26,7 @@ from e2m2.eval.shift import (
     switch_windows,
 )
 from e2m2.launch import notebook_support
+from e2m2.launch import shift as pipeline
 from e2m2.launch.cli import main
 from e2m2.preferences import PreferenceError, PreferenceSchedule
 from e2m2.runs import (
@@ -338,7 +340,7 @@ def no_work(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("work started although a value is wrong")
 
-    monkeypatch.setattr(shift_module, "shift_trained_run", refuse)
+    monkeypatch.setattr(policy_module, "shift_trained_run", refuse)
 
 
 def _one_line_error(capsys, argv) -> str:
@@ -447,11 +449,11 @@ def test_write_shift_checks_its_rows(analytic_run):
 # --- notebook 05 --------------------------------------------------------------------------------
 def test_notebook_parameters_are_checked_before_any_work(tmp_path, no_work):
     root = tmp_path / "results"
-    for method in notebook_support.SHIFT_METHODS:
+    for method in pipeline.SHIFT_METHODS:
         _untrained_run(root, method)
     good = dict(results_dir=str(root), profile="smoke", env="Analytic-2", seed=0,
                 shift="1,0@0;0,1@2", episodes=1)
-    runs, schedule, episodes, stem = notebook_support.check_shift_parameters(**good)
+    runs, schedule, episodes, stem = pipeline.check_shift_parameters(**good)
     assert sorted(runs) == ["e2m2", "moma-td3"] and schedule.switch_steps == [2]
     assert stem == root / "smoke" / "figures" / "preference_shift_Analytic-2"
     cases = [
@@ -465,21 +467,38 @@ def test_notebook_parameters_are_checked_before_any_work(tmp_path, no_work):
     ]
     for change, message in cases:
         with pytest.raises(ConfigError) as info:
-            notebook_support.check_shift_parameters(**{**good, **change})
+            pipeline.check_shift_parameters(**{**good, **change})
         assert str(info.value).startswith(message), str(info.value)
     assert not (root / "smoke" / "figures").exists()
 
 
 def test_notebook_helper_writes_both_runs_and_the_figure(tmp_path):
     root = tmp_path / "results"
-    runs = [_untrained_run(root, method) for method in notebook_support.SHIFT_METHODS]
-    outcome = notebook_support.run_preference_shift(str(root), "smoke", "Analytic-2", 0,
-                                                    "1,0@0;0,1@2", 1, progress=False)
+    runs = [_untrained_run(root, method) for method in pipeline.SHIFT_METHODS]
+    outcome = pipeline.run_preference_shift(str(root), "smoke", "Analytic-2", 0,
+                                            "1,0@0;0,1@2", 1, progress=False)
     assert all(run.has_shift() for run in runs)
     assert outcome.summary["method"].tolist() == ["e2m2", "moma-td3"]
     assert sorted(p.name for p in (root / "smoke" / "figures").iterdir()) == [
         "preference_shift_Analytic-2.pdf", "preference_shift_Analytic-2.png"]
     assert set(outcome.steps["method"]) == {"e2m2", "moma-td3"} and len(outcome.steps) == 10
+
+
+def test_the_shift_command_is_the_notebooks_pipeline(tmp_path, capsys):
+    arguments = list(inspect.signature(pipeline.run_preference_shift).parameters)
+    assert [a for a in arguments if a != "progress"] == list(notebook_support.SHIFT_PARAMETERS)
+    root = tmp_path / "results"
+    runs = [_untrained_run(root, method) for method in pipeline.SHIFT_METHODS]
+    code = main(["preference-shift", "--results-dir", str(root), "--profile", "smoke",
+                 "--env", "Analytic-2", "--shift", "1,0@0;0,1@2", "--no-progress"])
+    out = capsys.readouterr().out
+    assert code == 0 and all(run.has_shift() for run in runs)
+    figure = root / "smoke" / "figures" / "preference_shift_Analytic-2.png"
+    assert str(figure) in out and figure.is_file()
+    assert "settling_steps" in out and "moma-td3" in out
+    assert _one_line_error(capsys, ["preference-shift", "--results-dir", str(root),
+                                    "--profile", "smoke", "--env", "Analytic-2", "--episodes",
+                                    "0"]) == "error: episodes=0 is not allowed: an integer >= 1"
 
 
 def test_plot_preference_shift_draws_restarted_moving_averages():

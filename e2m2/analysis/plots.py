@@ -9,7 +9,6 @@ the numbers drawn, so that tests and readers can check a figure against its data
   per method (paper Figure 1);
 - :func:`figure2_pareto_fronts`: the final fronts of one seed, every method (paper Figure 2);
 - :func:`plot_training_curves`: one run's hypervolume and losses (and E2M2's router statistics);
-- :func:`plot_router_weights`: E2M2's router output alpha against the preference;
 - :func:`plot_sweep`: one policy's preference sweep (returns against w, and its front);
 - :func:`save_figure`: a figure as reproducible PNG and PDF files.
 
@@ -339,57 +338,6 @@ def plot_training_curves(metrics: pd.DataFrame,
         fig.suptitle(f"Training curves: {run}")
     plotted = [data for _, _, lines in panels for _, data in lines]
     return fig, pd.concat(plotted, ignore_index=True)
-
-
-def plot_router_weights(preferences: Any, alpha: Any,
-                        objective_names: Sequence[str] = ("speed", "efficiency"),
-                        title: str = "E2M2 router weights against the preference"
-                        ) -> tuple[Figure, pd.DataFrame]:
-    """E2M2's router output against the preference: one stacked panel per agent.
-
-    The router sees only ``w`` (paper eq. 1), so alpha is a function of the preference alone;
-    stacked areas show how each agent blends its experts (they sum to 1) as ``w`` moves along
-    the simplex. Which expert takes over where is the "divergent expertise" of the title.
-
-    Args:
-        preferences: ``(n, d)`` preferences (e.g. :func:`e2m2.preferences.evaluation_sweep`).
-        alpha: ``(n, agents, experts)`` router weights for those preferences, e.g.
-            ``learner.actor.route(torch.as_tensor(w, dtype=torch.float32))`` (computed by the
-            caller: this module never imports torch).
-        objective_names: names of the d objectives; the x-axis is the weight on the first.
-
-    Returns:
-        ``(fig, plotted)``; ``plotted`` is long: agent, expert, ``w_<objective 0>``, alpha.
-    """
-    prefs = np.asarray(preferences, dtype=np.float64)
-    weights = np.asarray(alpha, dtype=np.float64)
-    if prefs.ndim != 2 or weights.ndim != 3 or weights.shape[0] != prefs.shape[0]:
-        raise ValueError(f"preferences must be (n, d) and alpha (n, agents, experts) with the "
-                         f"same n; got {prefs.shape} and {weights.shape}")
-    if len(objective_names) != prefs.shape[1]:
-        raise ValueError(f"{len(objective_names)} objective names for {prefs.shape[1]} weights")
-    order = np.argsort(prefs[:, 0], kind="stable")
-    x = prefs[order, 0]
-    n_agents, n_experts = weights.shape[1:]
-    first = objective_names[0]
-    rows = [pd.DataFrame({"agent": i, "expert": m, preference_column(first): x,
-                          "alpha": weights[order, i, m]})
-            for i in range(n_agents) for m in range(n_experts)]
-    colours = [EXPERT_COLOURS[m % len(EXPERT_COLOURS)] for m in range(n_experts)]
-    with paper_style():
-        fig = Figure(figsize=(WIDE_WIDTH_IN, 2.4), layout="constrained")
-        axes = fig.subplots(1, n_agents, squeeze=False, sharey=True).ravel()
-        for i, ax in enumerate(axes):
-            ax.stackplot(x, weights[order, i, :].T, colors=colours, alpha=0.85,
-                         labels=[f"expert {m}" for m in range(n_experts)])
-            ax.set_xlim(x.min(), x.max())
-            ax.set_ylim(0.0, 1.0)
-            ax.set_xlabel(f"Preference weight on {first}, {preference_column(first)}")
-            ax.set_title(f"agent {i}")
-        axes[0].set_ylabel("Router weight α (stacked)")
-        axes[-1].legend(loc="center left", bbox_to_anchor=(1.0, 0.5))
-        fig.suptitle(title)
-    return fig, pd.concat(rows, ignore_index=True)
 
 
 def plot_sweep(sweep: pd.DataFrame) -> tuple[Figure, pd.DataFrame]:

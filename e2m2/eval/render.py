@@ -1,9 +1,12 @@
 """Watch the front: headless rendered rollouts of a trained policy, written as small GIFs.
 
-``render_front(run_dir)`` rolls the run's final policy out deterministically at both ends of
+``render_front(env, policy, out_dir)`` rolls any policy out deterministically at both ends of
 the front and in the middle (:data:`FRONT_PREFERENCES`) and writes ``front_w0.99.gif`` (and
-``front_w0.99.json``, the preference and returns) per preference into ``<run_dir>/gifs/``;
-``render_episode`` gives one episode's frames, under one preference or a per-step schedule.
+``front_w0.99.json``, the preference and returns) per preference into ``out_dir``;
+``render_policy`` gives one episode's frames, under one preference or a per-step schedule, and
+``render_shift`` one episode whose preference switches. The module works on policy callables;
+a trained run folder's entry points (its ``policy.pt`` loaded, ``<run_dir>/gifs/`` by default)
+are :func:`e2m2.learn.policy.render_trained_front` and its siblings.
 
 The rollout is the batched stepper with one copy, i.e. exactly the observations (padded per
 agent), physics and episode start of training and :mod:`e2m2.eval.sweep` (``tests/test_envs.py``
@@ -48,7 +51,12 @@ from tqdm.auto import tqdm
 
 from e2m2.envs import get_scenario
 from e2m2.io import atomic_write_bytes, atomic_write_json
-from e2m2.preferences import PreferenceError, validate_preference, validate_preferences
+from e2m2.preferences import (
+    PreferenceError,
+    PreferenceSchedule,
+    validate_preference,
+    validate_preferences,
+)
 
 INSTALL_HINT = ("no headless OpenGL for MuJoCo rendering: apt-get install libegl1 libegl-mesa0 "
                 "libgl1-mesa-dri (EGL, MUJOCO_GL=egl) or libosmesa6 (MUJOCO_GL=osmesa)")
@@ -56,7 +64,7 @@ INSTALL_HINT = ("no headless OpenGL for MuJoCo rendering: apt-get install libegl
 FRONT_PREFERENCES = ((0.99, 0.01), (0.5, 0.5), (0.01, 0.99))
 """Both ends of the paper's sweep and its middle."""
 GIF_DIR = "gifs"
-"""Where :func:`render_front` writes by default: ``<run_dir>/gifs/``."""
+"""Where a trained run's GIFs go by default: ``<run_dir>/gifs/``."""
 DEFAULT_STEPS = 300
 """Environment steps rendered when neither ``max_steps`` nor a schedule says otherwise."""
 WIDTH, HEIGHT, FPS, FRAME_EVERY, COLORS = 240, 180, 20, 2, 32
@@ -460,9 +468,21 @@ def render_policy(env_name: str, policy: Callable[[np.ndarray, np.ndarray], np.n
                   frame_every: int = FRAME_EVERY,
                   renderer: Callable[[Any], np.ndarray] | None = None,
                   progress: bool = False) -> RenderedEpisode:
-    """Render one deterministic episode of any ``policy(obs [1, A, O], w [1, d]) -> [1, A,
-    act]`` on ``env_name`` (see :func:`render_episode`); ``renderer(data) -> frame`` replaces
-    the offscreen :class:`FrameRenderer` (tests draw without OpenGL)."""
+    """Frames and returns of one deterministic episode of any ``policy(obs [1, A, O], w [1, d])
+    -> [1, A, act]`` on ``env_name``.
+
+    ``preferences`` is one preference ``(d,)`` held for ``max_steps`` steps (default
+    :data:`DEFAULT_STEPS`) or a per-step schedule ``[T, d]`` (run for its ``T`` steps, or the
+    first ``max_steps``). The episode starts from ``seed`` and stops early if the robot falls
+    or reaches the time limit. ``camera``: None follows the robot (the model's ``track``
+    camera, else :func:`tracking_camera`), a camera name/id, or an ``MjvCamera``.
+    ``renderer(data) -> frame`` replaces the offscreen :class:`FrameRenderer` (tests draw
+    without OpenGL). A trained run's folder: :func:`e2m2.learn.policy.render_trained_episode`.
+
+    Raises:
+        RenderBackendError: no OpenGL backend (:data:`INSTALL_HINT`).
+        PreferenceError: a bad preference or schedule row.
+    """
     _check_video(fps, frame_every)
     schedule = preference_schedule(preferences, get_scenario(env_name).n_objectives, max_steps)
     stage = _Stage(env_name, observations, width, height, camera, renderer)
@@ -472,34 +492,6 @@ def render_policy(env_name: str, policy: Callable[[np.ndarray, np.ndarray], np.n
             return stage.episode(policy, schedule, seed, fps, frame_every, bar)
     finally:
         stage.close()
-
-
-def render_episode(run_dir: str | os.PathLike, preferences: Any, *, seed: int | None = None,
-                   width: int = WIDTH, height: int = HEIGHT, fps: int = FPS,
-                   max_steps: int | None = None, camera: Any = None,
-                   frame_every: int = FRAME_EVERY, progress: bool = False) -> RenderedEpisode:
-    """Frames and returns of one deterministic episode of a complete run's final policy.
-
-    ``preferences`` is one preference ``(d,)`` held for ``max_steps`` steps (default
-    :data:`DEFAULT_STEPS`) or a per-step schedule ``[T, d]`` (run for its ``T`` steps, or the
-    first ``max_steps``). The episode starts from ``seed``, by default the run's
-    ``eval_seed`` (the start of its sweep's first preference), and stops early if the robot
-    falls or reaches the time limit. ``camera``: None follows the robot (the model's
-    ``track`` camera, else :func:`tracking_camera`), a camera name/id, or an ``MjvCamera``.
-
-    Raises:
-        RenderBackendError: no OpenGL backend (:data:`INSTALL_HINT`).
-        PreferenceError: a bad preference or schedule row.
-    """
-    from e2m2.learn.policy import load_policy, rollout_threads
-
-    learner, cfg = load_policy(run_dir)
-    with rollout_threads(cfg.torch_threads):
-        return render_policy(cfg.env, learner.act, preferences,
-                             seed=cfg.eval_seed if seed is None else seed,
-                             observations=cfg.observations, width=width, height=height,
-                             fps=fps, max_steps=max_steps, camera=camera,
-                             frame_every=frame_every, progress=progress)
 
 
 def parse_preferences(text: Any, n_objectives: int,
@@ -532,44 +524,51 @@ def gif_stem(w: Sequence[float]) -> str:
     return "front_w" + "_".join(f"{float(x):g}" for x in shown)
 
 
-def render_front(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None,
-                 preferences: Any = FRONT_PREFERENCES, *, steps: int = DEFAULT_STEPS,
-                 seed: int | None = None, width: int = WIDTH, height: int = HEIGHT,
-                 fps: int = FPS, frame_every: int = FRAME_EVERY, camera: Any = None,
-                 progress: bool = False) -> list[dict[str, Any]]:
-    """GIFs of a complete run's final policy at each preference (default: both ends of the
-    front and its middle), ``steps`` steps each from the same start, into ``out_dir``
-    (default ``<run_dir>/gifs``): ``front_w0.99.gif`` plus ``front_w0.99.json`` (preference,
-    returns over the steps shown, steps, terminated, seed, frames, size).
+def front_preferences(env_name: str, preferences: Any = FRONT_PREFERENCES, *, fps: int = FPS,
+                      frame_every: int = FRAME_EVERY) -> np.ndarray:
+    """The checked ``[n, d]`` preferences of :func:`render_front` on ``env_name`` (its video
+    settings checked too): what a caller validates before it loads a policy.
 
-    Returns the sidecars, each with ``path`` (the GIF) added. One policy load, one env and
-    one GL context serve every preference; ``progress`` shows one bar over all frames.
+    Raises:
+        PreferenceError: a preference that does not fit the scenario.
+        ValueError: ``fps`` or ``frame_every`` out of range.
     """
-    from e2m2.learn.policy import load_policy, rollout_threads
-    from e2m2.runs import read_config
-
-    run_dir = Path(run_dir)
-    out = run_dir / GIF_DIR if out_dir is None else Path(out_dir)
     _check_video(fps, frame_every)
-    d = get_scenario(read_config(run_dir)["config"]["env"]).n_objectives
-    prefs = validate_preferences(preferences, d)  # checked before anything heavy is loaded
+    return validate_preferences(preferences, get_scenario(env_name).n_objectives)
+
+
+def render_front(env_name: str, policy: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                 out_dir: str | os.PathLike, preferences: Any = FRONT_PREFERENCES, *,
+                 steps: int = DEFAULT_STEPS, seed: int = 0, observations: str = "paper",
+                 label: dict[str, Any] | None = None, width: int = WIDTH,
+                 height: int = HEIGHT, fps: int = FPS, frame_every: int = FRAME_EVERY,
+                 camera: Any = None, progress: bool = False) -> list[dict[str, Any]]:
+    """GIFs of ``policy`` on ``env_name`` at each preference (default: both ends of the front
+    and its middle), ``steps`` steps each from the same start ``seed``, into ``out_dir``:
+    ``front_w0.99.gif`` plus ``front_w0.99.json`` (``env``, then ``label``'s entries (a
+    trained run's method and seed), preference, returns over the steps shown, steps,
+    terminated, episode seed, frames, size).
+
+    Returns the sidecars, each with ``path`` (the GIF) added. One env and one GL context serve
+    every preference; ``progress`` shows one bar over all frames. A trained run's folder:
+    :func:`e2m2.learn.policy.render_trained_front`.
+    """
+    out = Path(out_dir)
+    prefs = front_preferences(env_name, preferences, fps=fps, frame_every=frame_every)
+    d = prefs.shape[1]
     schedules = [preference_schedule(w, d, steps) for w in prefs]
-    learner, cfg = load_policy(run_dir)
-    episode_seed = cfg.eval_seed if seed is None else int(seed)
-    stage = _Stage(cfg.env, cfg.observations, width, height, camera, None)
+    stage = _Stage(env_name, observations, width, height, camera, None)
     written = []
     bar = tqdm(total=sum(_frames_of(s, frame_every) for s in schedules), desc="render",
                unit="frame", leave=False, disable=not progress)
     try:
         for w, schedule in zip(prefs, schedules, strict=True):
             start = time.perf_counter()
-            with rollout_threads(cfg.torch_threads):
-                episode = stage.episode(learner.act, schedule, episode_seed, fps, frame_every,
-                                        bar)
+            episode = stage.episode(policy, schedule, int(seed), fps, frame_every, bar)
             stem = gif_stem(w)
             gif = write_gif(episode.frames, out / f"{stem}.gif", fps)
             sidecar = {
-                "env": cfg.env, "method": cfg.method, "seed": cfg.seed,
+                "env": env_name, **(label or {}),
                 "preference": w.tolist(), "objectives": list(episode.objective_names),
                 "returns": dict(zip(episode.objective_names, episode.returns.tolist(),
                                     strict=True)),
@@ -591,45 +590,60 @@ SHIFT_GIF = "shift"
 """File stem of a rendered preference-shift episode (``shift.gif`` and ``shift.json``)."""
 
 
-def render_shift(run_dir: str | os.PathLike, schedule: Any,
-                 out_dir: str | os.PathLike | None = None, *, steps: int = DEFAULT_STEPS,
-                 seed: int | None = None, width: int = WIDTH, height: int = HEIGHT,
-                 fps: int = FPS, frame_every: int = FRAME_EVERY, camera: Any = None,
-                 progress: bool = False) -> dict[str, Any]:
-    """A GIF of one episode whose preference follows ``schedule`` (a
-    :class:`e2m2.preferences.PreferenceSchedule` or its text, e.g.
-    ``"0.9,0.1@0;0.1,0.9@150"``) for ``steps`` steps, into ``out_dir`` (default
-    ``<run_dir>/gifs``): ``shift.gif`` and ``shift.json`` (the schedule, its switch steps and
-    segments, the objectives and the whole episode's returns (not per switch: those are
-    :func:`e2m2.eval.shift.shift_trained_run`'s), steps, terminated, episode seed, frames, fps,
-    size, seconds, the GIF's name and bytes, render time). Returns that document with the
-    GIF's ``path``.
+def shift_schedule(env_name: str, schedule: Any, steps: int = DEFAULT_STEPS, *,
+                   fps: int = FPS, frame_every: int = FRAME_EVERY, what: str = "shift",
+                   steps_name: str = "steps") -> PreferenceSchedule:
+    """The checked schedule of :func:`render_shift` (a :class:`e2m2.preferences.
+    PreferenceSchedule` or its text) on ``env_name``: what a caller validates before it
+    loads a policy. ``what`` and ``steps_name`` are the names an error gives the schedule
+    and the step count (a CLI's ``--shift`` and ``--steps``).
 
     Raises:
-        PreferenceError: a schedule that does not fit the run's scenario, or a switch at or
-            after ``steps`` (it would not be seen).
+        PreferenceError: a schedule that does not fit the scenario, or a switch at or after
+            ``steps`` (it would not be seen).
+        ValueError: ``fps`` or ``frame_every`` out of range.
     """
     from e2m2.eval.shift import parse_shift
-    from e2m2.runs import read_config
 
-    run_dir = Path(run_dir)
-    out = run_dir / GIF_DIR if out_dir is None else Path(out_dir)
     _check_video(fps, frame_every)
-    env = read_config(run_dir)["config"]["env"]
+    text = schedule if isinstance(schedule, str) else str(schedule)
     if isinstance(schedule, str):
-        schedule = parse_shift(schedule, env, what="shift")
+        schedule = parse_shift(schedule, env_name, what=what)
     late = [s for s in schedule.switch_steps if s >= steps]
     if late:
-        raise PreferenceError(f"shift={str(schedule)!r} is not allowed with steps={steps}: the "
+        raise PreferenceError(f"{what}={text!r} is not allowed with {steps_name}={steps}: the "
                               f"switch at step {late[0]} would not be rendered; switches below "
-                              f"{steps}, or more steps")
+                              f"{steps_name}, or more {steps_name}")
+    return schedule
+
+
+def render_shift(env_name: str, policy: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                 schedule: Any, out_dir: str | os.PathLike, *, steps: int = DEFAULT_STEPS,
+                 seed: int = 0, observations: str = "paper", width: int = WIDTH,
+                 height: int = HEIGHT, fps: int = FPS, frame_every: int = FRAME_EVERY,
+                 camera: Any = None, progress: bool = False) -> dict[str, Any]:
+    """A GIF of one episode of ``policy`` on ``env_name`` whose preference follows
+    ``schedule`` (:func:`shift_schedule`, e.g. ``"0.9,0.1@0;0.1,0.9@150"``) for ``steps``
+    steps from ``seed``, into ``out_dir``: ``shift.gif`` and ``shift.json`` (the schedule, its
+    switch steps and segments, the objectives and the whole episode's returns (not per
+    switch: those are :func:`e2m2.eval.shift.evaluate_shift`'s), steps, terminated, episode
+    seed, frames, fps, size, seconds, the GIF's name and bytes, render time). Returns that
+    document with the GIF's ``path``. A trained run's folder:
+    :func:`e2m2.learn.policy.render_trained_shift`.
+
+    Raises:
+        PreferenceError: see :func:`shift_schedule`.
+    """
+    out = Path(out_dir)
+    schedule = shift_schedule(env_name, schedule, steps, fps=fps, frame_every=frame_every)
     start = time.perf_counter()
-    episode = render_episode(run_dir, schedule, seed=seed, width=width, height=height, fps=fps,
-                             max_steps=steps, camera=camera, frame_every=frame_every,
-                             progress=progress)
+    episode = render_policy(env_name, policy, schedule, seed=seed, observations=observations,
+                            width=width, height=height, fps=fps, max_steps=steps,
+                            camera=camera, frame_every=frame_every, progress=progress)
     gif = write_gif(episode.frames, out / f"{SHIFT_GIF}.gif", fps)
     sidecar = {
-        "env": env, "schedule": str(schedule), "switch_steps": list(schedule.switch_steps),
+        "env": env_name, "schedule": str(schedule),
+        "switch_steps": list(schedule.switch_steps),
         "segments": [{"preference": list(w), "from_step": a, "in_force_from_step": b}
                      for w, a, b in zip(schedule.preferences, schedule.starts, schedule.ends,
                                         strict=True)],

@@ -10,13 +10,35 @@ function with those two choices as arguments.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``policy(obs [B, agents, obs_dim], w [B, d]) -> actions [B, agents, action_dim]``."""
+
+
+@contextlib.contextmanager
+def rollout_threads(threads: int = 1) -> Iterator[None]:
+    """Torch intra-op threads while a policy is rolled out (the previous count is restored).
+
+    A rollout's policy batches are tiny (one row per env copy and agent): extra intra-op
+    threads only synchronise, and next to other work on a 2-core machine a 21-preference Ant
+    sweep measured 6x slower with torch's default 2 threads than with 1 (36.4 s against 6.2 s).
+    Training already uses ``torch_threads`` (default 1); every rollout of a trained policy
+    (sweeps, ablations, preference shifts, renders) goes through here. torch is imported when
+    the context is entered, so this module stays free of it.
+    """
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 @dataclass(frozen=True)

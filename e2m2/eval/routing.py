@@ -12,7 +12,7 @@ every other agent keeps its own router, and ``none`` is the policy itself. Each 
 scored by the run's own metrics (:func:`e2m2.metrics.sweep_metrics`, the run's reference
 point) against the unablated policy on the same evaluation starts.
 
-The overridden policy (:func:`blended_policy`) is built from :class:`ExpertActor`'s own
+The overridden policy (:func:`blended_policy`) is built from the actor's own
 ``route``, ``features`` and ``experts``, blended exactly as its ``forward`` blends, so the
 ``none`` variant acts as ``learner.act`` does, bit for bit.
 """
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
@@ -30,11 +30,11 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from e2m2.config import ConfigError, RunConfig
+from e2m2.eval.rollout import rollout_threads
 from e2m2.eval.sweep import Policy, SweepEvaluator
-from e2m2.learn.networks import ExpertActor
 from e2m2.metrics import sweep_metrics
 from e2m2.preferences import evaluation_sweep
-from e2m2.runs import RunDir, preference_column, return_column
+from e2m2.runs import preference_column, return_column
 
 ABLATIONS = ("none", "only", "without")
 """Ablation kinds: the policy itself, agent i with expert m alone, agent i without expert m."""
@@ -49,9 +49,25 @@ and a run of 2 agents x 4 experts has 17 variants (a few minutes on a CPU)."""
 AlphaOverride = Callable[[Tensor], Tensor]
 """``alpha [runs, B, A, M] -> alpha'`` of the same shape: the blend the experts are mixed by."""
 
+class RoutedActor(Protocol):
+    """What this module reads of an actor with experts (E2M2's
+    :class:`e2m2.learn.networks.ExpertActor`): its router, trunk features and experts."""
+
+    dims: Any
+    runs: int
+    num_experts: int
+
+    def route(self, w: Tensor) -> Tensor: ...
+    def features(self, obs: Tensor, w: Tensor) -> Tensor: ...
+    def experts(self, features: Tensor) -> Tensor: ...
+    def single_run(self, run: int) -> RoutedActor: ...
+    def eval(self) -> RoutedActor: ...
+
+
 Source = Any
-"""A run folder (path or :class:`e2m2.runs.RunDir`), a learner (``.actor`` an ExpertActor),
-or an :class:`ExpertActor` itself."""
+"""An actor with experts (:class:`RoutedActor`, any number of runs) or a learner whose
+``.actor`` is one. A run folder's policy is loaded downstream, by
+:func:`e2m2.learn.policy.load_policy`."""
 
 
 # --- resolving what to analyse ----------------------------------------------------------------
@@ -61,52 +77,31 @@ def _not_e2m2(where: str, method: str) -> ConfigError:
                        "e2m2-ddpg)")
 
 
-def _resolve(source: Source, cfg: RunConfig | None, run: int
-             ) -> tuple[ExpertActor, RunConfig | None]:
-    """The one-run ExpertActor (CPU, fp32, eval mode) of ``source`` and its config (None when
-    only an actor or learner is given without ``cfg``)."""
-    if isinstance(source, str | os.PathLike | RunDir):
-        run_dir = RunDir(source)
-        if run_dir.is_run():
-            method = run_dir.run_key().get("method")
-            if method is not None and not _has_experts(str(method)):
-                raise _not_e2m2(str(run_dir.path), str(method))
-        from e2m2.learn.policy import load_policy
+def _has_router(actor: Any) -> bool:
+    return all(hasattr(actor, name) for name in ("route", "features", "experts", "num_experts"))
 
-        learner, cfg = load_policy(run_dir.path)
-        source = learner
-        where = str(run_dir.path)
-    else:
-        where = "the given learner"
+
+def _resolve(source: Source, cfg: RunConfig | None, run: int) -> RoutedActor:
+    """The one-run actor with experts (CPU, eval mode) of ``source``: an actor itself (run
+    ``run`` of a fleet actor) or a learner's (:meth:`run_actor`)."""
+    if isinstance(source, str | os.PathLike):
+        raise ConfigError(f"{os.fspath(source)!r} is a path: pass its learner, "
+                          "e2m2.learn.policy.load_policy(run_dir) -> (learner, cfg)")
     if cfg is not None and not cfg.algorithm.spec.has_experts:
-        raise _not_e2m2(where, cfg.method)
-    if isinstance(source, ExpertActor):
+        raise _not_e2m2("the given learner", cfg.method)
+    if _has_router(source):
         actor = source
         if actor.runs != 1:
-            if not 0 <= run < actor.runs:
-                raise ValueError(f"run={run!r} is not allowed: 0 <= run < {actor.runs}")
-            single = ExpertActor(actor.dims, actor.hidden_sizes, actor.num_experts,
-                                 actor.expert_hidden_sizes, runs=1)
-            single.load_state_dict({k: v[run:run + 1].detach().cpu()
-                                    for k, v in actor.state_dict().items()})
-            actor = single
-        return actor.eval(), cfg
+            actor = actor.single_run(run)
+        return actor.eval()
     inner = getattr(source, "actor", None)
-    if not isinstance(inner, ExpertActor):
-        method = cfg.method if cfg is not None else type(inner).__name__
-        raise _not_e2m2(where, method)
+    if not _has_router(inner):
+        method = cfg.method if cfg is not None else type(inner if inner is not None
+                                                         else source).__name__
+        raise _not_e2m2("the given learner", method)
     if not 0 <= run < getattr(source, "runs", 1):
         raise ValueError(f"run={run!r} is not allowed: 0 <= run < {source.runs}")
-    return source.run_actor(run), cfg
-
-
-def _has_experts(method: str) -> bool:
-    from e2m2.methods import get_method
-
-    try:
-        return get_method(method).has_experts
-    except (KeyError, ValueError):
-        return True  # an unknown method: let load_policy say what is wrong
+    return source.run_actor(run)
 
 
 # --- router weights ---------------------------------------------------------------------------
@@ -117,7 +112,8 @@ def router_weights(source: Source, n_preferences: int = ROUTER_GRID_POINTS,
     simplex, ``w_0`` from 0 to 1 (both ends included), computed from the router alone.
 
     Args:
-        source: a run folder (its ``policy.pt`` is loaded), a learner or an ExpertActor.
+        source: an actor with experts, or a learner (a run folder's: :func:`e2m2.learn.
+            policy.load_policy`).
         n_preferences: grid points, ``>= 2``.
         objective_names: names of the 2 objectives (the ``w_<objective>`` columns); default
             the run's scenario's, else ``objective0``, ``objective1``.
@@ -135,7 +131,7 @@ def router_weights(source: Source, n_preferences: int = ROUTER_GRID_POINTS,
     """
     if not (isinstance(n_preferences, int | np.integer) and n_preferences >= 2):
         raise ValueError(f"n_preferences={n_preferences!r} is not allowed: an integer >= 2")
-    actor, cfg = _resolve(source, cfg, run)
+    actor = _resolve(source, cfg, run)
     names = _objective_names(actor, cfg, objective_names)
     prefs = evaluation_sweep(int(n_preferences), actor.dims.n_objectives, low=0.0, high=1.0)
     with torch.inference_mode():
@@ -149,7 +145,7 @@ def router_weights(source: Source, n_preferences: int = ROUTER_GRID_POINTS,
     return pd.DataFrame(columns)
 
 
-def _objective_names(actor: ExpertActor, cfg: RunConfig | None,
+def _objective_names(actor: RoutedActor, cfg: RunConfig | None,
                      names: Sequence[str] | None) -> list[str]:
     d = actor.dims.n_objectives
     if names is None:
@@ -201,9 +197,9 @@ def ablated_alpha(alpha: Tensor, agent: int | None = None, expert: int | None = 
     return out
 
 
-def blended_policy(actor: ExpertActor, override: AlphaOverride | None = None) -> Policy:
+def blended_policy(actor: RoutedActor, override: AlphaOverride | None = None) -> Policy:
     """The deterministic policy ``(obs [N, A, O], w [N, d]) -> [N, A, act]`` of a one-run
-    ExpertActor whose experts are blended by ``override(route(w))`` instead of ``route(w)``.
+    actor with experts whose experts are blended by ``override(route(w))`` instead of ``route(w)``.
 
     The trunk features, the experts' candidate actions and the router come from the actor's
     own methods; the blend is :meth:`ExpertActor.forward_with_routing`'s, so without an
@@ -226,7 +222,7 @@ def blended_policy(actor: ExpertActor, override: AlphaOverride | None = None) ->
     return policy
 
 
-def ablation_policy(actor: ExpertActor, agent: int | None = None, expert: int | None = None,
+def ablation_policy(actor: RoutedActor, agent: int | None = None, expert: int | None = None,
                     ablation: str = "none") -> Policy:
     """:func:`blended_policy` with :func:`ablated_alpha`'s override (``none``: the policy)."""
     shape = (1, 1, actor.dims.n_agents, actor.num_experts)
@@ -265,9 +261,9 @@ def expert_ablations(source: Source, cfg: RunConfig | None = None,
     variants (:func:`ablation_variants`).
 
     Args:
-        source: a run folder, or a learner / ExpertActor together with ``cfg``.
-        cfg: the run's config (env, eval seed, observations, reference point); read from the
-            run folder when ``source`` is one.
+        source: an actor with experts, or a learner (a run folder's: :func:`e2m2.learn.
+            policy.load_policy`).
+        cfg: the run's config (env, eval seed, observations, reference point).
         run: which run of a fleet learner.
 
     Returns:
@@ -281,17 +277,15 @@ def expert_ablations(source: Source, cfg: RunConfig | None = None,
     """
     if not (isinstance(n_preferences, int | np.integer) and n_preferences >= 1):
         raise ValueError(f"n_preferences={n_preferences!r} is not allowed: an integer >= 1")
-    actor, cfg = _resolve(source, cfg, run)
     if cfg is None:
-        raise ConfigError("expert_ablations needs the run's config: pass cfg=... with a "
-                          "learner or an actor (or pass the run folder)")
+        raise ConfigError("expert_ablations needs the run's config: pass cfg=... with the "
+                          "learner or the actor")
+    actor = _resolve(source, cfg, run)
     prefs = evaluation_sweep(int(n_preferences), actor.dims.n_objectives)
     evaluator = SweepEvaluator(cfg.env, prefs, episodes_per_preference, cfg.eval_seed,
                                observations=cfg.observations)
     variants = ablation_variants(actor.dims.n_agents, actor.num_experts)
     rows = []
-    from e2m2.learn.policy import rollout_threads  # e2m2.learn.policy imports e2m2.eval
-
     with tqdm(total=len(variants), desc=f"ablations ({cfg.env} seed {cfg.seed})",
               unit="variant", disable=not progress) as bar, \
             rollout_threads(cfg.torch_threads):

@@ -46,15 +46,15 @@ its baseline:
 
 The pure computations (:func:`leading_average`, :func:`settling_time`,
 :func:`switch_windows`, :func:`switch_rows`) work on plain arrays;
-:class:`ShiftEvaluator` rolls the episodes out, :func:`parse_shift` checks a schedule for a
-scenario, and :func:`shift_trained_run` evaluates a run folder's ``policy.pt`` and writes its
-``shift.csv`` (:data:`e2m2.runs.SHIFT_COLUMNS`); :func:`shift_summary` condenses its rows.
+:class:`ShiftEvaluator` rolls the episodes out for any policy callable, :func:`parse_shift`
+checks a schedule for a scenario, and :func:`shift_summary` condenses the rows of a
+``shift.csv`` (:data:`e2m2.runs.SHIFT_COLUMNS`). A trained run folder's entry point (its
+``policy.pt`` loaded, its ``shift.csv`` written) is :func:`e2m2.learn.policy.shift_trained_run`.
 """
 
 from __future__ import annotations
 
 import numbers
-import os
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -67,7 +67,7 @@ from tqdm.auto import tqdm
 from e2m2.envs import get_scenario, make_batched
 from e2m2.eval.rollout import Policy, lockstep_rollout
 from e2m2.preferences import PreferenceError, PreferenceSchedule
-from e2m2.runs import RunDir, preference_column
+from e2m2.runs import preference_column
 
 RETURN_WINDOW = 100
 """Steps of the windows before and after a switch whose returns are reported (5 s of Ant)."""
@@ -396,40 +396,3 @@ def parse_shift(text: Any, env_name: str, what: str = "shift") -> PreferenceSche
         raise PreferenceError(f"{what}={text!r} is not allowed: it has no switch; expected at "
                               "least two segments, e.g. '0.9,0.1@0;0.1,0.9@500'")
     return schedule
-
-
-def shift_trained_run(run_dir: str | os.PathLike, schedule: PreferenceSchedule | str,
-                      episodes: int = 1, progress: bool = False, window: int = RETURN_WINDOW,
-                      settle_window: int = SETTLE_WINDOW, settle_rtol: float = SETTLE_RTOL,
-                      out_dir: str | os.PathLike | None = None
-                      ) -> tuple[pd.DataFrame, ShiftResult]:
-    """Evaluate a complete run's final policy on ``schedule`` and write its ``shift.csv`` into
-    ``out_dir`` (None: the run's own folder; another folder needs the run's ``config.json``).
-
-    The policy is ``policy.pt`` (:func:`e2m2.learn.policy.load_policy`); the episodes start
-    from the run's own ``eval_seed``. Returns the written frame (env, method, seed, step, then
-    :meth:`ShiftResult.to_frame`'s columns) and the rollout (for
-    :meth:`ShiftResult.step_frame`). Imports torch (it loads the policy).
-
-    Raises:
-        PreferenceError: a schedule that does not fit the run's scenario.
-        FileNotFoundError, ConfigError: no ``policy.pt``, or one this version cannot load.
-    """
-    # torch; e2m2.learn.policy imports e2m2.eval
-    from e2m2.learn.policy import load_policy, rollout_threads
-
-    run = RunDir(run_dir)
-    learner, cfg = load_policy(run.path)
-    if isinstance(schedule, str):
-        schedule = parse_shift(schedule, cfg.env)
-    final_step = int(run.read_metrics()["step"].max())
-    evaluator = ShiftEvaluator(cfg.env, schedule, episodes, cfg.eval_seed,
-                               observations=cfg.observations)
-    with rollout_threads(cfg.torch_threads):
-        result = evaluator.run(learner.act, progress=progress)
-    frame = result.to_frame(window, settle_window, settle_rtol)
-    for position, (name, value) in enumerate((("env", cfg.env), ("method", cfg.method),
-                                              ("seed", cfg.seed), ("step", final_step))):
-        frame.insert(position, name, value)
-    RunDir(out_dir if out_dir is not None else run.path).write_shift(frame)
-    return frame, result

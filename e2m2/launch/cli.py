@@ -154,7 +154,8 @@ def _evaluate_shift(run, text: str, episodes: int | None) -> int:
     """``evaluate --run-dir RUN --shift TEXT [--episodes N]``: everything is checked before
     the policy is loaded (exit 2, nothing written); then ``<run>/shift.csv`` and a summary."""
     from e2m2.envs import SCENARIOS
-    from e2m2.eval.shift import RETURN_WINDOW, parse_shift, shift_summary, shift_trained_run
+    from e2m2.eval.shift import RETURN_WINDOW, parse_shift, shift_summary
+    from e2m2.learn.policy import shift_trained_run
 
     episodes = 1 if episodes is None else episodes
     if episodes < 1:
@@ -211,6 +212,42 @@ def cmd_figures(args: argparse.Namespace) -> int:
     paths = make_figures(args.results_dir, args.profile)
     for p in paths.values() if isinstance(paths, dict) else paths:
         print(p)
+    return EXIT_OK
+
+
+def cmd_routing(args: argparse.Namespace) -> int:
+    """``routing``: :func:`e2m2.launch.routing.routing_analysis` (notebook 04's pipeline)."""
+    import pandas as pd
+
+    from e2m2.launch.routing import routing_analysis
+
+    result = routing_analysis(args.results_dir, args.profile, args.env, args.n_preferences,
+                              args.episodes_per_preference, not args.no_ablations,
+                              progress=not args.no_progress, recompute=args.recompute)
+    pd.set_option("display.width", 160)
+    print("router weights at the two ends of the simplex:")
+    print(result.diagnostic.ends.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+    if result.ablations is not None:
+        print("expert ablations (hypervolume change against the policy itself):")
+        shown = result.ablations[["seed", "agent", "expert", "ablation", "hypervolume",
+                                  "hv_change_rel"]]
+        print(shown.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    for path in result.written.values():
+        print(path)
+    return EXIT_OK
+
+
+def cmd_preference_shift(args: argparse.Namespace) -> int:
+    """``preference-shift``: :func:`e2m2.launch.shift.run_preference_shift` (notebook 05's
+    pipeline)."""
+    from e2m2.launch.shift import run_preference_shift
+
+    outcome = run_preference_shift(args.results_dir, args.profile, args.env, args.seed,
+                                   args.shift, args.episodes, progress=not args.no_progress,
+                                   recompute=args.recompute)
+    print(outcome.summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    for path in outcome.written.values():
+        print(path)
     return EXIT_OK
 
 
@@ -423,9 +460,9 @@ def cmd_render(args: argparse.Namespace) -> int:
         gif_stem,
         gl_backend,
         parse_preferences,
-        render_front,
-        render_shift,
+        shift_schedule,
     )
+    from e2m2.learn.policy import render_trained_front, render_trained_shift
     from e2m2.runs import IncompleteRunError, RunDir, read_config, reader_copy
 
     run = RunDir(args.run_dir)
@@ -446,14 +483,8 @@ def cmd_render(args: argparse.Namespace) -> int:
                        "one episode whose w follows the schedule, --preferences one GIF per w")
     schedule = None
     if args.shift is not None:
-        from e2m2.eval.shift import parse_shift
-
-        schedule = parse_shift(args.shift, env, what="--shift")
-        late = [step for step in schedule.switch_steps if step >= args.steps]
-        if late:
-            raise BadInput(f"--shift={args.shift!r} is not allowed with --steps={args.steps}: "
-                           f"the switch at step {late[0]} would not be rendered; switches "
-                           f"below --steps, or more --steps")
+        schedule = shift_schedule(env, args.shift, args.steps, what="--shift",
+                                  steps_name="--steps")
     text = args.preferences
     if text is None:
         text = ";".join(",".join(f"{x:g}" for x in w) for w in FRONT_PREFERENCES)
@@ -484,15 +515,15 @@ def cmd_render(args: argparse.Namespace) -> int:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_ERROR
     if schedule is not None:
-        written = [render_shift(run.path, schedule, out, steps=args.steps, seed=args.seed,
-                                width=int(width), height=int(height), fps=args.fps,
-                                frame_every=args.every, progress=True)]
+        written = [render_trained_shift(run.path, schedule, out, steps=args.steps,
+                                        seed=args.seed, width=int(width), height=int(height),
+                                        fps=args.fps, frame_every=args.every, progress=True)]
         for gif in written:
             gif["preference"] = gif["schedule"]
     else:
-        written = render_front(run.path, out, preferences, steps=args.steps, seed=args.seed,
-                               width=int(width), height=int(height), fps=args.fps,
-                               frame_every=args.every, progress=True)
+        written = render_trained_front(run.path, out, preferences, steps=args.steps,
+                                       seed=args.seed, width=int(width), height=int(height),
+                                       fps=args.fps, frame_every=args.every, progress=True)
     for gif in written:
         returns = ", ".join(f"{k} {v:.4g}" for k, v in gif["returns"].items())
         print(f"wrote {gif['path']} ({gif['bytes'] / 1024:.0f} kB, {gif['frames']} frames, "
@@ -561,6 +592,38 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one set or a folder of sets (default: results, every shipped set)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_zero_torque)
+
+    p = sub.add_parser("routing", help="what the routers of a set's E2M2 seeds learned "
+                                       "(notebook 04): router weights, collapse diagnostic, "
+                                       "expert ablations -> <results-dir>/<profile>/routing_*")
+    p.add_argument("--results-dir", default="results")
+    p.add_argument("--profile", default="quick", choices=PROFILES)
+    p.add_argument("--env", default="Ant-2x4")
+    p.add_argument("--n-preferences", type=int, default=21,
+                   help="preferences of each ablation sweep (default: 21)")
+    p.add_argument("--episodes-per-preference", type=int, default=1)
+    p.add_argument("--no-ablations", action="store_true",
+                   help="router weights and training logs only (no rollouts)")
+    p.add_argument("--recompute", action="store_true",
+                   help="run a stored analysis again on this machine, into local/")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_routing)
+
+    p = sub.add_parser("preference-shift", help="E2M2 and MOMA-TD3 of one seed on a preference "
+                                                "schedule, side by side (notebook 05) -> each "
+                                                "run's shift.csv and one figure")
+    p.add_argument("--results-dir", default="results")
+    p.add_argument("--profile", default="quick", choices=PROFILES)
+    p.add_argument("--env", default="Ant-2x4")
+    p.add_argument("--seed", type=int, default=0, help="the training seed of the two runs")
+    p.add_argument("--shift", default="0.9,0.1@0;0.1,0.9@500", metavar="W@STEP;...",
+                   help="the schedule (default: '0.9,0.1@0;0.1,0.9@500'; "
+                        "'...@500~700' ramps)")
+    p.add_argument("--episodes", type=int, default=1, help="deterministic episodes")
+    p.add_argument("--recompute", action="store_true",
+                   help="run stored episodes again on this machine, into local/")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_preference_shift)
 
     p = sub.add_parser("bench", help="throughput benchmarks (one core)")
     p.add_argument("what", choices=("env", "eval", "train", "fleet", "all"))

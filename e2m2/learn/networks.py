@@ -225,6 +225,16 @@ class ExpertActor(_TrunkActor):
         # router: one Linear(d, M) per agent, stored [runs, A, d, M]
         self.router = StackedLinear(runs, (dims.n_agents,), dims.n_objectives, num_experts)
 
+    def single_run(self, run: int) -> ExpertActor:
+        """A one-run copy (CPU, fp32 as stored, eval mode) of run ``run`` of this actor."""
+        if not 0 <= run < self.runs:
+            raise ValueError(f"run={run!r} is not allowed: 0 <= run < {self.runs}")
+        single = ExpertActor(self.dims, self.hidden_sizes, self.num_experts,
+                             self.expert_hidden_sizes, runs=1)
+        single.load_state_dict({k: v[run:run + 1].detach().cpu()
+                                for k, v in self.state_dict().items()})
+        return single.eval()
+
     def norm_order(self) -> list[nn.Parameter]:
         """The parameters in the order a gradient norm sums them (router weight and bias, the
         trunk, every expert layer's weight, then their biases)."""

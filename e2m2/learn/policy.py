@@ -1,42 +1,38 @@
-"""A trained run's final policy: loading ``policy.pt`` and sweeping it over preferences."""
+"""A trained run folder's final policy: loading ``policy.pt``, and every evaluation of it.
+
+``e2m2.eval`` works on policy callables and knows nothing of run folders or learners; the
+entry points that take a run folder live here, downstream of both: :func:`load_policy`,
+:func:`sweep_trained_run` (``sweep.csv``), :func:`shift_trained_run` (``shift.csv``), and
+:func:`render_trained_front` / :func:`render_trained_shift` / :func:`render_trained_episode`
+(GIFs, into ``<run_dir>/gifs/`` by default). Each rolls the policy out with the run's own
+``eval_seed``, observations and ``torch_threads`` (:func:`e2m2.eval.rollout.rollout_threads`).
+"""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
 from e2m2.config import ConfigError, RunConfig, build_config
 from e2m2.envs.dims import Dims
+from e2m2.eval.rollout import rollout_threads
+from e2m2.eval.shift import (
+    RETURN_WINDOW,
+    SETTLE_RTOL,
+    SETTLE_WINDOW,
+    ShiftEvaluator,
+    ShiftResult,
+    parse_shift,
+)
 from e2m2.eval.sweep import SweepEvaluator
 from e2m2.io import torch_load
 from e2m2.learn.learner import AnyLearner, build_learner
-from e2m2.preferences import evaluation_sweep
-from e2m2.runs import RunDir, evaluation_frame, score_sweep
-
-
-@contextlib.contextmanager
-def rollout_threads(threads: int = 1) -> Iterator[None]:
-    """Torch intra-op threads while a policy is rolled out (the previous count is restored).
-
-    A rollout's policy batches are tiny (one row per env copy and agent): extra intra-op
-    threads only synchronise, and next to other work on a 2-core machine a 21-preference Ant
-    sweep measured 6x slower with torch's default 2 threads than with 1 (36.4 s against 6.2 s).
-    Training already uses ``torch_threads`` (default 1); every rollout of a trained policy
-    (sweeps, ablations, preference shifts, renders) goes through here.
-    """
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
+from e2m2.preferences import PreferenceSchedule, evaluation_sweep
+from e2m2.runs import RunDir, evaluation_frame, read_config, score_sweep
 
 
 def load_policy(run_dir: str | os.PathLike) -> tuple[AnyLearner, RunConfig]:
@@ -99,3 +95,107 @@ def sweep_trained_run(run_dir: str | os.PathLike, n_preferences: int = 100,
         terminated=sweep.terminated.mean(axis=1), utility_preferences=n_preferences)
     RunDir(out_dir if out_dir is not None else run_dir).write_sweep(frame)
     return frame, score_sweep(frame, cfg.reference_point)
+
+
+def shift_trained_run(run_dir: str | os.PathLike, schedule: PreferenceSchedule | str,
+                      episodes: int = 1, progress: bool = False, window: int = RETURN_WINDOW,
+                      settle_window: int = SETTLE_WINDOW, settle_rtol: float = SETTLE_RTOL,
+                      out_dir: str | os.PathLike | None = None
+                      ) -> tuple[pd.DataFrame, ShiftResult]:
+    """Evaluate a complete run's final policy on ``schedule`` (:mod:`e2m2.eval.shift`) and
+    write its ``shift.csv`` into ``out_dir`` (None: the run's own folder; another folder needs
+    the run's ``config.json``).
+
+    The episodes start from the run's own ``eval_seed``. Returns the written frame (env,
+    method, seed, step, then :meth:`e2m2.eval.shift.ShiftResult.to_frame`'s columns) and the
+    rollout (for :meth:`e2m2.eval.shift.ShiftResult.step_frame`).
+
+    Raises:
+        PreferenceError: a schedule that does not fit the run's scenario.
+        FileNotFoundError, ConfigError: no ``policy.pt``, or one this version cannot load.
+    """
+    run = RunDir(run_dir)
+    learner, cfg = load_policy(run.path)
+    if isinstance(schedule, str):
+        schedule = parse_shift(schedule, cfg.env)
+    final_step = int(run.read_metrics()["step"].max())
+    evaluator = ShiftEvaluator(cfg.env, schedule, episodes, cfg.eval_seed,
+                               observations=cfg.observations)
+    with rollout_threads(cfg.torch_threads):
+        result = evaluator.run(learner.act, progress=progress)
+    frame = result.to_frame(window, settle_window, settle_rtol)
+    for position, (name, value) in enumerate((("env", cfg.env), ("method", cfg.method),
+                                              ("seed", cfg.seed), ("step", final_step))):
+        frame.insert(position, name, value)
+    RunDir(out_dir if out_dir is not None else run.path).write_shift(frame)
+    return frame, result
+
+
+def _run_env(run_dir: str | os.PathLike) -> str:
+    """The scenario of a run folder, from its ``config.json`` alone (no policy loaded)."""
+    return str(read_config(run_dir)["config"]["env"])
+
+
+def render_trained_episode(run_dir: str | os.PathLike, preferences: Any, *,
+                           seed: int | None = None, **video: Any):
+    """Frames and returns of one deterministic episode of a complete run's final policy
+    (:func:`e2m2.eval.render.render_policy`, whose keywords ``video`` takes: ``width``,
+    ``height``, ``fps``, ``max_steps``, ``camera``, ``frame_every``, ``progress``). The
+    episode starts from ``seed``, by default the run's ``eval_seed`` (the start of its
+    sweep's first preference)."""
+    from e2m2.eval.render import render_policy
+
+    learner, cfg = load_policy(run_dir)
+    with rollout_threads(cfg.torch_threads):
+        return render_policy(cfg.env, learner.act, preferences,
+                             seed=cfg.eval_seed if seed is None else seed,
+                             observations=cfg.observations, **video)
+
+
+def render_trained_front(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None,
+                         preferences: Any = None, *, seed: int | None = None,
+                         **video: Any) -> list[dict[str, Any]]:
+    """GIFs of a complete run's final policy at each preference (default: both ends of the
+    front and its middle) into ``out_dir`` (default ``<run_dir>/gifs``), from the run's
+    ``eval_seed`` unless ``seed`` says otherwise: :func:`e2m2.eval.render.render_front`, whose
+    keywords ``video`` takes (``steps``, ``width``, ``height``, ``fps``, ``frame_every``,
+    ``camera``, ``progress``); each sidecar names the run's method and seed. The preferences
+    and video settings are checked before the policy is loaded."""
+    from e2m2.eval.render import FRONT_PREFERENCES, GIF_DIR, front_preferences, render_front
+
+    prefs = front_preferences(_run_env(run_dir), FRONT_PREFERENCES if preferences is None
+                              else preferences,
+                              **{k: video[k] for k in ("fps", "frame_every") if k in video})
+    learner, cfg = load_policy(run_dir)
+    out = Path(run_dir) / GIF_DIR if out_dir is None else Path(out_dir)
+    with rollout_threads(cfg.torch_threads):
+        return render_front(cfg.env, learner.act, out, prefs,
+                            seed=cfg.eval_seed if seed is None else int(seed),
+                            observations=cfg.observations,
+                            label={"method": cfg.method, "seed": cfg.seed}, **video)
+
+
+def render_trained_shift(run_dir: str | os.PathLike, schedule: Any,
+                         out_dir: str | os.PathLike | None = None, *,
+                         seed: int | None = None, **video: Any) -> dict[str, Any]:
+    """A GIF of one episode of a complete run's final policy whose preference follows
+    ``schedule`` (``shift.gif`` and ``shift.json`` into ``out_dir``, default
+    ``<run_dir>/gifs``), from the run's ``eval_seed`` unless ``seed`` says otherwise:
+    :func:`e2m2.eval.render.render_shift`, whose keywords ``video`` takes (``steps``,
+    ``width``, ``height``, ``fps``, ``frame_every``, ``camera``, ``progress``). The schedule
+    is checked before the policy is loaded.
+
+    Raises:
+        PreferenceError: a schedule that does not fit the run's scenario, or a switch at or
+            after ``steps``.
+    """
+    from e2m2.eval.render import DEFAULT_STEPS, GIF_DIR, render_shift, shift_schedule
+
+    schedule = shift_schedule(_run_env(run_dir), schedule, video.get("steps", DEFAULT_STEPS),
+                              **{k: video[k] for k in ("fps", "frame_every") if k in video})
+    learner, cfg = load_policy(run_dir)
+    out = Path(run_dir) / GIF_DIR if out_dir is None else Path(out_dir)
+    with rollout_threads(cfg.torch_threads):
+        return render_shift(cfg.env, learner.act, schedule, out,
+                            seed=cfg.eval_seed if seed is None else int(seed),
+                            observations=cfg.observations, **video)
