@@ -86,6 +86,24 @@ def test_held_preferences_give_the_closed_form_returns():
     assert rollout.rewards is None
 
 
+def test_max_steps_cuts_the_episodes_and_on_reset_comes_before_the_first_step():
+    # the renderer's use: frames after the reset and after each step, a shorter clip
+    env = make_batched("Analytic-2", 2, autoreset=False)
+    calls = []
+
+    def optimal(obs, w):
+        return np.repeat(optimal_action(w)[:, None, None], obs.shape[1], axis=1)
+
+    rollout = lockstep_rollout(env, optimal, [0, 1], np.array([[1.0, 0.0], [0.0, 1.0]]),
+                               keep_rewards=True, on_reset=lambda: calls.append("reset"),
+                               on_step=lambda t, ended: calls.append((t, ended)), max_steps=3)
+    assert calls == ["reset", (1, 0), (2, 0), (3, 0)]  # cut, not ended
+    np.testing.assert_allclose(rollout.returns, [[3.0, 0.0], [0.0, 3.0]], atol=1e-12)
+    assert rollout.lengths.tolist() == [3, 3] and not rollout.terminated.any()
+    assert rollout.rewards.shape == (2, 5, 2) and not rollout.rewards[:, 3:].any()
+    assert rollout.env_steps == 6
+
+
 @pytest.mark.parametrize("switch", [1, 3])
 def test_shift_episode_equals_its_schedule_run_through_the_rollout(switch):
     # the shift episode is block 0 of the rollout: its rewards must be the schedule's optimal

@@ -50,6 +50,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from e2m2.envs import get_scenario
+from e2m2.eval.rollout import lockstep_rollout
 from e2m2.io import atomic_write_bytes, atomic_write_json
 from e2m2.preferences import (
     PreferenceError,
@@ -415,28 +416,29 @@ class _Stage:
                 schedule: np.ndarray, seed: int, fps: int, frame_every: int,
                 bar: Any) -> RenderedEpisode:
         env, data = self.env, self.env.datas[0]
-        obs, _ = env.reset(seed=[int(seed)])
-        frames = [self.renderer(data)]
-        if self.own_renderer and is_blank(frames[0]):
-            stats = frame_statistics(frames[0])
-            raise RenderBackendError(
-                f"MUJOCO_GL={self.renderer.backend} drew a blank frame (std {stats['std']:.1f},"
-                f" {stats['distinct_colors']} colours): the GL driver is broken; {INSTALL_HINT}")
-        bar.update(1)
-        returns = np.zeros(env.n_objectives)
-        steps, terminated = 0, False
-        for t, w in enumerate(schedule):
-            actions = np.asarray(policy(obs, w[None, :]), dtype=np.float64)
-            obs, rewards, term, trunc, _ = env.step(actions)
-            returns += rewards[0]
-            steps = t + 1
-            terminated = bool(term[0])
-            ended = terminated or bool(trunc[0])
-            if steps % frame_every == 0 or ended or steps == len(schedule):
+        frames: list[np.ndarray] = []
+
+        def first_frame() -> None:
+            frames.append(self.renderer(data))
+            if self.own_renderer and is_blank(frames[0]):
+                stats = frame_statistics(frames[0])
+                raise RenderBackendError(
+                    f"MUJOCO_GL={self.renderer.backend} drew a blank frame (std "
+                    f"{stats['std']:.1f}, {stats['distinct_colors']} colours): the GL driver is "
+                    f"broken; {INSTALL_HINT}")
+            bar.update(1)
+
+        def frame_after(t: int, ended: int) -> None:
+            if t % frame_every == 0 or ended or t == len(schedule):
                 frames.append(self.renderer(data))
                 bar.update(1)
-            if ended:
-                break
+
+        # the sweep's and the shift's rollout, one copy, the preference of the step in force
+        done = lockstep_rollout(env, policy, [int(seed)], lambda t: schedule[t][None, :],
+                                on_step=frame_after, on_reset=first_frame,
+                                max_steps=len(schedule))
+        returns, steps, terminated = done.returns[0], int(done.lengths[0]), bool(
+            done.terminated[0])
         return RenderedEpisode(frames=np.stack(frames), returns=returns,
                                preferences=np.array(schedule[:steps]),
                                objective_names=tuple(env.objective_names), steps=steps,

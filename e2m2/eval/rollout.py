@@ -61,20 +61,29 @@ class Rollout:
 def lockstep_rollout(env, policy: Policy, seeds: list[int],
                      preferences: np.ndarray | Callable[[int], np.ndarray], *,
                      keep_rewards: bool = False,
-                     on_step: Callable[[int, int], None] | None = None) -> Rollout:
+                     on_step: Callable[[int, int], None] | None = None,
+                     on_reset: Callable[[], None] | None = None,
+                     max_steps: int | None = None) -> Rollout:
     """Run one episode in each of ``env``'s copies, all in lockstep, to its end.
 
     ``env`` is a batched environment built with ``autoreset=False`` (``make_batched``), reset
     with ``seeds`` (one per copy). ``preferences`` is the ``[N, d]`` weights each copy's policy
     sees throughout, or a function of the step ``t`` returning them (a schedule). ``on_step(t,
     ended)`` is called after each step with the number of episodes that ended at it (for
-    progress bars). Episodes never outlive ``env.max_episode_steps``.
+    progress bars, or the renderer's frames), ``on_reset()`` once after the reset (the
+    renderer's first frame). Episodes never outlive ``env.max_episode_steps``,
+    nor ``max_steps`` steps when given (an episode cut there is neither terminated nor counted
+    as ended by ``on_step``).
     """
     copies, d, horizon = env.num_envs, env.n_objectives, env.max_episode_steps
+    if max_steps is not None:
+        horizon = min(horizon, int(max_steps))
     held = None if callable(preferences) else np.asarray(preferences, dtype=float)
     obs, _ = env.reset(seed=seeds)
+    if on_reset is not None:
+        on_reset()
     returns = np.zeros((copies, d))
-    rewards = np.zeros((copies, horizon, d)) if keep_rewards else None
+    rewards = np.zeros((copies, env.max_episode_steps, d)) if keep_rewards else None
     lengths = np.zeros(copies, dtype=np.int64)
     terminated = np.zeros(copies, dtype=bool)
     active = np.ones(copies, dtype=bool)
