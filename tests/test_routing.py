@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 import torch
 
-from e2m2.analysis import plots
+from e2m2.analysis import plots, plots_routing
 from e2m2.analysis.routing import (
     DEAD_THRESHOLD,
     FROZEN_THRESHOLD,
@@ -305,7 +305,7 @@ def test_training_curves_average_entropy_and_sorted_utilisation_over_seeds():
 # --- plots -------------------------------------------------------------------------------------
 def test_routing_plots_draw_their_frames(tmp_path):
     weights = _hand_weights().assign(env="Ant-2x4")
-    fig, drawn = plots.plot_routing_weights(weights)
+    fig, drawn = plots_routing.plot_routing_weights(weights)
     assert len(fig.axes) == 4 and len(drawn) == len(weights)
     assert fig.axes[1].get_title() == "seed 0, agent 1 (back legs)"
     assert agent_label("Ant-2x4", 0) == "agent 0 (front legs)" and agent_label("X", 3) == \
@@ -316,13 +316,13 @@ def test_routing_plots_draw_their_frames(tmp_path):
          "hv_change_rel": -0.1 * (m + 1 if m is not None else 0)}
         for s in (0, 1) for a, m, k in [(None, None, "none")] + [
             (a, m, k) for a in (0, 1) for m in range(3) for k in ("only", "without")]])
-    fig, cells = plots.plot_expert_ablations(ablations, env="Ant-2x4")
+    fig, cells = plots_routing.plot_expert_ablations(ablations, env="Ant-2x4")
     assert len(cells) == 2 * 2 * 3 * 2
     assert cells["value"].tolist()[:2] == pytest.approx([-10.0, -20.0])
     log = pd.DataFrame([{"seed": s, "step": t, "name": "router_entropy", "agent": a,
                          "expert": np.nan, "value": 1.0} for s in (0, 1) for t in (1, 2)
                         for a in (0, 1)])
-    fig, shown = plots.plot_routing_training(routing_training_curves(log))
+    fig, shown = plots_routing.plot_routing_training(routing_training_curves(log))
     assert len(shown) == 4
     written = plots.save_figure(fig, tmp_path / "training")
     assert all(p.stat().st_size > 0 for p in written.values())

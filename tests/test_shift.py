@@ -504,7 +504,7 @@ def test_the_shift_command_is_the_notebooks_pipeline(tmp_path, capsys):
 def test_plot_preference_shift_draws_restarted_moving_averages():
     """Two methods, 4 steps, a switch at 2: the 2-step trailing mean restarts at the switch,
     and nothing is drawn past an episode's end (NaN)."""
-    from e2m2.analysis.plots import plot_preference_shift
+    from e2m2.analysis.plots_shift import plot_preference_shift
 
     steps = pd.DataFrame({
         "method": ["moma-td3"] * 4 + ["e2m2"] * 4, "step": [0, 1, 2, 3] * 2,

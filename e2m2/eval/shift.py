@@ -288,7 +288,7 @@ class ShiftResult:
         baseline_utility, running``: the mean over the episodes still running of the shift
         episodes' scalarised reward ``w(t) . r_t``, and of the baseline of the segment in
         force (its ``w_k . r_t``), and the fraction of shift episodes still running (what
-        :func:`e2m2.analysis.plots.plot_preference_shift` draws)."""
+        :func:`e2m2.analysis.plots_shift.plot_preference_shift` draws)."""
         episodes, horizon, _ = self.rewards.shape
         t = np.arange(horizon)
         w_t = self.schedule.at(t)

@@ -150,7 +150,7 @@ def router_figure(cfg: RunConfig, run_dir: str | os.PathLike):
     if not run.has_policy():
         return None, (f"{run.policy.name} is not in {run.path} (every shipped run has its own: "
                       "restore it with git, or retrain the run here to see its router weights).")
-    from e2m2.analysis.plots import plot_routing_weights
+    from e2m2.analysis.plots_routing import plot_routing_weights
     from e2m2.eval.routing import router_weights
     from e2m2.learn.policy import load_policy
 

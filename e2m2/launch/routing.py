@@ -156,7 +156,7 @@ def routing_analysis(results_dir: Any = "results", profile: Any = "quick", env: 
     if again:
         files = routing_files(reader_copy(root, REPOSITORY_ROOT), str(profile), env)
 
-    from e2m2.analysis import plots
+    from e2m2.analysis import plots, plots_routing
     from e2m2.analysis.routing import collapse_diagnostic, routing_training_curves
     from e2m2.eval.routing import ROUTER_GRID_POINTS, expert_ablations, router_weights
     from e2m2.learn.policy import load_policy
@@ -180,13 +180,13 @@ def routing_analysis(results_dir: Any = "results", profile: Any = "quick", env: 
     written: dict[str, Path] = {}
     _write_table(files["weights_csv"], weights_frame)
     written["weights_csv"] = files["weights_csv"]
-    figures = [("weights", plots.plot_routing_weights(weights_frame, env)[0])]
+    figures = [("weights", plots_routing.plot_routing_weights(weights_frame, env)[0])]
     if not curves.empty:
-        figures.append(("training", plots.plot_routing_training(curves, env)[0]))
+        figures.append(("training", plots_routing.plot_routing_training(curves, env)[0]))
     if ablations_frame is not None:
         _write_table(files["ablations_csv"], ablations_frame)
         written["ablations_csv"] = files["ablations_csv"]
-        figures.append(("ablations", plots.plot_expert_ablations(ablations_frame, env)[0]))
+        figures.append(("ablations", plots_routing.plot_expert_ablations(ablations_frame, env)[0]))
     for name, figure in figures:
         stem = files[f"{name}_figure"]
         stem.parent.mkdir(parents=True, exist_ok=True)

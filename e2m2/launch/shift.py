@@ -112,7 +112,7 @@ def run_preference_shift(results_dir: Any = "results", profile: Any = "quick",
     episodes that hold each segment's preference from the start
     (:func:`e2m2.learn.policy.shift_trained_run`); each run's ``shift.csv`` is written, and
     the figure
-    (:func:`e2m2.analysis.plots.plot_preference_shift`) is saved as PNG and PDF to
+    (:func:`e2m2.analysis.plots_shift.plot_preference_shift`) is saved as PNG and PDF to
     ``<results_dir>/<profile>/figures/preference_shift_<env>.{png,pdf}``. Imports torch.
 
     Reading never writes over a stored result: where both runs hold a ``shift.csv`` of this
@@ -127,7 +127,8 @@ def run_preference_shift(results_dir: Any = "results", profile: Any = "quick",
     runs, schedule, episodes, stem = check_shift_parameters(results_dir, profile, env, seed,
                                                             shift, episodes)
     again = boolean_parameter("recompute", recompute)
-    from e2m2.analysis.plots import plot_preference_shift, save_figure, stored_image
+    from e2m2.analysis.plots import save_figure, stored_image
+    from e2m2.analysis.plots_shift import plot_preference_shift
     from e2m2.eval.shift import SETTLE_WINDOW, shift_summary
     from e2m2.learn.policy import shift_trained_run
 
