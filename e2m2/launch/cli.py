@@ -532,6 +532,18 @@ def cmd_render(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _add_set_analysis_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of an analysis over a set's runs (``routing``, ``preference-shift``)."""
+    from e2m2.config import PROFILES
+
+    p.add_argument("--results-dir", default="results")
+    p.add_argument("--profile", default="quick", choices=PROFILES)
+    p.add_argument("--env", default="Ant-2x4")
+    p.add_argument("--recompute", action="store_true",
+                   help="run a stored result again on this machine, into local/")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
 # --- entry point -----------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     from e2m2.config import PROFILES
@@ -596,33 +608,23 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("routing", help="what the routers of a set's E2M2 seeds learned "
                                        "(notebook 04): router weights, collapse diagnostic, "
                                        "expert ablations -> <results-dir>/<profile>/routing_*")
-    p.add_argument("--results-dir", default="results")
-    p.add_argument("--profile", default="quick", choices=PROFILES)
-    p.add_argument("--env", default="Ant-2x4")
+    _add_set_analysis_arguments(p)
     p.add_argument("--n-preferences", type=int, default=21,
                    help="preferences of each ablation sweep (default: 21)")
     p.add_argument("--episodes-per-preference", type=int, default=1)
     p.add_argument("--no-ablations", action="store_true",
                    help="router weights and training logs only (no rollouts)")
-    p.add_argument("--recompute", action="store_true",
-                   help="run a stored analysis again on this machine, into local/")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_routing)
 
     p = sub.add_parser("preference-shift", help="E2M2 and MOMA-TD3 of one seed on a preference "
                                                 "schedule, side by side (notebook 05) -> each "
                                                 "run's shift.csv and one figure")
-    p.add_argument("--results-dir", default="results")
-    p.add_argument("--profile", default="quick", choices=PROFILES)
-    p.add_argument("--env", default="Ant-2x4")
+    _add_set_analysis_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="the training seed of the two runs")
     p.add_argument("--shift", default="0.9,0.1@0;0.1,0.9@500", metavar="W@STEP;...",
                    help="the schedule (default: '0.9,0.1@0;0.1,0.9@500'; "
                         "'...@500~700' ramps)")
     p.add_argument("--episodes", type=int, default=1, help="deterministic episodes")
-    p.add_argument("--recompute", action="store_true",
-                   help="run stored episodes again on this machine, into local/")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_preference_shift)
 
     p = sub.add_parser("bench", help="throughput benchmarks (one core)")
