@@ -11,13 +11,8 @@ import torch
 from torch import nn
 
 from e2m2.config import AlgorithmConfig
-from e2m2.learn.learner import (
-    Learner,
-    LogKey,
-    NonFiniteError,
-    pessimistic_target,
-    router_negative_entropy,
-)
+from e2m2.learn.learner import Learner, pessimistic_target, router_negative_entropy
+from e2m2.learn.logs import LogKey, NonFiniteError
 from e2m2.learn.networks import Dims, ExpertActor
 from e2m2.learn.replay import Batch
 

@@ -28,7 +28,8 @@ from e2m2 import io as e2m2_io
 from e2m2.config import build_config
 from e2m2.envs.analytic import BatchedAnalytic
 from e2m2.learn.checkpoint import KEPT_CHECKPOINTS, MANIFEST, CheckpointError
-from e2m2.learn.learner import Learner, NonFiniteError
+from e2m2.learn.learner import Learner
+from e2m2.learn.logs import NonFiniteError
 from e2m2.learn.loop import TrainingInterrupted, train
 from e2m2.runs import RunDir
 

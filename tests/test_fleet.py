@@ -21,7 +21,8 @@ from e2m2.bench.updates import synthetic_batch
 from e2m2.config import AlgorithmConfig, ConfigError, build_config
 from e2m2.envs import analytic
 from e2m2.launch.cli import main
-from e2m2.learn.learner import Learner, NonFiniteError
+from e2m2.learn.learner import Learner
+from e2m2.learn.logs import NonFiniteError
 from e2m2.learn.loop import TrainingInterrupted, check_fleet, fleet_configs, train, train_fleet
 from e2m2.learn.networks import Dims
 from e2m2.learn.replay import Batch
@@ -248,7 +249,7 @@ def test_cli_trains_a_fleet_into_one_folder_per_run(tmp_path, capsys):
 
 
 def test_deferred_checks_name_the_statistic_the_run_and_the_step_window():
-    from e2m2.learn.learner import LogKey, UpdateLogs
+    from e2m2.learn.logs import LogKey, UpdateLogs
     from e2m2.learn.loop import FleetLoops, PendingLogs
 
     pending, loops = PendingLogs(["seed 4", "seed 9"]), FleetLoops(2)

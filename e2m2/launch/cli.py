@@ -618,7 +618,7 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as err:  # noqa: BLE001 - one line for the user, the type names it
-        from e2m2.learn.learner import NonFiniteError
+        from e2m2.learn.logs import NonFiniteError
         from e2m2.learn.loop import RunLockedError, TrainingInterrupted
 
         if isinstance(err, TrainingInterrupted):

@@ -33,7 +33,7 @@ import torch
 
 from e2m2.config import ConfigError, RunConfig, flat_fields
 from e2m2.io import atomic_torch_save, atomic_write_json, torch_load
-from e2m2.learn.learner import LogKey
+from e2m2.learn.logs import LogKey
 from e2m2.runs import CHECKPOINT_MANIFEST, RunDir, checkpoint_name, checkpoint_step
 
 CHECKPOINT_FORMAT = 3

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from e2m2.learn.learner import NonFiniteError
+from e2m2.learn.logs import NonFiniteError
 from e2m2.preferences import sample_simplex, validate_preferences
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]

@@ -27,33 +27,17 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Iterable, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
 from e2m2.config import AlgorithmConfig
+from e2m2.learn.logs import LogKey, NonFiniteError, UpdateLogs
 from e2m2.learn.networks import Dims, VectorCritics, build_actor
 from e2m2.learn.replay import Batch
 from e2m2.methods import multi_head_method
-
-
-class LogKey(NamedTuple):
-    """What one training-log value measures: a statistic, for the team or one agent / expert
-    (the long-form columns ``name, agent, expert`` of ``train_log.csv``)."""
-
-    name: str
-    """``critic_loss``, ``q_scalarised``, ``critic_grad_norm``, ``actor_loss``,
-    ``actor_grad_norm``, ``router_entropy`` or ``expert_utilisation``."""
-    agent: int | None = None
-    """The agent of a per-agent statistic, else None."""
-    expert: int | None = None
-    """The expert of a per-expert statistic, else None."""
-
-
-class NonFiniteError(ValueError):
-    """A loss, gradient norm or parameter is NaN / inf; the message names the tensor."""
 
 
 def pessimistic_target(q_next: Tensor, w: Tensor) -> Tensor:
@@ -111,19 +95,6 @@ def _compiled(name: str, fn, table: dict):
         table[name] = compiled
         return out
     return first_call
-
-
-class UpdateLogs(NamedTuple):
-    """One update's logs, still on the learner's device (read them in bulk, rarely)."""
-
-    keys: tuple[LogKey, ...]
-    """What each column measures."""
-    values: Tensor
-    """``[runs, len(keys)]`` float32: row ``k`` is run ``k``'s values."""
-
-    def floats(self, run: int = 0) -> dict[LogKey, float]:
-        """Run ``run``'s logs as Python floats (one host transfer)."""
-        return dict(zip(self.keys, self.values[run].tolist(), strict=True))
 
 
 class Learner:

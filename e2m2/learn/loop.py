@@ -57,14 +57,9 @@ from e2m2.io import atomic_torch_save, now, remove_stale_temporaries
 from e2m2.learn.checkpoint import LoopState, load_checkpoint, save_checkpoint
 from e2m2.learn.collector import Collector, Episode
 from e2m2.learn.hardware import check_precision, machine_record
-from e2m2.learn.learner import (
-    AnyLearner,
-    NonFiniteError,
-    UpdateLogs,
-    build_learner,
-    outer_loop_seed,
-)
+from e2m2.learn.learner import AnyLearner, build_learner, outer_loop_seed
 from e2m2.learn.live import LiveLog, require_tensorboard
+from e2m2.learn.logs import NonFiniteError, UpdateLogs
 from e2m2.learn.replay import ReplayBuffer, row_bytes
 from e2m2.preferences import evaluation_sweep
 from e2m2.runs import RunDir, fleet_dir, objective_columns
