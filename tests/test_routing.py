@@ -33,7 +33,7 @@ from e2m2.eval.routing import (
     router_weights,
 )
 from e2m2.launch import notebook_support as support
-from e2m2.learn.learner import build_learner
+from e2m2.learn.build import build_learner
 from e2m2.learn.networks import Dims
 from e2m2.metrics import sweep_metrics
 from e2m2.preferences import evaluation_sweep

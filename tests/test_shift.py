@@ -306,7 +306,7 @@ def _untrained_run(root, method: str = "e2m2", seed: int = 0) -> RunDir:
     from e2m2.envs import make_batched
     from e2m2.envs.dims import Dims
     from e2m2.io import atomic_torch_save
-    from e2m2.learn.learner import build_learner
+    from e2m2.learn.build import build_learner
 
     cfg = build_config("smoke", env="Analytic-2", method=method, seed=seed,
                        hidden_sizes="[16, 16]", critic_hidden_sizes="[16, 16]",

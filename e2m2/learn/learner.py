@@ -745,20 +745,3 @@ class OuterLoopLearner(_SubRunLearner):
         n = self.sub_policies
         values = logs.values.view(self.runs, n, len(logs.keys)).mean(dim=1)
         return UpdateLogs(logs.keys, values)
-
-
-
-AnyLearner = Learner | IndependentLearner | OuterLoopLearner
-"""Every learner the loop trains (they share :class:`Learner`'s interface)."""
-
-
-def build_learner(cfg: AlgorithmConfig, dims: Dims, seeds: int | Sequence[int],
-                  device: str | torch.device = "cpu") -> AnyLearner:
-    """The learner of ``cfg.method``: :class:`OuterLoopLearner` for outer-loop methods
-    (``MethodSpec.outer_loop``), :class:`IndependentLearner` for independent methods
-    (``MethodSpec.actor == "independent"``), else :class:`Learner`."""
-    if cfg.spec.outer_loop:
-        return OuterLoopLearner(cfg, dims, seeds, device)
-    if cfg.spec.actor == "independent":
-        return IndependentLearner(cfg, dims, seeds, device)
-    return Learner(cfg, dims, seeds, device)

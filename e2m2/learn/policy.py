@@ -14,7 +14,7 @@ from e2m2.config import ConfigError, RunConfig, build_config
 from e2m2.envs.dims import Dims
 from e2m2.eval.sweep import SweepEvaluator
 from e2m2.io import torch_load
-from e2m2.learn.learner import AnyLearner, build_learner
+from e2m2.learn.build import AnyLearner, build_learner
 from e2m2.preferences import evaluation_sweep
 from e2m2.runs import RunDir, evaluation_frame, score_sweep
 
@@ -41,7 +41,7 @@ def rollout_threads(threads: int = 1) -> Iterator[None]:
 
 def load_policy(run_dir: str | os.PathLike) -> tuple[AnyLearner, RunConfig]:
     """The final actor of a complete run (``policy.pt``) inside its method's learner
-    (:func:`e2m2.learn.learner.build_learner`), and its config; ``learner.act`` is the
+    (:func:`e2m2.learn.build.build_learner`), and its config; ``learner.act`` is the
     deterministic policy for :mod:`e2m2.eval.sweep`. An outer-loop run's ``act`` uses, for
     each row's ``w``, the sub-policy whose fixed ``w_p`` is nearest
     (:class:`e2m2.learn.learner.OuterLoopLearner`)."""
