@@ -61,7 +61,7 @@ class MethodSpec:
     ``outer_loop_preferences`` separate scalarised learners, sub-policy ``p`` only ever on the
     fixed preference ``w_p`` of a linear grid, each with its own env copy, replay, noise and
     seeds; the union of their policies is the run's front
-    (:class:`e2m2.learn.learner.OuterLoopLearner`)."""
+    (:class:`e2m2.learn.baselines.OuterLoopLearner`)."""
     eum: str = "conditioned"
     """How its EUM is computed from a sweep, one of :data:`EUM_KINDS`."""
 

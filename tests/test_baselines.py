@@ -14,8 +14,8 @@ import torch
 from e2m2.analysis.report import sweep_metrics_frame
 from e2m2.bench.updates import synthetic_batch
 from e2m2.config import AlgorithmConfig, ConfigError, build_config
+from e2m2.learn.baselines import IndependentLearner, OuterLoopLearner
 from e2m2.learn.build import build_learner
-from e2m2.learn.learner import IndependentLearner, OuterLoopLearner
 from e2m2.learn.loop import TrainingInterrupted, build_run, fleet_configs, train, train_fleet
 from e2m2.learn.networks import Dims, build_actor, count_parameters
 from e2m2.learn.policy import load_policy, sweep_trained_run

@@ -12,7 +12,8 @@ from collections.abc import Sequence
 import torch
 
 from e2m2.config import AlgorithmConfig
-from e2m2.learn.learner import IndependentLearner, Learner, OuterLoopLearner
+from e2m2.learn.baselines import IndependentLearner, OuterLoopLearner
+from e2m2.learn.learner import Learner
 from e2m2.learn.networks import Dims
 
 AnyLearner = Learner | IndependentLearner | OuterLoopLearner

@@ -54,11 +54,11 @@ from e2m2.envs import make_batched
 from e2m2.envs.dims import Dims
 from e2m2.eval.sweep import SweepEvaluator
 from e2m2.io import atomic_torch_save, now, remove_stale_temporaries
+from e2m2.learn.baselines import outer_loop_seed
 from e2m2.learn.build import AnyLearner, build_learner
 from e2m2.learn.checkpoint import LoopState, load_checkpoint, save_checkpoint
 from e2m2.learn.collector import Collector, Episode
 from e2m2.learn.hardware import check_precision, machine_record
-from e2m2.learn.learner import outer_loop_seed
 from e2m2.learn.live import LiveLog, require_tensorboard
 from e2m2.learn.logs import NonFiniteError, UpdateLogs
 from e2m2.learn.replay import ReplayBuffer, row_bytes

@@ -437,7 +437,7 @@ def _independent_actors(cfg: AlgorithmConfig, dims: Dims, runs: int
                         ) -> tuple[nn.Module, int | None]:
     """IND: one single-agent :class:`MultiHeadActor` (``cfg.hidden_sizes``, never widened) per
     agent of every run, stacked as ``runs * A`` sub-runs (as
-    :class:`e2m2.learn.learner.IndependentLearner` trains them)."""
+    :class:`e2m2.learn.baselines.IndependentLearner` trains them)."""
     agent = Dims(n_agents=1, obs_dim=dims.obs_dim, state_dim=dims.obs_dim,
                  action_dim=dims.action_dim, n_objectives=dims.n_objectives)
     return MultiHeadActor(agent, tuple(cfg.hidden_sizes), runs * dims.n_agents), None

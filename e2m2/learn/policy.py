@@ -44,7 +44,7 @@ def load_policy(run_dir: str | os.PathLike) -> tuple[AnyLearner, RunConfig]:
     (:func:`e2m2.learn.build.build_learner`), and its config; ``learner.act`` is the
     deterministic policy for :mod:`e2m2.eval.sweep`. An outer-loop run's ``act`` uses, for
     each row's ``w``, the sub-policy whose fixed ``w_p`` is nearest
-    (:class:`e2m2.learn.learner.OuterLoopLearner`)."""
+    (:class:`e2m2.learn.baselines.OuterLoopLearner`)."""
     run = RunDir(run_dir)
     if not run.has_policy():
         raise FileNotFoundError(f"{run.policy} does not exist: {run_dir} is not a complete run "
