@@ -39,7 +39,7 @@ from e2m2.launch import cli
 from e2m2.launch import notebook_support as support
 from e2m2.launch import routing as pipeline
 from e2m2.launch.inputs import boolean_parameter
-from e2m2.learn.learner import build_learner
+from e2m2.learn.build import build_learner
 from e2m2.learn.networks import Dims
 from e2m2.metrics import sweep_metrics
 from e2m2.preferences import evaluation_sweep

@@ -30,17 +30,17 @@ from e2m2.eval.shift import (
 )
 from e2m2.eval.sweep import SweepEvaluator
 from e2m2.io import torch_load
-from e2m2.learn.learner import AnyLearner, build_learner
+from e2m2.learn.build import AnyLearner, build_learner
 from e2m2.preferences import PreferenceSchedule, evaluation_sweep
 from e2m2.runs import RunDir, evaluation_frame, read_config, score_sweep
 
 
 def load_policy(run_dir: str | os.PathLike) -> tuple[AnyLearner, RunConfig]:
     """The final actor of a complete run (``policy.pt``) inside its method's learner
-    (:func:`e2m2.learn.learner.build_learner`), and its config; ``learner.act`` is the
+    (:func:`e2m2.learn.build.build_learner`), and its config; ``learner.act`` is the
     deterministic policy for :mod:`e2m2.eval.sweep`. An outer-loop run's ``act`` uses, for
     each row's ``w``, the sub-policy whose fixed ``w_p`` is nearest
-    (:class:`e2m2.learn.learner.OuterLoopLearner`)."""
+    (:class:`e2m2.learn.baselines.OuterLoopLearner`)."""
     run = RunDir(run_dir)
     if not run.has_policy():
         raise FileNotFoundError(f"{run.policy} does not exist: {run_dir} is not a complete run "
