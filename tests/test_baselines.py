@@ -52,6 +52,18 @@ def _changed(batch: Batch, agent: int) -> Batch:
                           state=torch.randn(batch.state.shape, generator=g))
 
 
+@pytest.mark.parametrize("method", ["moma-td3", "ind-mo-td3", "ma-td3"])
+def test_every_learner_takes_its_seeds_by_one_rule(method):
+    cfg = dataclasses.replace(_config(), method=method)
+    assert build_learner(cfg, DIMS, 7).seeds == [7]
+    assert build_learner(cfg, DIMS, np.int64(3)).seeds == [3]
+    assert build_learner(cfg, DIMS, [2, 0]).seeds == [2, 0]
+    for bad in ([], [1, 1]):
+        with pytest.raises(ValueError, match=r"seeds=\[.*\] is not allowed: one or more "
+                                             "distinct seeds"):
+            build_learner(cfg, DIMS, bad)
+
+
 def test_ind_is_the_independent_learner_with_its_own_networks_per_agent():
     learner = build_learner(_config(), DIMS, [0, 1])
     assert isinstance(learner, IndependentLearner) and learner.inner.runs == 6

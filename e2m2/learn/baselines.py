@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from e2m2.config import AlgorithmConfig
-from e2m2.learn.learner import Learner, check_state_header
+from e2m2.learn.learner import Learner, check_state_header, fleet_seeds
 from e2m2.learn.logs import LogKey, UpdateLogs
 from e2m2.learn.networks import Dims, build_actor
 from e2m2.learn.replay import Batch
@@ -81,10 +81,7 @@ class IndependentLearner(_SubRunLearner):
 
         self.cfg = cfg
         self.dims = dims
-        self.seeds = [int(seeds)] if isinstance(seeds, int | np.integer) else [
-            int(s) for s in seeds]
-        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
-            raise ValueError(f"seeds={self.seeds} is not allowed: one or more distinct seeds")
+        self.seeds = fleet_seeds(seeds)
         self.runs = len(self.seeds)
         n = dims.n_agents
         inner_method = multi_head_method(cfg.spec.backbone)
@@ -275,10 +272,7 @@ class OuterLoopLearner(_SubRunLearner):
 
         self.cfg = cfg
         self.dims = dims
-        self.seeds = [int(seeds)] if isinstance(seeds, int | np.integer) else [
-            int(s) for s in seeds]
-        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
-            raise ValueError(f"seeds={self.seeds} is not allowed: one or more distinct seeds")
+        self.seeds = fleet_seeds(seeds)
         self.runs = len(self.seeds)
         self.preferences = outer_loop_preferences(cfg, dims.n_objectives)
         """``[P, d]``: sub-policy ``p``'s fixed preference ``w_p``."""

@@ -97,6 +97,18 @@ def _compiled(name: str, fn, table: dict):
     return first_call
 
 
+def fleet_seeds(seeds: int | Sequence[int]) -> list[int]:
+    """A fleet learner's seeds: one int, or one distinct int per run.
+
+    Raises:
+        ValueError: no seed, or a seed given twice.
+    """
+    out = [int(seeds)] if isinstance(seeds, int | np.integer) else [int(s) for s in seeds]
+    if not out or len(set(out)) != len(out):
+        raise ValueError(f"seeds={out} is not allowed: one or more distinct seeds")
+    return out
+
+
 class Learner:
     """Actor, critics, their targets and optimisers for ``cfg.method``, for a fleet of runs.
 
@@ -111,10 +123,7 @@ class Learner:
                  device: str | torch.device = "cpu"):
         self.cfg = cfg
         self.dims = dims
-        self.seeds = [int(seeds)] if isinstance(seeds, int | np.integer) else [
-            int(s) for s in seeds]
-        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
-            raise ValueError(f"seeds={self.seeds} is not allowed: one or more distinct seeds")
+        self.seeds = fleet_seeds(seeds)
         self.runs = runs = len(self.seeds)
         self.run_names = [f"seed {s}" for s in self.seeds]
         """How errors name each run (the loop sets the runs' own seeds here)."""
