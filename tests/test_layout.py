@@ -1,5 +1,6 @@
 """The package layout: the pure modules and the analysis never load the training stack, and the
-names of a run's files live in e2m2/runs.py only (everything else goes through RunDir)."""
+names of a run's files live in e2m2/runs/rundir.py only (everything else goes through
+RunDir)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ LIGHT_MODULES = (
     "e2m2.analysis.stats", "e2m2.analysis.report", "e2m2.analysis.plots",
     "e2m2.analysis.style", "e2m2.runs", "e2m2.io", "e2m2.methods", "e2m2.config",
     "e2m2.metrics", "e2m2.preferences", "e2m2.analysis.routing",
+    "e2m2.runs.rundir",
 )
 """Modules that must import without torch, mujoco or gymnasium."""
 HEAVY = ("torch", "mujoco", "gymnasium")
@@ -22,7 +24,9 @@ DOWNSTREAM = ("e2m2.envs", "e2m2.eval", "e2m2.learn", "e2m2.launch", "e2m2.bench
 """Subpackages that the pure modules and the analysis never import (the import rule)."""
 RUN_FILE_NAMES = ("metrics.csv", "evaluations.csv", "sweep.csv", "policy.pt", "run.json",
                   "config.json", "train_log.csv", "episodes.csv")
-"""File names of a run folder that only e2m2/runs.py may spell out."""
+"""File names of a run folder that only :data:`RUN_FILE_NAMES_OWNER` may spell out."""
+RUN_FILE_NAMES_OWNER = "runs/rundir.py"
+"""The module (a path below e2m2/) that defines the names of a run's files."""
 
 
 def assert_import_loads_none_of(module: str, exact: tuple[str, ...],
@@ -52,8 +56,9 @@ def test_rollouts_sit_upstream_of_learn(module):
 
 
 def _quoted_outside(owner: str, names, allowed=frozenset()) -> list[str]:
-    """Every quoted ``name`` in the package's modules other than ``owner``, except the
-    (module, name) pairs in ``allowed``: a literal that should be read from ``owner``."""
+    """Every quoted ``name`` in the package's modules other than ``owner`` (a path below
+    e2m2/: ``methods.py``, ``runs/schema.py``), except the (module, name) pairs in
+    ``allowed``: a literal that should be read from ``owner``."""
     offenders = []
     for path in sorted(PACKAGE.rglob("*.py")):
         if path == PACKAGE / owner:
@@ -78,7 +83,10 @@ def test_method_names_live_in_the_registry_only():
 
 
 def test_run_file_names_live_in_runs_only():
-    offenders = _quoted_outside("runs.py", RUN_FILE_NAMES)
+    text = (PACKAGE / RUN_FILE_NAMES_OWNER).read_text(encoding="utf-8")
+    unspelt = [name for name in RUN_FILE_NAMES if f'"{name}"' not in text]
+    assert not unspelt, f"{RUN_FILE_NAMES_OWNER} does not define {unspelt}"
+    offenders = _quoted_outside(RUN_FILE_NAMES_OWNER, RUN_FILE_NAMES)
     assert not offenders, "use e2m2.runs.RunDir instead of:\n" + "\n".join(offenders)
 
 

@@ -1,41 +1,5 @@
-"""The run-folder layer: every file of a run, its schema, writing, reading and completeness.
-
-One run lives in ``results/<profile>/<env>/<method>/seed<k>/``::
-
-    config.json      {"config": ..., "provenance": ..., <extra>..., "started_at": ...}
-    metrics.csv      one row per evaluation: env, method, seed, step, hypervolume, eum,
-                     cardinality, sparsity, wall_time_s
-    evaluations.csv  one row per (evaluation, preference): env, method, seed, step,
-                     pref_index, w_<objective>..., return_<objective>..., episode_length,
-                     terminated; a coverage-set method's (``ma-td3``) also
-                     utility_preferences (:data:`UTILITY_PREFERENCES_COLUMN`)
-    train_log.csv    training statistics in long form: step, name, agent, expert, value
-    episodes.csv     one row per finished training episode
-    sweep.csv        the final policy's preference sweep (columns of evaluations.csv)
-    shift.csv        the final policy under a preference that changes within the episode
-                     (:mod:`e2m2.eval.shift`): one row per (episode, switch): env, method,
-                     seed, step, episode, switch, schedule, switch_step, reached_step,
-                     episode_seed, episode_length, fall_step, baseline_fall_step,
-                     caused_by_switch, window, before_steps, after_steps,
-                     baseline_after_steps, before_utility, after_utility,
-                     baseline_after_utility, settle_window, settle_rtol, settling_steps, then
-                     per objective from_w_<o>, to_w_<o>, before_return_<o>,
-                     after_return_<o>, baseline_after_return_<o> (:data:`SHIFT_COLUMNS`)
-    policy.pt        the final actor alone (no critics, replay or optimiser; shipped with
-                     every committed set, so sweeps and notebooks run on a fresh clone)
-    checkpoint/      what resuming needs (removed when the run completes)
-    run.json         written last, when the run is complete (the Make target)
-
-:class:`RunDir` is the one place that knows these names; every other module goes through it.
-Every file is replaced atomically (:mod:`e2m2.io`), so a process killed at any moment leaves
-either the old or the new file, never a truncated one. The CSV files are plain:
-``pd.read_csv(path)`` with no options reads them back. Every reader here checks what it reads
-against the file's :class:`CsvSchema` (or, for JSON, that it is one object): a file that is
-cut off, empty, lacking a column, holding a value that is not a number where one is due, or
-holding another run's rows is a :class:`ResultsFileError`, one line naming the file, the line
-or column, and what was expected. Statistics over runs are in :mod:`e2m2.analysis.stats`.
-
-This module never imports torch; callers add torch threads / GPU to the provenance themselves.
+"""The code of :mod:`e2m2.runs` that is not yet in a module of its own: :class:`RunDir` and
+the jobs still to be moved out (:mod:`e2m2.runs` re-exports every public name).
 """
 
 from __future__ import annotations
@@ -830,7 +794,7 @@ READER_DIR_VARIABLE = "E2M2_LOCAL_DIR"
 """An environment variable naming another reader's folder than ``<repository>/local``."""
 
 
-REPOSITORY_ROOT = Path(__file__).resolve().parents[1]
+REPOSITORY_ROOT = Path(__file__).resolve().parents[2]
 """The checkout that holds this package (``make`` and papermill run from here)."""
 
 
@@ -1141,4 +1105,3 @@ class RunDir:
     def read_run_json(self) -> dict[str, Any]:
         """``run.json`` (what the finished run reported); checked (:func:`read_results_json`)."""
         return read_results_json(self.run_json)
-
