@@ -1,5 +1,5 @@
 """The package layout: the pure modules and the analysis never load the training stack, and the
-names of a run's files live in e2m2/runs/rundir.py only (everything else goes through
+names of a run's files live in e2m2/runs/schema.py only (everything else goes through
 RunDir)."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ LIGHT_MODULES = (
     "e2m2.analysis.stats", "e2m2.analysis.report", "e2m2.analysis.plots",
     "e2m2.analysis.style", "e2m2.runs", "e2m2.io", "e2m2.methods", "e2m2.config",
     "e2m2.metrics", "e2m2.preferences", "e2m2.analysis.routing",
-    "e2m2.runs.rundir",
+    "e2m2.runs.schema", "e2m2.runs.rundir",
 )
 """Modules that must import without torch, mujoco or gymnasium."""
 HEAVY = ("torch", "mujoco", "gymnasium")
@@ -25,7 +25,7 @@ DOWNSTREAM = ("e2m2.envs", "e2m2.eval", "e2m2.learn", "e2m2.launch", "e2m2.bench
 RUN_FILE_NAMES = ("metrics.csv", "evaluations.csv", "sweep.csv", "policy.pt", "run.json",
                   "config.json", "train_log.csv", "episodes.csv")
 """File names of a run folder that only :data:`RUN_FILE_NAMES_OWNER` may spell out."""
-RUN_FILE_NAMES_OWNER = "runs/rundir.py"
+RUN_FILE_NAMES_OWNER = "runs/schema.py"
 """The module (a path below e2m2/) that defines the names of a run's files."""
 
 

@@ -27,7 +27,7 @@ One run lives in ``results/<profile>/<env>/<method>/seed<k>/``::
     run.json         written last, when the run is complete (the Make target)
 
 :class:`RunDir` is the one way to these files; every module outside this package goes through
-it (their names are spelt out in :mod:`e2m2.runs.rundir` alone).
+it (their names are spelt out in :mod:`e2m2.runs.schema` alone).
 Every file is replaced atomically (:mod:`e2m2.io`), so a process killed at any moment leaves
 either the old or the new file, never a truncated one. The CSV files are plain:
 ``pd.read_csv(path)`` with no options reads them back. Every reader here checks what it reads
@@ -38,17 +38,50 @@ or column, and what was expected. Statistics over runs are in :mod:`e2m2.analysi
 
 This package never imports torch; callers add torch threads / GPU to the provenance themselves.
 
-All of it is in one module for now::
+One module per job; each imports only from those above it::
 
+    schema.py   the files' names and columns: CsvSchema and each file's schema, RUN_KEY,
+                METRIC_NAMES, the objective columns (preference_column, return_column,
+                objectives_of, ...), the checkpoint names, and the errors (ResultsFileError,
+                IncompleteRunError)
     rundir.py   RunDir, and the jobs not moved out of it yet
 
 It re-exports every name its users import (``__all__``): ``from e2m2.runs import X`` needs no
-module name.
+module name. The helpers that only its own modules share (``weight_and_return_columns``) stay in
+their modules.
 """
 
 from __future__ import annotations
 
 from e2m2.runs.rundir import (
+    FLEET_PREFIX,
+    READER_DIR,
+    READER_DIR_VARIABLE,
+    REPOSITORY_ROOT,
+    SET_REPORT,
+    RunDir,
+    append_evaluation,
+    check_profile,
+    evaluation_frame,
+    fleet_dir,
+    is_complete,
+    load_results,
+    profile_dir,
+    read_config,
+    read_results_csv,
+    read_results_json,
+    read_run,
+    reader_copy,
+    reader_run,
+    record_sweep,
+    score_sweep,
+    set_provenance,
+    shipped_sets,
+    train_log_from_wide,
+    write_config,
+    write_run_json,
+)
+from e2m2.runs.schema import (
     CHECKPOINT_DIR,
     CHECKPOINT_MANIFEST,
     CONFIG_FILE,
@@ -59,7 +92,6 @@ from e2m2.runs.rundir import (
     EVALUATION_TAIL_COLUMNS,
     EVALUATIONS_FILE,
     EVALUATIONS_SCHEMA,
-    FLEET_PREFIX,
     LOCK_FILE,
     METRIC_NAMES,
     METRICS_COLUMNS,
@@ -67,15 +99,11 @@ from e2m2.runs.rundir import (
     METRICS_SCHEMA,
     OUTPUT_FILES,
     POLICY_FILE,
-    READER_DIR,
-    READER_DIR_VARIABLE,
-    REPOSITORY_ROOT,
     RUN_FILE,
     RUN_KEY,
     SEGMENTS_COLUMNS,
     SEGMENTS_FILE,
     SEGMENTS_SCHEMA,
-    SET_REPORT,
     SHIFT_COLUMNS,
     SHIFT_FILE,
     SHIFT_KEY_COLUMNS,
@@ -89,35 +117,14 @@ from e2m2.runs.rundir import (
     CsvSchema,
     IncompleteRunError,
     ResultsFileError,
-    RunDir,
-    append_evaluation,
-    check_profile,
     checkpoint_name,
     checkpoint_step,
-    evaluation_frame,
-    fleet_dir,
-    is_complete,
-    load_results,
     objective_columns,
     objectives_of,
     preference_column,
-    profile_dir,
-    read_config,
-    read_results_csv,
-    read_results_json,
-    read_run,
-    reader_copy,
-    reader_run,
-    record_sweep,
     return_column,
-    score_sweep,
-    set_provenance,
     shift_objective_columns,
     shift_objectives,
-    shipped_sets,
-    train_log_from_wide,
-    write_config,
-    write_run_json,
 )
 
 __all__ = [
