@@ -44,15 +44,17 @@ One module per job; each imports only from those above it::
                 METRIC_NAMES, the objective columns (preference_column, return_column,
                 objectives_of, ...), the checkpoint names, and the errors (ResultsFileError,
                 IncompleteRunError)
+    migrate.py  the first release's wide train_log.csv as long form (train_log_from_wide)
     rundir.py   RunDir, and the jobs not moved out of it yet
 
 It re-exports every name its users import (``__all__``): ``from e2m2.runs import X`` needs no
-module name. The helpers that only its own modules share (``weight_and_return_columns``) stay in
-their modules.
+module name. The helpers that only its own modules share (``weight_and_return_columns``,
+``wide_train_log_header``) stay in their modules.
 """
 
 from __future__ import annotations
 
+from e2m2.runs.migrate import train_log_from_wide
 from e2m2.runs.rundir import (
     FLEET_PREFIX,
     READER_DIR,
@@ -77,7 +79,6 @@ from e2m2.runs.rundir import (
     score_sweep,
     set_provenance,
     shipped_sets,
-    train_log_from_wide,
     write_config,
     write_run_json,
 )

@@ -9,7 +9,6 @@ import io
 import json
 import numbers
 import os
-import re
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import pandas as pd
 from e2m2.config import PROFILES, ConfigError
 from e2m2.io import atomic_write_json, atomic_write_text, now, provenance
 from e2m2.methods import eum_of
+from e2m2.runs.migrate import train_log_from_wide, wide_train_log_header
 from e2m2.runs.schema import (
     CHECKPOINT_DIR,
     CHECKPOINT_MANIFEST,
@@ -62,43 +62,6 @@ from e2m2.runs.schema import (
     shift_objectives,
     weight_and_return_columns,
 )
-
-_WIDE_STATISTIC = re.compile(r"(router_entropy)_agent(\d+)|expert_util_agent(\d+)_expert(\d+)")
-
-
-def _wide_train_log_header(path: Path) -> list[str]:
-    """The header of a first-release (wide) training log, else ``[]``: a wide header starts
-    with ``step`` and has no ``name`` / ``value`` column."""
-    try:
-        with open(path, encoding="utf-8") as handle:
-            header = handle.readline().strip().split(",")
-    except (OSError, UnicodeDecodeError):
-        return []
-    wide = header[:1] == ["step"] and "name" not in header and "value" not in header
-    return header if wide else []
-
-
-def train_log_from_wide(wide: pd.DataFrame) -> pd.DataFrame:
-    """The first release's wide training log as long-form rows (:data:`TRAIN_LOG_COLUMNS`), in
-    the order the training loop writes them: ``router_entropy_agent<i>`` becomes
-    ``(router_entropy, i, -)``, ``expert_util_agent<i>_expert<m>`` ``(expert_utilisation, i,
-    m)``, any other column ``(column, -, -)``; empty cells (no value that interval) are
-    dropped."""
-    rows = []
-    for record in wide.to_dict("records"):
-        for column, value in record.items():
-            if column == "step" or pd.isna(value):
-                continue
-            match = _WIDE_STATISTIC.fullmatch(column)
-            if match and match[1]:
-                key = ("router_entropy", int(match[2]), np.nan)
-            elif match:
-                key = ("expert_utilisation", int(match[3]), int(match[4]))
-            else:
-                key = (column, np.nan, np.nan)
-            rows.append({"step": record["step"], "name": key[0], "agent": key[1],
-                         "expert": key[2], "value": float(value)})
-    return pd.DataFrame(rows, columns=list(TRAIN_LOG_COLUMNS))
 
 
 def _write_csv(path: Path, frame: pd.DataFrame) -> None:
@@ -891,7 +854,7 @@ class RunDir:
         (:data:`TRAIN_LOG_SCHEMA`). A log of the first release (wide form, one column per
         statistic, as in the shipped ``results/quick``) is read and returned in long form
         (:func:`train_log_from_wide`)."""
-        header = _wide_train_log_header(self.train_log)
+        header = wide_train_log_header(self.train_log)
         if header:  # every statistic column is a number
             return train_log_from_wide(self._read(self.train_log, CsvSchema(
                 ("step",), numeric=tuple(header), filled=("step",))))
