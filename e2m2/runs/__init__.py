@@ -45,16 +45,19 @@ One module per job; each imports only from those above it::
                 objectives_of, ...), the checkpoint names, and the errors (ResultsFileError,
                 IncompleteRunError)
     migrate.py  the first release's wide train_log.csv as long form (train_log_from_wide)
+    read.py     the checked readers: read_results_csv, read_results_json, read_config,
+                is_complete
     rundir.py   RunDir, and the jobs not moved out of it yet
 
 It re-exports every name its users import (``__all__``): ``from e2m2.runs import X`` needs no
 module name. The helpers that only its own modules share (``weight_and_return_columns``,
-``wide_train_log_header``) stay in their modules.
+``wide_train_log_header``, ``file_error``, ``check_same_run``) stay in their modules.
 """
 
 from __future__ import annotations
 
 from e2m2.runs.migrate import train_log_from_wide
+from e2m2.runs.read import is_complete, read_config, read_results_csv, read_results_json
 from e2m2.runs.rundir import (
     FLEET_PREFIX,
     READER_DIR,
@@ -66,12 +69,8 @@ from e2m2.runs.rundir import (
     check_profile,
     evaluation_frame,
     fleet_dir,
-    is_complete,
     load_results,
     profile_dir,
-    read_config,
-    read_results_csv,
-    read_results_json,
     read_run,
     reader_copy,
     reader_run,
