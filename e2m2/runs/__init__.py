@@ -47,6 +47,7 @@ One module per job; each imports only from those above it::
     migrate.py  the first release's wide train_log.csv as long form (train_log_from_wide)
     read.py     the checked readers: read_results_csv, read_results_json, read_config,
                 is_complete
+    score.py    score_sweep: the one scorer of a sweep's rows
     rundir.py   RunDir, and the jobs not moved out of it yet
 
 It re-exports every name its users import (``__all__``): ``from e2m2.runs import X`` needs no
@@ -75,7 +76,6 @@ from e2m2.runs.rundir import (
     reader_copy,
     reader_run,
     record_sweep,
-    score_sweep,
     set_provenance,
     shipped_sets,
     write_config,
@@ -126,6 +126,7 @@ from e2m2.runs.schema import (
     shift_objective_columns,
     shift_objectives,
 )
+from e2m2.runs.score import score_sweep
 
 __all__ = [
     "CONFIG_FILE", "METRICS_FILE", "EVALUATIONS_FILE", "RUN_FILE", "SWEEP_FILE", "POLICY_FILE",
