@@ -48,11 +48,14 @@ One module per job; each imports only from those above it::
     read.py     the checked readers: read_results_csv, read_results_json, read_config,
                 is_complete
     score.py    score_sweep: the one scorer of a sweep's rows
+    write.py    writing a run: write_config, evaluation_frame, record_sweep, append_evaluation,
+                write_run_json
     rundir.py   RunDir, and the jobs not moved out of it yet
 
 It re-exports every name its users import (``__all__``): ``from e2m2.runs import X`` needs no
 module name. The helpers that only its own modules share (``weight_and_return_columns``,
-``wide_train_log_header``, ``file_error``, ``check_same_run``) stay in their modules.
+``wide_train_log_header``, ``file_error``, ``check_same_run``, ``write_csv``,
+``ordered_columns``) stay in their modules.
 """
 
 from __future__ import annotations
@@ -66,20 +69,15 @@ from e2m2.runs.rundir import (
     REPOSITORY_ROOT,
     SET_REPORT,
     RunDir,
-    append_evaluation,
     check_profile,
-    evaluation_frame,
     fleet_dir,
     load_results,
     profile_dir,
     read_run,
     reader_copy,
     reader_run,
-    record_sweep,
     set_provenance,
     shipped_sets,
-    write_config,
-    write_run_json,
 )
 from e2m2.runs.schema import (
     CHECKPOINT_DIR,
@@ -127,6 +125,13 @@ from e2m2.runs.schema import (
     shift_objectives,
 )
 from e2m2.runs.score import score_sweep
+from e2m2.runs.write import (
+    append_evaluation,
+    evaluation_frame,
+    record_sweep,
+    write_config,
+    write_run_json,
+)
 
 __all__ = [
     "CONFIG_FILE", "METRICS_FILE", "EVALUATIONS_FILE", "RUN_FILE", "SWEEP_FILE", "POLICY_FILE",
