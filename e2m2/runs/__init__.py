@@ -51,6 +51,7 @@ One module per job; each imports only from those above it::
     write.py    writing a run: write_config, evaluation_frame, record_sweep, append_evaluation,
                 write_run_json
     rundir.py   RunDir, and the jobs not moved out of it yet
+    load.py     runs as frames: read_run, load_results
 
 It re-exports every name its users import (``__all__``): ``from e2m2.runs import X`` needs no
 module name. The helpers that only its own modules share (``weight_and_return_columns``,
@@ -60,6 +61,7 @@ module name. The helpers that only its own modules share (``weight_and_return_co
 
 from __future__ import annotations
 
+from e2m2.runs.load import load_results, read_run
 from e2m2.runs.migrate import train_log_from_wide
 from e2m2.runs.read import is_complete, read_config, read_results_csv, read_results_json
 from e2m2.runs.rundir import (
@@ -71,9 +73,7 @@ from e2m2.runs.rundir import (
     RunDir,
     check_profile,
     fleet_dir,
-    load_results,
     profile_dir,
-    read_run,
     reader_copy,
     reader_run,
     set_provenance,

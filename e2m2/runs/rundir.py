@@ -30,7 +30,6 @@ from e2m2.runs.schema import (
     EVALUATIONS_FILE,
     EVALUATIONS_SCHEMA,
     LOCK_FILE,
-    METRICS_COLUMNS,
     METRICS_FILE,
     METRICS_SCHEMA,
     OUTPUT_FILES,
@@ -61,64 +60,6 @@ from e2m2.runs.write import ordered_columns, record_sweep, write_config, write_c
 
 
 # --- reading ---------------------------------------------------------------------------------
-
-
-def read_run(run_dir: str | os.PathLike) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
-    """Read one run folder.
-
-    Returns:
-        ``(document, metrics, evaluations)``: ``document`` is the whole of ``config.json``
-        (:func:`read_config`); the two frames are empty (with the required columns) before the
-        first evaluation.
-
-    Raises:
-        FileNotFoundError: when ``config.json`` is missing (not a run folder).
-        ResultsFileError: a damaged file, or another run's rows (:func:`read_results_csv`).
-    """
-    run = RunDir(run_dir)
-    return run.read_config(), run.read_metrics(), run.read_evaluations()
-
-
-def load_results(results_dir: str | os.PathLike,
-                 complete_only: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """All runs under ``results_dir`` (any depth) as two tidy frames: metrics, evaluations.
-
-    Every folder holding a ``metrics.csv`` (or a ``run.json``) is a run; its
-    ``evaluations.csv`` is read when present. Both frames get a ``run_dir`` column (the
-    folder, as a path usable with :func:`read_run`). Pass one profile's folder
-    (``results/<profile>``) so that runs of different profiles are not mixed
-    (:func:`e2m2.analysis.stats.aggregate` rejects such mixtures).
-
-    Args:
-        complete_only: keep only runs whose ``run.json`` exists (finished runs).
-
-    Raises:
-        FileNotFoundError: no such folder.
-        ResultsFileError: a damaged file of a run read (a ``run.json`` included), a complete
-            run without ``metrics.csv``, or another run's rows.
-    """
-    root = Path(results_dir)
-    if not root.is_dir():
-        raise FileNotFoundError(f"results folder {root} not found")
-    metric_frames, evaluation_frames = [], []
-    folders = {p.parent for name in (METRICS_FILE, RUN_FILE) for p in root.rglob(name)}
-    for run_dir in sorted(folders):
-        run = RunDir(run_dir)
-        if complete_only:
-            if not run.run_json.is_file():
-                continue
-            run.read_run_json()
-        if not run.metrics.is_file():
-            raise file_error(run.metrics, f"not found, but {run.run_json.name} is there; expected "
-                                          "the run's evaluations (is the folder damaged?)")
-        metric_frames.append(run.read_metrics().assign(run_dir=str(run_dir)))
-        if run.evaluations.is_file():
-            evaluation_frames.append(run.read_evaluations().assign(run_dir=str(run_dir)))
-    metrics = (pd.concat(metric_frames, ignore_index=True) if metric_frames else
-               pd.DataFrame(columns=[*METRICS_COLUMNS, "run_dir"]))
-    evaluations = (pd.concat(evaluation_frames, ignore_index=True) if evaluation_frames else
-                   pd.DataFrame(columns=[*EVALUATIONS_SCHEMA.required, "run_dir"]))
-    return metrics, evaluations
 
 
 # --- shipped sets ------------------------------------------------------------------------------
@@ -393,8 +334,9 @@ class RunDir:
 
     # --- reading ---
     def read(self) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
-        """:func:`read_run`: ``(config.json document, metrics, evaluations)``."""
-        return read_run(self.path)
+        """``(config.json document, metrics, evaluations)``: :meth:`read_config`,
+        :meth:`read_metrics`, :meth:`read_evaluations` (:func:`e2m2.runs.load.read_run`)."""
+        return self.read_config(), self.read_metrics(), self.read_evaluations()
 
     def read_config(self) -> dict[str, Any]:
         """The whole ``config.json`` document (the configuration is its ``"config"``)."""
