@@ -17,7 +17,7 @@ LIGHT_MODULES = (
     "e2m2.analysis.style", "e2m2.runs", "e2m2.io", "e2m2.methods", "e2m2.config",
     "e2m2.metrics", "e2m2.preferences", "e2m2.analysis.routing",
     "e2m2.runs.schema", "e2m2.runs.migrate", "e2m2.runs.read", "e2m2.runs.score", "e2m2.runs.write",
-    "e2m2.runs.rundir", "e2m2.runs.load",
+    "e2m2.runs.rundir", "e2m2.runs.load", "e2m2.runs.folders",
 )
 """Modules that must import without torch, mujoco or gymnasium."""
 HEAVY = ("torch", "mujoco", "gymnasium")

@@ -50,8 +50,10 @@ One module per job; each imports only from those above it::
     score.py    score_sweep: the one scorer of a sweep's rows
     write.py    writing a run: write_config, evaluation_frame, record_sweep, append_evaluation,
                 write_run_json
-    rundir.py   RunDir, and the jobs not moved out of it yet
+    rundir.py   RunDir: one run folder, every file by name, reading and writing it, completeness
     load.py     runs as frames: read_run, load_results
+    folders.py  where runs and sets live: shipped_sets, set_provenance, reader_copy, reader_run,
+                check_profile, profile_dir, fleet_dir
 
 It re-exports every name its users import (``__all__``): ``from e2m2.runs import X`` needs no
 module name. The helpers that only its own modules share (``weight_and_return_columns``,
@@ -61,16 +63,12 @@ module name. The helpers that only its own modules share (``weight_and_return_co
 
 from __future__ import annotations
 
-from e2m2.runs.load import load_results, read_run
-from e2m2.runs.migrate import train_log_from_wide
-from e2m2.runs.read import is_complete, read_config, read_results_csv, read_results_json
-from e2m2.runs.rundir import (
+from e2m2.runs.folders import (
     FLEET_PREFIX,
     READER_DIR,
     READER_DIR_VARIABLE,
     REPOSITORY_ROOT,
     SET_REPORT,
-    RunDir,
     check_profile,
     fleet_dir,
     profile_dir,
@@ -79,6 +77,10 @@ from e2m2.runs.rundir import (
     set_provenance,
     shipped_sets,
 )
+from e2m2.runs.load import load_results, read_run
+from e2m2.runs.migrate import train_log_from_wide
+from e2m2.runs.read import is_complete, read_config, read_results_csv, read_results_json
+from e2m2.runs.rundir import RunDir
 from e2m2.runs.schema import (
     CHECKPOINT_DIR,
     CHECKPOINT_MANIFEST,

@@ -1,5 +1,5 @@
-"""The code of :mod:`e2m2.runs` that is not yet in a module of its own: :class:`RunDir` and
-the jobs still to be moved out (:mod:`e2m2.runs` re-exports every public name).
+"""One run folder, :class:`RunDir`: every file of it by name, its reading and writing, and
+whether it is complete; the one way to a run's files outside :mod:`e2m2.runs`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ from typing import Any
 
 import pandas as pd
 
-from e2m2.config import PROFILES, ConfigError
 from e2m2.runs.migrate import train_log_from_wide, wide_train_log_header
 from e2m2.runs.read import (
     check_same_run,
@@ -49,146 +48,13 @@ from e2m2.runs.schema import (
     TRAIN_LOG_SCHEMA,
     CsvSchema,
     IncompleteRunError,
-    ResultsFileError,
     checkpoint_step,
     shift_objective_columns,
     shift_objectives,
 )
 from e2m2.runs.write import ordered_columns, record_sweep, write_config, write_csv, write_run_json
 
-# --- writing a run ---------------------------------------------------------------------------
 
-
-# --- reading ---------------------------------------------------------------------------------
-
-
-# --- shipped sets ------------------------------------------------------------------------------
-SET_REPORT = "summary.md"
-"""A folder holding this file (the report :mod:`e2m2.analysis.report` writes) is a *set*: the
-runs under it were trained together and are compared with each other."""
-
-
-def shipped_sets(results_dir: str | os.PathLike) -> list[Path]:
-    """Every set under ``results_dir``: the folders that hold a ``summary.md``, sorted."""
-    return sorted(p.parent for p in Path(results_dir).rglob(SET_REPORT))
-
-
-def set_provenance(root: str | os.PathLike) -> str:
-    """The one commit every run under ``root`` was trained from, from a clean tree.
-
-    A comparison is only as good as the code behind it: runs trained from different commits,
-    or with uncommitted changes, may not be the same experiment. Each run's ``config.json``
-    records ``provenance.git_commit`` and ``provenance.git_dirty`` when it starts.
-
-    Raises:
-        ResultsFileError: naming every run without a recorded commit or trained from a dirty
-            tree, and, when the commits differ, each commit with its runs; or no run at all.
-    """
-    root = Path(root)
-    runs = sorted(p.parent for p in root.rglob(CONFIG_FILE))
-    if not runs:
-        raise ResultsFileError(f"{root} holds no run (no {CONFIG_FILE} below it)")
-    by_commit: dict[str, list[Path]] = {}
-    problems = []
-    for run_dir in runs:
-        recorded = read_config(run_dir).get("provenance") or {}
-        commit, dirty = recorded.get("git_commit"), recorded.get("git_dirty")
-        if not commit:
-            problems.append(f"{run_dir} records no git commit")
-            continue
-        if dirty is not False:
-            problems.append(f"{run_dir} was trained from a tree with uncommitted changes "
-                            f"(git_dirty={dirty!r})")
-        by_commit.setdefault(str(commit), []).append(run_dir)
-    if len(by_commit) > 1:
-        problems.append(f"its runs come from {len(by_commit)} commits: " + "; ".join(
-            f"{commit[:10]} ({len(dirs)} run(s), e.g. {dirs[0]})"
-            for commit, dirs in sorted(by_commit.items())))
-    if problems:
-        raise ResultsFileError(f"set {root} is not from one clean commit: "
-                               + "; ".join(problems) + ". Retrain it from one clean commit "
-                               "(make reproduce on a committed tree)")
-    return next(iter(by_commit))
-
-
-# --- what a reader recomputes -----------------------------------------------------------------
-READER_DIR = "local"
-"""The reader's own folder (git-ignored): a stored result recomputed on request (a sweep, GIFs)
-is written below it, at the stored file's own relative path, never over the stored file."""
-READER_DIR_VARIABLE = "E2M2_LOCAL_DIR"
-"""An environment variable naming another reader's folder than ``<repository>/local``."""
-
-
-REPOSITORY_ROOT = Path(__file__).resolve().parents[2]
-"""The checkout that holds this package (``make`` and papermill run from here)."""
-
-
-def reader_copy(path: str | os.PathLike, root: str | os.PathLike = REPOSITORY_ROOT) -> Path:
-    """Where a recomputed copy of ``path`` goes: ``<reader's folder>/<path relative to
-    root>``, the reader's folder being ``$E2M2_LOCAL_DIR`` or else ``<root>/local`` (a path
-    outside ``root`` keeps all its parts below it)."""
-    path, root = Path(path).resolve(), Path(root).resolve()
-    try:
-        relative = path.relative_to(root)
-    except ValueError:
-        relative = Path(*path.parts[1:])
-    base = os.environ.get(READER_DIR_VARIABLE) or root / READER_DIR
-    return Path(base) / relative
-
-
-def reader_run(run_dir: str | os.PathLike) -> Path:
-    """The reader's copy of a run folder (:func:`reader_copy`), created with the run's
-    ``config.json`` so that what is recomputed there reads as that run's."""
-    import shutil
-
-    run = RunDir(run_dir)
-    out = reader_copy(run.path)
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copy2(run.config, RunDir(out).config)
-    return out
-
-
-# --- a profile's folder ----------------------------------------------------------------------
-def check_profile(profile: Any) -> str:
-    """``profile`` when it is one of :data:`e2m2.config.PROFILES`; a ConfigError otherwise."""
-    if not isinstance(profile, str) or profile not in PROFILES:
-        raise ConfigError(f"profile={profile!r} is not allowed: one of {', '.join(PROFILES)}")
-    return profile
-
-
-def profile_dir(results_dir: str | os.PathLike, profile: Any) -> Path:
-    """``<results_dir>/<profile>``: the runs of one profile (the folder :func:`load_results`
-    reads for the figures).
-
-    Raises:
-        ConfigError: an unknown profile, an empty path, or no such folder (nothing was trained
-            there yet).
-    """
-    if not isinstance(results_dir, str | os.PathLike) or os.fspath(results_dir) == "":
-        raise ConfigError(f"results_dir={results_dir!r} is not allowed: a non-empty path")
-    root = Path(results_dir) / check_profile(profile)
-    if not root.is_dir():
-        raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} does "
-                          "not exist (train some runs first, e.g. `make reproduce "
-                          f"PROFILE={profile}`)")
-    return root
-
-
-# --- fleets ---------------------------------------------------------------------------------
-FLEET_PREFIX = "fleet-seeds-"
-"""Name prefix of a fleet's folder (its checkpoints and lock), next to its runs' folders."""
-
-
-def fleet_dir(run_dirs: Sequence[str | os.PathLike], seeds: Sequence[int]) -> RunDir:
-    """Where a fleet of runs keeps its checkpoints: the run's own folder for a fleet of one,
-    else ``<results_dir>/<profile>/<env>/<method>/fleet-seeds-<s0>-<s1>-...`` (a checkpoint
-    holds every run of the fleet; each run still writes its own run folder)."""
-    if len(run_dirs) == 1:
-        return RunDir(run_dirs[0])
-    return RunDir(Path(run_dirs[0]).parent / (FLEET_PREFIX + "-".join(str(s) for s in seeds)))
-
-
-# --- one run folder ---------------------------------------------------------------------------
 class RunDir:
     """One run folder: every file name, its reading and writing, and completeness.
 
