@@ -386,3 +386,22 @@ def test_evaluate_run_dir_stops_on_damaged_metrics(tmp_path, capsys):
     assert code == 2, captured.err
     assert captured.err.splitlines() == [captured.err.strip()] and expected in captured.err
     assert not run.has_sweep()
+
+
+def test_a_run_of_an_earlier_version_reads_the_defaults_of_the_fields_it_lacks(tmp_path):
+    # observations, episodes_per_preference and precision came after the first sets: one rule
+    # (RunDir.config_field) gives every reader (summary, sets table, verify, zero-torque) the
+    # default such a run trained with, and a field that is simply missing stays an error
+    (tmp_path / "config.json").write_text(json.dumps(
+        {"config": {"env": "Ant-2x4", "seed": 0, "algorithm": {"method": "e2m2"}}}))
+    run = RunDir(tmp_path)
+    assert [run.config_field(name) for name in runs.FIELDS_ADDED_LATER] == ["paper", 1, "fp32"]
+    assert [build_config("paper").observations, build_config("paper").episodes_per_preference,
+            build_config("paper").algorithm.precision] == ["paper", 1, "fp32"]
+    (tmp_path / "config.json").write_text(json.dumps(
+        {"config": {"env": "Ant-2x4", "observations": "mamujoco",
+                    "algorithm": {"method": "e2m2", "precision": "bf16"}}}))
+    assert run.config_field("observations") == "mamujoco"
+    assert run.config_field("precision") == "bf16"
+    with pytest.raises(ResultsFileError, match="has no 'eval_seed'"):
+        run.config_field("eval_seed")

@@ -16,10 +16,9 @@ LIGHT_MODULES = (
     "e2m2.analysis.stats", "e2m2.analysis.report", "e2m2.analysis.plots",
     "e2m2.analysis.style", "e2m2.runs", "e2m2.io", "e2m2.methods", "e2m2.config",
     "e2m2.metrics", "e2m2.preferences", "e2m2.analysis.routing",
-    "e2m2.runs.schema", "e2m2.runs.migrate", "e2m2.runs.read", "e2m2.runs.score", "e2m2.runs.write",
-    "e2m2.runs.rundir", "e2m2.runs.load", "e2m2.runs.folders",
 )
-"""Modules that must import without torch, mujoco or gymnasium."""
+"""Modules that must import without torch, mujoco or gymnasium (``e2m2.runs`` imports every
+module of its package)."""
 HEAVY = ("torch", "mujoco", "gymnasium")
 DOWNSTREAM = ("e2m2.envs", "e2m2.eval", "e2m2.learn", "e2m2.launch", "e2m2.bench")
 """Subpackages that the pure modules and the analysis never import (the import rule)."""

@@ -326,13 +326,12 @@ def training_segments(run: RunDir) -> tuple[pd.DataFrame, bool]:
     if not segments.empty:
         return segments, True
     document = run.read_config()
-    config = document.get("config", {})
     last_step = run.read_metrics()["step"].max()
     return pd.DataFrame([{
         "start_step": 0, "end_step": int(last_step) if pd.notna(last_step) else 0,
         "cpu_model": document.get("provenance", {}).get("cpu_model"),
         "cpu_capability": None, "native_bf16": None,
-        "precision": config.get("algorithm", {}).get("precision", "fp32"),
+        "precision": run.config_field("precision"),
         "torch": document.get("torch", {}).get("version")}]), False
 
 

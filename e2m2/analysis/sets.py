@@ -56,12 +56,11 @@ def _set_protocol(root: Path) -> dict[str, Any]:
     runs share their commit, :func:`e2m2.runs.set_provenance`)."""
     run = RunDir(sorted(p.parent for p in root.rglob(CONFIG_FILE))[0])
     config = run.read_config()["config"]
-    algorithm = config.get("algorithm", {})
     return {"profile": config.get("profile"), "steps": config.get("total_steps"),
             "preferences": config.get("n_eval_preferences"),
-            "episodes": config.get("episodes_per_preference", 1),
-            "precision": algorithm.get("precision", "fp32"),
-            "observations": config.get("observations", "paper"),
+            "episodes": run.config_field("episodes_per_preference"),
+            "precision": run.config_field("precision"),
+            "observations": run.config_field("observations"),
             "reference_point": config.get("reference_point")}
 
 

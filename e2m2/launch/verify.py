@@ -79,7 +79,7 @@ def compare_sweeps(run: RunDir, stored: pd.DataFrame, here: pd.DataFrame) -> dic
     machines = training_segments(run)[0]["cpu_model"].dropna().unique().tolist()
     row = {"env": stored["env"].iloc[0], "method": stored["method"].iloc[0],
            "seed": int(stored["seed"].iloc[0]), "preferences": int(stored.pref_index.nunique()),
-           "episodes": int(config["config"].get("episodes_per_preference", 1))}
+           "episodes": int(run.config_field("episodes_per_preference"))}
     for name in ("hypervolume", "eum", "cardinality"):
         a, b = float(scored["stored"][name]), float(scored["here"][name])
         row.update({f"{name}_stored": a, f"{name}_here": b,
@@ -96,7 +96,7 @@ def verify_run(run: RunDir, progress: bool = False) -> dict:
     from e2m2.learn.policy import sweep_trained_run
 
     stored = stored_sweep(run)
-    episodes = int(run.read_config()["config"].get("episodes_per_preference", 1))
+    episodes = int(run.config_field("episodes_per_preference"))
     here, _ = sweep_trained_run(run.path, int(stored["pref_index"].nunique()), episodes,
                                 progress=progress, out_dir=reader_run(run.path))
     return compare_sweeps(run, stored, here)

@@ -36,13 +36,11 @@ def env_protocols(set_root: str | Path) -> dict[Path, dict]:
             continue
         n_preferences = (int(run.read_sweep()["pref_index"].nunique()) if run.has_sweep()
                          else int(run.config_field("n_eval_preferences")))
-        config = run.read_config()["config"]
         protocols[env_dir] = {
             "env": run.config_field("env"),
-            # sets trained before these fields existed used their defaults
-            "observations": config.get("observations", "paper"),
+            "observations": run.config_field("observations"),
             "n_preferences": n_preferences,
-            "episodes_per_preference": int(config.get("episodes_per_preference", 1)),
+            "episodes_per_preference": int(run.config_field("episodes_per_preference")),
             "eval_seed": int(run.config_field("eval_seed"))}
     return protocols
 

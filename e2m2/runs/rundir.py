@@ -11,6 +11,7 @@ from typing import Any
 
 import pandas as pd
 
+from e2m2.config import flat_fields
 from e2m2.runs.migrate import train_log_from_wide, wide_train_log_header
 from e2m2.runs.read import (
     check_same_run,
@@ -28,6 +29,7 @@ from e2m2.runs.schema import (
     EPISODES_SCHEMA,
     EVALUATIONS_FILE,
     EVALUATIONS_SCHEMA,
+    FIELDS_ADDED_LATER,
     LOCK_FILE,
     METRICS_FILE,
     METRICS_SCHEMA,
@@ -224,10 +226,14 @@ class RunDir:
 
     def config_field(self, name: str) -> Any:
         """One field of the configuration in ``config.json`` (top level or under
-        ``algorithm``); a ResultsFileError when it is in neither."""
+        ``algorithm``); for a field of :data:`FIELDS_ADDED_LATER` that a run of an earlier
+        version does not record, the default it trained with; a ResultsFileError when it is
+        in neither."""
         for scope in self._config_scopes():
             if name in scope:
                 return scope[name]
+        if name in FIELDS_ADDED_LATER:
+            return flat_fields()[name].default
         raise file_error(self.config, f"has no {name!r} in its \"config\"; expected every field "
                                       "of the run's configuration")
 

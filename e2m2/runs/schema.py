@@ -230,3 +230,9 @@ def weight_and_return_columns(frame: pd.DataFrame) -> tuple[list[str], list[str]
     file order (:func:`objectives_of`); a ValueError as there."""
     names = objectives_of(frame)
     return [preference_column(o) for o in names], [return_column(o) for o in names]
+
+
+FIELDS_ADDED_LATER = ("observations", "episodes_per_preference", "precision")
+"""Configuration fields that runs of earlier versions do not record in ``config.json``: they
+trained with the field's default (:func:`e2m2.config.flat_fields`), which
+:meth:`e2m2.runs.RunDir.config_field` returns for them."""
