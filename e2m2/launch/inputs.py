@@ -4,18 +4,24 @@ Parameters arrive from papermill as Python values or as strings (``-p x 1e-3``, 
 check here accepts both and raises :class:`e2m2.config.ConfigError` (a ``ValueError``) naming
 the value and what is allowed. The notebook glue (:mod:`e2m2.launch.notebook_support`), the
 routing and preference-shift pipelines (:mod:`e2m2.launch.routing`, :mod:`e2m2.launch.shift`)
-and their commands share them. No torch.
+and their commands share them. Importing it silences tqdm's "IProgress not found" warning
+(every notebook imports it, through the glue or a pipeline). No torch.
 """
 
 from __future__ import annotations
 
 import numbers
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
 from e2m2.config import ConfigError
 from e2m2.runs import REPOSITORY_ROOT
+
+# ipywidgets is not in the lock, so tqdm's notebook bar falls back to text (which papermill logs
+# well); its warning about that would only clutter every executed notebook.
+warnings.filterwarnings("ignore", message="IProgress not found")
 
 NOTEBOOKS_DIR = REPOSITORY_ROOT / "notebooks"
 """Where the notebooks live; JupyterLab starts their kernels in this folder."""

@@ -9,9 +9,10 @@ Parameters arrive from papermill as Python values or as strings (``-p x 1e-3``, 
 list written as ``"[64, 64]"``); every check here accepts both and raises
 :class:`e2m2.config.ConfigError` (a ``ValueError``) naming the value and what is allowed.
 
-Importing this module does not import torch (it only silences tqdm's "IProgress not found"
-warning: progress bars are text in these kernels); only :func:`sweep_policy` (which loads a policy)
-does, when it is called. ``03_figures`` therefore runs without the training stack.
+Importing this module does not import torch (:mod:`e2m2.launch.inputs`, which it imports,
+silences tqdm's "IProgress not found" warning: progress bars are text in these kernels); only
+:func:`sweep_policy` (which loads a policy) does, when it is called. ``03_figures`` therefore
+runs without the training stack.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -40,10 +40,6 @@ from e2m2.runs import (
     reader_copy,
     reader_run,
 )
-
-# ipywidgets is not in the lock, so tqdm's notebook bar falls back to text (which papermill logs
-# well); its warning about that would only clutter every executed notebook.
-warnings.filterwarnings("ignore", message="IProgress not found")
 
 TRAIN_COMMON_PARAMETERS = ("total_steps", "eval_every", "n_eval_preferences")
 """The knobs ``01_train`` names on its own (None = the profile's default)."""
