@@ -40,7 +40,30 @@ def _repeat_agents(x: Tensor, n_agents: int) -> Tensor:
 class _SubRunLearner:
     """What :class:`IndependentLearner` and :class:`OuterLoopLearner` share: an ``inner``
     :class:`Learner` whose sub-runs are this learner's agents or sub-policies, checked and
-    checkpointed under this learner's method, dims and seeds."""
+    checkpointed under this learner's method, dims and seeds. A subclass names its sub-runs
+    (:meth:`sub_run_names`)."""
+
+    def sub_run_names(self, names: Sequence[str]) -> list[str]:
+        raise NotImplementedError
+
+    @property
+    def run_names(self) -> list[str]:
+        """How errors name each run; the inner sub-runs are named by :meth:`sub_run_names`."""
+        return self._run_names
+
+    @run_names.setter
+    def run_names(self, names: Sequence[str]) -> None:
+        self._run_names = list(names)
+        self.inner.run_names = self.sub_run_names(self._run_names)
+
+    @property
+    def actor(self) -> nn.Module:
+        """The inner actor (one sub-actor per sub-run); its state dict is ``policy.pt``'s."""
+        return self.inner.actor
+
+    @property
+    def updates(self) -> int:
+        return self.inner.updates
 
     def check_finite_parameters(self) -> None:
         self.inner.check_finite_parameters()
@@ -102,25 +125,10 @@ class IndependentLearner(_SubRunLearner):
             "matched_width": None, "actor_hidden_sizes": tuple(cfg.hidden_sizes)}
         self.run_names = [f"seed {s}" for s in self.seeds]
 
-    @property
-    def run_names(self) -> list[str]:
-        """How errors name each run; the inner sub-runs are named ``<run> agent <i>``."""
-        return self._run_names
-
-    @run_names.setter
-    def run_names(self, names: Sequence[str]) -> None:
-        self._run_names = list(names)
-        self.inner.run_names = [f"{name} agent {i}" for name in self._run_names
-                                for i in range(self.dims.n_agents)]
-
-    @property
-    def actor(self) -> nn.Module:
-        """The inner actor (``runs * A`` one-agent actors); its state dict is ``policy.pt``'s."""
-        return self.inner.actor
-
-    @property
-    def updates(self) -> int:
-        return self.inner.updates
+    def sub_run_names(self, names: Sequence[str]) -> list[str]:
+        """The sub-runs' names (``<run> agent <i>``, run-major) for runs ``names``; the inner
+        actor is ``runs * A`` one-agent actors."""
+        return [f"{name} agent {i}" for name in names for i in range(self.dims.n_agents)]
 
     # --- acting ---------------------------------------------------------------------------
     def act(self, obs: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -289,28 +297,10 @@ class OuterLoopLearner(_SubRunLearner):
                            "sub_policy_parameters": info["actor_parameters"]}
         self.run_names = [f"seed {s}" for s in self.seeds]
 
-    @property
-    def run_names(self) -> list[str]:
-        """How errors name each run; the inner sub-runs are named ``<run> preference <p>``."""
-        return self._run_names
-
-    @run_names.setter
-    def run_names(self, names: Sequence[str]) -> None:
-        self._run_names = list(names)
-        self.inner.run_names = self.sub_run_names(self._run_names)
-
     def sub_run_names(self, names: Sequence[str]) -> list[str]:
-        """The sub-runs' names (``<run> preference <p>``, run-major) for runs ``names``."""
+        """The sub-runs' names (``<run> preference <p>``, run-major) for runs ``names``; the
+        inner actor is ``runs * P`` sub-actors."""
         return [f"{name} preference {p}" for name in names for p in range(self.sub_policies)]
-
-    @property
-    def actor(self) -> nn.Module:
-        """The inner actor (``runs * P`` sub-actors); its state dict is ``policy.pt``'s."""
-        return self.inner.actor
-
-    @property
-    def updates(self) -> int:
-        return self.inner.updates
 
     # --- acting ---------------------------------------------------------------------------
     def act(self, obs: np.ndarray, w: np.ndarray) -> np.ndarray:
