@@ -9,6 +9,7 @@ libraries that this module calls (they never import it).
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import sys
 from typing import Any
@@ -532,6 +533,12 @@ def cmd_render(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _default_of(function: Any, name: str) -> Any:
+    """A pipeline's default for ``name``: the command offers what the notebook's function
+    does, from one place."""
+    return inspect.signature(function).parameters[name].default
+
+
 def _add_set_analysis_arguments(p: argparse.ArgumentParser) -> None:
     """The flags of an analysis over a set's runs (``routing``, ``preference-shift``)."""
     from e2m2.config import PROFILES
@@ -547,6 +554,8 @@ def _add_set_analysis_arguments(p: argparse.ArgumentParser) -> None:
 # --- entry point -----------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     from e2m2.config import PROFILES
+    from e2m2.launch.routing import routing_analysis
+    from e2m2.launch.shift import run_preference_shift
 
     parser = OneLineParser(prog="python -m e2m2", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -609,9 +618,11 @@ def build_parser() -> argparse.ArgumentParser:
                                        "(notebook 04): router weights, collapse diagnostic, "
                                        "expert ablations -> <results-dir>/<profile>/routing_*")
     _add_set_analysis_arguments(p)
-    p.add_argument("--n-preferences", type=int, default=21,
-                   help="preferences of each ablation sweep (default: 21)")
-    p.add_argument("--episodes-per-preference", type=int, default=1)
+    p.add_argument("--n-preferences", type=int, default=_default_of(routing_analysis,
+                                                                      "n_preferences"),
+                   help="preferences of each ablation sweep (default: %(default)s)")
+    p.add_argument("--episodes-per-preference", type=int,
+                   default=_default_of(routing_analysis, "episodes_per_preference"))
     p.add_argument("--no-ablations", action="store_true",
                    help="router weights and training logs only (no rollouts)")
     p.set_defaults(func=cmd_routing)
@@ -620,11 +631,13 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "schedule, side by side (notebook 05) -> each "
                                                 "run's shift.csv and one figure")
     _add_set_analysis_arguments(p)
-    p.add_argument("--seed", type=int, default=0, help="the training seed of the two runs")
-    p.add_argument("--shift", default="0.9,0.1@0;0.1,0.9@500", metavar="W@STEP;...",
-                   help="the schedule (default: '0.9,0.1@0;0.1,0.9@500'; "
-                        "'...@500~700' ramps)")
-    p.add_argument("--episodes", type=int, default=1, help="deterministic episodes")
+    p.add_argument("--seed", type=int, default=_default_of(run_preference_shift, "seed"),
+                   help="the training seed of the two runs (default: %(default)s)")
+    p.add_argument("--shift", default=_default_of(run_preference_shift, "shift"),
+                   metavar="W@STEP;...",
+                   help="the schedule (default: '%(default)s'; '...@500~700' ramps)")
+    p.add_argument("--episodes", type=int, default=_default_of(run_preference_shift, "episodes"),
+                   help="deterministic episodes (default: %(default)s)")
     p.set_defaults(func=cmd_preference_shift)
 
     p = sub.add_parser("bench", help="throughput benchmarks (one core)")
