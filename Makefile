@@ -9,7 +9,11 @@ STAMP       := $(VENV)/.installed
 KERNEL      := $(VENV)/share/jupyter/kernels/e2m2/kernel.json
 
 PROFILE     ?= paper
-RESULTS     ?= results
+# A set's folder: its runs are RESULTS/<env>/<method>/seed<k>/, its summary, figures and executed
+# notebooks beside them (every set has this one layout; the profile is recorded in each run's
+# config.json). `make sets` and `make verify` read every set below `results` unless RESULTS is given.
+RESULTS     ?= results/$(PROFILE)
+SETS_ROOT   := $(if $(filter command line environment,$(origin RESULTS)),$(RESULTS),results)
 ENV_NAME    ?= Ant-2x4
 METHODS     ?= e2m2 moma-td3
 # The profile's seeds and final-sweep size come from e2m2/config.py (PROFILE_SEEDS,
@@ -85,20 +89,20 @@ bench: setup ## benchmarks (one core): env, eval, train, fleet -> results/bench/
 # 01_train once per fleet of a method's seeds -> each run's run.json; 02_preference_sweep per run -> sweep.csv;
 # 03_figures -> Figures 1, 2 and the summary. Each target is the file its notebook writes last,
 # never the executed notebook (papermill writes that even when a cell fails, into
-# $(RESULTS)/$(PROFILE)/executed/ as a log): a failed notebook stops make with a non-zero status
+# $(RESULTS)/executed/ as a log): a failed notebook stops make with a non-zero status
 # and leaves no target (run.json exists only when the training completed). run.json has no file prerequisites, so results that are shipped (or
 # were made before) count as done whatever their timestamps; a run that is (re)trained drops its
 # old sweep.csv first (unless another make completed the run meanwhile), so the sweep only needs
 # run.json to exist. Two makes at once on one RESULTS train each run once: 01_train waits for
 # the run's lock, then finds it complete. Rules are per file, with no
 # shared temporary files, so `make -j2` trains two runs at once (one per core).
-RUN_ROOT      := $(RESULTS)/$(PROFILE)/$(ENV_NAME)
-EXECUTED      := $(RESULTS)/$(PROFILE)/executed
+RUN_ROOT      := $(RESULTS)/$(ENV_NAME)
+EXECUTED      := $(RESULTS)/executed
 RUN_DIRS      := $(foreach m,$(METHODS),$(foreach s,$(SEEDS),$(RUN_ROOT)/$(m)/seed$(s)))
 RUN_FILES     := $(addsuffix /run.json,$(RUN_DIRS))
 SWEEP_FILES   := $(addsuffix /sweep.csv,$(RUN_DIRS))
-FIGURE_FILES  := $(foreach f,figure1_hypervolume figure2_pareto_fronts figure2_pareto_fronts_all_seeds figure3_few_seeds,$(foreach x,png pdf,$(RESULTS)/$(PROFILE)/figures/$(f).$(x)))
-SUMMARY_FILES := $(RESULTS)/$(PROFILE)/summary.csv $(RESULTS)/$(PROFILE)/summary.md
+FIGURE_FILES  := $(foreach f,figure1_hypervolume figure2_pareto_fronts figure2_pareto_fronts_all_seeds figure3_few_seeds,$(foreach x,png pdf,$(RESULTS)/figures/$(f).$(x)))
+SUMMARY_FILES := $(RESULTS)/summary.csv $(RESULTS)/summary.md
 # the zero-torque policy under the set's protocol: what the summary compares the fronts with
 ZERO_FILE     := $(RUN_ROOT)/zero_torque.csv
 # progress bars of long runs: one line per 30 s in the log and the executed notebook
@@ -115,7 +119,7 @@ ROUTING_EPISODES    ?= 1
 # w switches from (0.9, 0.1) to (0.1, 0.9) half-way through the episode (1000 steps; 5 analytic)
 SHIFT      ?= 0.9$(comma)0.1@0;0.1$(comma)0.9@$(if $(filter Analytic-2,$(ENV_NAME)),2,500)
 SHIFT_SEED ?= $(firstword $(SEEDS))
-FIGURES_DIR   := $(RESULTS)/$(PROFILE)/figures
+FIGURES_DIR   := $(RESULTS)/figures
 ROUTING_FILES := $(if $(filter e2m2,$(METHODS)),$(foreach f,weights training ablations,$(foreach x,png pdf,$(FIGURES_DIR)/routing_$(ENV_NAME)_$(f).$(x))))
 SHIFT_FILES   := $(if $(and $(filter e2m2,$(METHODS)),$(filter moma-td3,$(METHODS)),$(SHIFT_SEED)),$(foreach x,png pdf,$(FIGURES_DIR)/preference_shift_$(ENV_NAME).$(x)))
 
@@ -134,7 +138,7 @@ $(error RUNNER=$(RUNNER) is not allowed: one of local, ray, slurm)
 endif
 ifeq ($(RUNNER),local)
 reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) $(ROUTING_FILES) $(SHIFT_FILES) ## PROFILE=paper|quick|smoke|suite [ENV_NAME= SEEDS= METHODS= RESULTS= FLEET_SIZE= PRECISION= ALLOW_SLOW_BF16= TOTAL_STEPS= RUNNER=local|ray|slurm RAY_ADDRESS=]: train, sweep, draw
-	@echo "reproduce: done -> $(RESULTS)/$(PROFILE)/summary.md and $(RESULTS)/$(PROFILE)/figures/"
+	@echo "reproduce: done -> $(RESULTS)/summary.md and $(RESULTS)/figures/"
 else
 reproduce: | $(STAMP) $(KERNEL)
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick, suite or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
@@ -192,20 +196,20 @@ $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json
 
 define draw_figures
 @mkdir -p $(EXECUTED)
-$(PAPERMILL) notebooks/03_figures.ipynb $(EXECUTED)/03_figures.ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) || { rm -f $(FIGURE_FILES) $(SUMMARY_FILES); exit 1; }
+$(PAPERMILL) notebooks/03_figures.ipynb $(EXECUTED)/03_figures.ipynb -p results_dir $(RESULTS) || { rm -f $(FIGURE_FILES) $(SUMMARY_FILES); exit 1; }
 endef
 
 # after the sweeps (their number of preferences is the protocol); a stored file is kept
 $(ZERO_FILE): | $(SWEEP_FILES) $(STAMP)
-	$(PY) -m e2m2 zero-torque --results-dir $(RESULTS)/$(PROFILE) --no-progress
+	$(PY) -m e2m2 zero-torque --results-dir $(RESULTS) --no-progress
 
 ifneq ($(filter grouped-target,$(.FEATURES)),)
 $(FIGURE_FILES) $(SUMMARY_FILES) &: $(RUN_FILES) $(SWEEP_FILES) $(ZERO_FILE) | plan $(STAMP) $(KERNEL)
 	$(draw_figures)
 else
 # GNU make < 4.3 has no grouped targets: summary.md (written last) stands for the group
-$(filter-out %/summary.md,$(FIGURE_FILES) $(SUMMARY_FILES)): $(RESULTS)/$(PROFILE)/summary.md
-$(RESULTS)/$(PROFILE)/summary.md: $(RUN_FILES) $(SWEEP_FILES) $(ZERO_FILE) | plan $(STAMP) $(KERNEL)
+$(filter-out %/summary.md,$(FIGURE_FILES) $(SUMMARY_FILES)): $(RESULTS)/summary.md
+$(RESULTS)/summary.md: $(RUN_FILES) $(SWEEP_FILES) $(ZERO_FILE) | plan $(STAMP) $(KERNEL)
 	$(draw_figures)
 endif
 
@@ -214,8 +218,8 @@ endif
 # over training, expert ablations over ROUTING_PREFERENCES preferences x ROUTING_EPISODES); 05
 # runs the SHIFT schedule on seed SHIFT_SEED of E2M2 and MOMA-TD3 side by side. Both are part
 # of `make reproduce` when METHODS has what they read; their targets are their figures.
-ROUTING_CMD = $(PAPERMILL) notebooks/04_routing.ipynb $(EXECUTED)/04_routing_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES) || { rm -f $(ROUTING_FILES); exit 1; }
-SHIFT_CMD   = $(PAPERMILL) notebooks/05_preference_shift.ipynb $(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)" || { rm -f $(SHIFT_FILES); exit 1; }
+ROUTING_CMD = $(PAPERMILL) notebooks/04_routing.ipynb $(EXECUTED)/04_routing_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES) || { rm -f $(ROUTING_FILES); exit 1; }
+SHIFT_CMD   = $(PAPERMILL) notebooks/05_preference_shift.ipynb $(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)" || { rm -f $(SHIFT_FILES); exit 1; }
 define routing_recipe
 @mkdir -p $(EXECUTED)
 $(ROUTING_CMD)
@@ -247,28 +251,28 @@ $(lastword $(SHIFT_FILES)): $(SHIFT_RUNS) | plan $(STAMP) $(KERNEL)
 endif
 endif
 
-routing: $(ROUTING_FILES) ## 04_routing for ENV_NAME of PROFILE (E2M2's routers, ablations) from existing runs
-shift: $(SHIFT_FILES) ## 05_preference_shift for ENV_NAME of PROFILE (SHIFT= schedule, SHIFT_SEED=) from existing runs
+routing: $(ROUTING_FILES) ## 04_routing for ENV_NAME of the set RESULTS (E2M2's routers, ablations) from existing runs
+shift: $(SHIFT_FILES) ## 05_preference_shift for ENV_NAME of the set RESULTS (SHIFT= schedule, SHIFT_SEED=) from existing runs
 
-sets: | $(STAMP) ## one table of every shipped set (a folder with summary.md) under RESULTS -> RESULTS/README.md
-	$(PY) -m e2m2 sets --results-dir $(RESULTS)
+sets: | $(STAMP) ## one table of every shipped set (a folder with summary.md) under RESULTS (default: results) -> RESULTS/README.md
+	$(PY) -m e2m2 sets --results-dir $(SETS_ROOT)
 
-verify: | $(STAMP) ## sweep every shipped policy of RESULTS (one set, or every set below it) again here and compare with the stored sweeps -> local/<set>/verify.csv
-	$(PY) -m e2m2 verify --results-dir $(RESULTS)
+verify: | $(STAMP) ## sweep every shipped policy of RESULTS (one set, or every set below it; default: results) again here and compare with the stored sweeps -> local/<set>/verify.csv
+	$(PY) -m e2m2 verify --results-dir $(SETS_ROOT)
 
 # The analysis notebooks of a set executed with their outputs (figures and tables inline), shipped
 # with the set so that a reader sees its analysis on the repository's page without running
 # anything: 03 always, 04 where the set stores its routing tables, 05 where it stores both
 # methods' shift episodes. Each shows the set's stored results; none recomputes over them.
-analysis-notebooks: | $(STAMP) $(KERNEL) ## execute 03, 04 and 05 on a set (RESULTS= PROFILE= ENV_NAME=) into RESULTS/PROFILE/executed/ with their outputs
+analysis-notebooks: | $(STAMP) $(KERNEL) ## execute 03, 04 and 05 on a set (RESULTS= ENV_NAME=) into RESULTS/executed/ with their outputs
 	@mkdir -p $(EXECUTED)
-	$(PAPERMILL) notebooks/03_figures.ipynb $(EXECUTED)/03_figures.ipynb -p results_dir $(RESULTS) -p profile $(PROFILE)
-	if [ -f $(RESULTS)/$(PROFILE)/routing_$(ENV_NAME)_weights.csv ]; then $(ROUTING_SHOW); fi
+	$(PAPERMILL) notebooks/03_figures.ipynb $(EXECUTED)/03_figures.ipynb -p results_dir $(RESULTS)
+	if [ -f $(RESULTS)/routing_$(ENV_NAME)_weights.csv ]; then $(ROUTING_SHOW); fi
 	if [ -f $(RUN_ROOT)/e2m2/seed$(SHIFT_SEED)/shift.csv ] && [ -f $(RUN_ROOT)/moma-td3/seed$(SHIFT_SEED)/shift.csv ]; then $(SHIFT_SHOW); fi
-ROUTING_SHOW = $(PAPERMILL) notebooks/04_routing.ipynb $(EXECUTED)/04_routing_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES)
-SHIFT_SHOW   = $(PAPERMILL) notebooks/05_preference_shift.ipynb $(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p profile $(PROFILE) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)"
+ROUTING_SHOW = $(PAPERMILL) notebooks/04_routing.ipynb $(EXECUTED)/04_routing_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES)
+SHIFT_SHOW   = $(PAPERMILL) notebooks/05_preference_shift.ipynb $(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)"
 
-figures: | $(STAMP) $(KERNEL) ## redraw Figures 1, 2 and the summary of PROFILE from existing results (seconds)
+figures: | $(STAMP) $(KERNEL) ## redraw Figures 1, 2 and the summary of the set RESULTS from existing results (seconds)
 	$(draw_figures)
 
 # A bare GPU machine (Python 3.12, torch, numpy, pandas) lacks MuJoCo and the MO tooling:

@@ -33,6 +33,11 @@ CAPTURES = ("none", "compile")
 PROFILES = ("smoke", "quick", "paper", "suite")
 
 
+def default_results_dir(profile: str) -> str:
+    """A profile's set folder when none is given: ``results/<profile>``."""
+    return f"results/{profile}"
+
+
 class ConfigError(ValueError):
     """A user-given value is not allowed; the message names the value and what is allowed."""
 
@@ -170,10 +175,11 @@ class RunConfig:
     seed: int = 0
     """Training seed: networks, replay sampling, exploration, preferences, env resets."""
     profile: str = "paper"
-    """Profile whose defaults were applied (``smoke``, ``quick``, ``paper``, ``suite``); names
-    the folder."""
-    results_dir: str = "results"
-    """Root of results; the run lands in ``<results_dir>/<profile>/<env>/<method>/seed<k>/``."""
+    """Profile whose defaults were applied (``smoke``, ``quick``, ``paper``, ``suite``)."""
+    results_dir: str = "results/paper"
+    """The set's folder (default ``results/<profile>``); the run lands in
+    ``<results_dir>/<env>/<method>/seed<k>/``. (Runs written before sets had one layout
+    record the folder above ``<profile>/`` here.)"""
     total_steps: int = 2_000_000
     """Environment steps of training (the x-axis of every curve)."""
     start_steps: int = 25_000
@@ -275,11 +281,10 @@ class RunConfig:
 
     # --- paths ---------------------------------------------------------------------------
     def run_dir(self) -> str:
-        """``<results_dir>/<profile>/<env>/<method>/seed<k>``."""
+        """``<results_dir>/<env>/<method>/seed<k>``."""
         import os
 
-        return os.path.join(self.results_dir, self.profile, self.env, self.method,
-                            f"seed{self.seed}")
+        return os.path.join(self.results_dir, self.env, self.method, f"seed{self.seed}")
 
     # --- serialisation ------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -415,7 +420,8 @@ def build_config(profile: str = "paper", **overrides: Any) -> RunConfig:
     unknown = sorted(k for k in overrides if k not in known)
     if unknown:
         raise ConfigError(f"unknown config field(s) {unknown}; known: {', '.join(known)}")
-    values = {**PROFILE_DEFAULTS[profile], "profile": profile}
+    values = {**PROFILE_DEFAULTS[profile], "profile": profile,
+              "results_dir": default_results_dir(profile)}
     values.update({k: v for k, v in overrides.items() if v is not None})
     # a scenario whose returns need another reference point than the profile's brings its own
     # (the forward-backward HalfCheetah); an explicit reference_point still wins

@@ -87,7 +87,7 @@ def browser_available():
 # --- the runs and the notebooks -------------------------------------------------------------
 @pytest.fixture(scope="module")
 def results_dir(browser_available, tmp_path_factory) -> Path:
-    """``<tmp>/results/smoke/Analytic-2/{e2m2,moma-td3}/seed0``, complete with policy.pt."""
+    """``<tmp>/results/Analytic-2/{e2m2,moma-td3}/seed0``, complete with policy.pt."""
     from e2m2.config import build_config
     from e2m2.learn.loop import train
 
@@ -95,7 +95,7 @@ def results_dir(browser_available, tmp_path_factory) -> Path:
     for method in METHODS:
         train(build_config(PROFILE, method=method, results_dir=str(root), **TINY), progress=False)
     for method in METHODS:
-        run = root / PROFILE / TINY["env"] / method / "seed0"
+        run = root / TINY["env"] / method / "seed0"
         assert (run / "run.json").is_file() and (run / "policy.pt").is_file(), run
     return root
 
@@ -126,7 +126,7 @@ def probe_notebook():
 def notebooks_dir(results_dir) -> Path:
     folder = results_dir.parent / "notebooks"
     folder.mkdir()
-    run_dir = results_dir / PROFILE / TINY["env"] / "e2m2" / "seed0"
+    run_dir = results_dir / TINY["env"] / "e2m2" / "seed0"
     notebooks = {
         "02_preference_sweep.ipynb": with_parameters(
             "02_preference_sweep.ipynb",
@@ -134,7 +134,7 @@ def notebooks_dir(results_dir) -> Path:
              "render_steps": 0, "recompute": False},
             notebook_support.SWEEP_PARAMETERS),
         "03_figures.ipynb": with_parameters(
-            "03_figures.ipynb", {"results_dir": str(results_dir), "profile": PROFILE},
+            "03_figures.ipynb", {"results_dir": str(results_dir)},
             notebook_support.FIGURES_PARAMETERS),
         "probe_error.ipynb": probe_notebook(),
     }

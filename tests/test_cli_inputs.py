@@ -122,10 +122,8 @@ FLAG_CASES = [
     # evaluate (a trained run): a folder that is no run; --run-dir takes any path otherwise
     (["evaluate"], "run-dir", "range", "no/such/run"), (["evaluate"], "run-dir", "empty", ""),
     # figures
-    (["figures"], "profile", "type", "[1,"), (["figures"], "profile", "range", "huge"),
-    (["figures"], "profile", "empty", ""),
-    (["figures", "--profile", "smoke"], "results-dir", "range", "no/such/folder"),
-    (["figures", "--profile", "smoke"], "results-dir", "empty", ""),
+    (["figures"], "results-dir", "range", "no/such/folder"),
+    (["figures"], "results-dir", "empty", ""),
     # plan
     (["plan"], "profile", "type", "[1,"), (["plan"], "profile", "range", "huge"),
     (["plan"], "profile", "empty", ""),
@@ -177,7 +175,8 @@ PARAMETER_CASES = [
     ("seeds", "range", "3 3"), ("seeds", "range", [0, 2**31]),
     ("profile", "type", 5), ("profile", "range", "huge"), ("profile", "empty", ""),
     # results_dir: any string is a path; a number is not one
-    ("results_dir", "type", 5), ("results_dir", "empty", ""),
+    # ("" is the profile's own set folder, results/<profile>)
+    ("results_dir", "type", 5),
     ("total_steps", "type", "abc"), ("total_steps", "type", 2.5), ("total_steps", "range", -1),
     ("total_steps", "empty", ""),
     ("eval_every", "type", "abc"), ("eval_every", "range", 0), ("eval_every", "empty", ""),
@@ -228,7 +227,6 @@ SWEEP_CASES = [
 FIGURES_CASES = [
     ("results_dir", "type", 5), ("results_dir", "range", "no/such/folder"),
     ("results_dir", "empty", ""),
-    ("profile", "type", 5), ("profile", "range", "huge"), ("profile", "empty", ""),
 ]
 assert {n for n, _, _ in SWEEP_CASES} == set(notebook_support.SWEEP_PARAMETERS)
 assert {n for n, _, _ in FIGURES_CASES} == set(notebook_support.FIGURES_PARAMETERS)
@@ -245,10 +243,18 @@ def test_sweep_notebook_parameter(no_work, name, kind, value):
 
 @pytest.mark.parametrize("name, kind, value", FIGURES_CASES, ids=_ids(FIGURES_CASES))
 def test_figures_notebook_parameter(no_work, name, kind, value):
-    parameters = {"results_dir": str(no_work), "profile": "smoke", name: value}
+    parameters = {"results_dir": str(no_work), name: value}
     message = _one_line_config_error(
         lambda: notebook_support.check_figures_parameters(**parameters))
     assert name in message, message
+
+
+@pytest.mark.parametrize("command", ["figures", "routing", "preference-shift"])
+def test_a_readers_old_profile_flag_says_that_the_set_is_one_folder(no_work, capsys, command):
+    line = _one_line_error(capsys, [command, "--results-dir", "results", "--profile", "quick"])
+    assert line == (f"error: --profile='quick' is not a flag of {command}: a set is one "
+                    "folder, its profile recorded in its runs; give the set with --results-dir "
+                    "(e.g. results/quick)")
 
 
 # --- one seed parser -------------------------------------------------------------------------

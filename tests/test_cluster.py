@@ -234,8 +234,8 @@ def _files(run_dir: str | Path) -> dict[str, pd.DataFrame]:
 
 def _assert_same_runs(got: Path, expected: Path) -> None:
     for seed in SEEDS:
-        a = expected / "smoke" / ENV / "e2m2" / f"seed{seed}"
-        b = got / "smoke" / ENV / "e2m2" / f"seed{seed}"
+        a = expected / ENV / "e2m2" / f"seed{seed}"
+        b = got / ENV / "e2m2" / f"seed{seed}"
         want, have = _files(a), _files(b)
         assert want.keys() == have.keys()
         for name, frame in want.items():
@@ -246,7 +246,7 @@ def _assert_same_runs(got: Path, expected: Path) -> None:
             np.testing.assert_array_equal(pa[key].numpy(), pb[key].numpy())
     for name in ("summary.csv", "figures/figure1_hypervolume.png",
                  "figures/figure2_pareto_fronts.pdf"):
-        assert (got / "smoke" / name).is_file()
+        assert (got / name).is_file()
 
 
 @pytest.fixture(scope="module")
@@ -339,7 +339,7 @@ def test_a_preempted_slurm_element_is_requeued_and_resumes_bit_for_bit(tmp_path,
     assert preempt.problem is None, preempt.problem
     assert report.ok, lines
     assert [r["status"] for r in report.outcomes[0].runs] == ["resumed", "resumed"]
-    logs = "".join(p.read_text() for p in (root / "smoke" / "executed" / "slurm").glob("*_log.*"))
+    logs = "".join(p.read_text() for p in (root / "executed" / "slurm").glob("*_log.*"))
     assert "this job is preempted" in logs and "Requeued job" in logs
     assert logs.count("train_fleet_task: e2m2 seeds 0 1") == 2  # the element ran twice
     _assert_same_runs(root, uninterrupted)

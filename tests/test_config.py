@@ -105,7 +105,7 @@ def test_cli_bad_input_exits_2_with_one_clear_line(tmp_path):
         (("info", "--env", "Hopper-9x9"), "unknown scenario 'Hopper-9x9'"),
         (("evaluate", "--policy", "zero", "--eval-seed", "-5"), "--eval-seed=-5"),
         (("evaluate", "--run-dir", str(tmp_path)), "not a complete run with its policy"),
-        (("figures", "--results-dir", str(tmp_path), "--profile", "quick"), "does not exist"),
+        (("figures", "--results-dir", str(tmp_path / "quick")), "does not exist"),
         (("train", "--env", "Walker2d-9x9", "--results-dir", str(tmp_path)), "env='Walker2d"),
         (("train", "--reference-point", "[1" + "0" * 400 + ", 0]"), "reference_point"),
     ]:

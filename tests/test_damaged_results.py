@@ -50,7 +50,7 @@ def _snapshot(root: Path) -> dict[str, bytes]:
 
 def _figures(results: Path, capsys) -> tuple[int, list[str], str]:
     """``python -m e2m2 figures`` in-process: exit code, stderr lines, stdout."""
-    code = main(["figures", "--results-dir", str(results), "--profile", PROFILE])
+    code = main(["figures", "--results-dir", str(results / PROFILE)])
     captured = capsys.readouterr()
     return code, captured.err.splitlines(), captured.out
 
@@ -161,12 +161,14 @@ def _lost_metrics(results):
 
 def _no_runs(results):
     shutil.rmtree(results / PROFILE / SHIPPED.name)
-    return f"results_dir={str(results)!r} is not allowed: {results / PROFILE} holds no complete run"
+    return (f"results_dir={str(results / PROFILE)!r} is not allowed: {results / PROFILE} holds no "
+            "complete run")
 
 
 def _no_profile_folder(results):
     shutil.rmtree(results / PROFILE)
-    return f"results_dir={str(results)!r} is not allowed: {results / PROFILE} does not exist"
+    return (f"results_dir={str(results / PROFILE)!r} is not allowed: {results / PROFILE} does not "
+            "exist")
 
 
 DAMAGES: dict[str, Damage] = {
@@ -259,7 +261,7 @@ def test_previous_figures_are_left_as_they_were(results, capsys):
 def test_the_command_line_exits_2_without_a_traceback(results):
     expected = DAMAGES["cut_metrics"](results)
     done = subprocess.run([sys.executable, "-m", "e2m2", "figures", "--results-dir",
-                           str(results), "--profile", PROFILE], capture_output=True, text=True,
+                           str(results / PROFILE)], capture_output=True, text=True,
                           timeout=120, check=False, cwd=REPO)
     assert done.returncode == 2, done.stderr[-2000:]
     assert done.stderr.splitlines() == [done.stderr.strip()] and expected in done.stderr

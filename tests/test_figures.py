@@ -46,9 +46,9 @@ PREFERENCES = [[0.01, 0.99], [0.5, 0.5], [0.99, 0.01]]
 
 
 def _write_run(root: Path, method: str, seed: int, complete: bool = True,
-               reference_point=REFERENCE_POINT) -> Path:
+               reference_point=REFERENCE_POINT, profile: str = PROFILE) -> Path:
     run_dir = root / PROFILE / ENV / method / f"seed{seed}"
-    runs.write_config(run_dir, {"env": ENV, "seed": seed, "profile": PROFILE,
+    runs.write_config(run_dir, {"env": ENV, "seed": seed, "profile": profile,
                                    "reference_point": list(reference_point),
                                    "algorithm": {"method": method}})
     hypervolumes = HYPERVOLUMES.get(method, HYPERVOLUMES["e2m2"])[seed]
@@ -258,7 +258,7 @@ def test_make_figures_writes_images_and_the_summary(tmp_path):
         for seed in (0, 1):
             _write_run(tmp_path, method, seed)
     _write_run(tmp_path, "e2m2-ddpg", 0, complete=False)  # unfinished: left out
-    written = make_figures(tmp_path, PROFILE)
+    written = make_figures(tmp_path / PROFILE)
     root = tmp_path / PROFILE
     assert set(written) == {"figure1_png", "figure1_pdf", "figure2_png", "figure2_pdf",
                             "figure2_all_seeds_png", "figure2_all_seeds_pdf", "figure3_png",
@@ -291,31 +291,32 @@ def test_make_figures_writes_images_and_the_summary(tmp_path):
 
     # the files are reproducible: drawing again gives the same bytes
     before = {k: Path(p).read_bytes() for k, p in written.items()}
-    again = make_figures(tmp_path, PROFILE)
+    again = make_figures(tmp_path / PROFILE)
     assert {k: Path(p).read_bytes() for k, p in again.items()} == before
 
 
 def test_make_figures_clear_errors(tmp_path):
-    with pytest.raises(ConfigError, match="profile='nope' is not allowed"):
-        make_figures(tmp_path, "nope")
     with pytest.raises(ConfigError, match="does not exist"):
-        make_figures(tmp_path, PROFILE)
+        make_figures(tmp_path / PROFILE)
     _write_run(tmp_path, "e2m2", 0, complete=False)
     with pytest.raises(ValueError, match="no complete run"):
-        make_figures(tmp_path, PROFILE)
+        make_figures(tmp_path / PROFILE)
     _write_run(tmp_path, "e2m2", 0)
     _write_run(tmp_path, "moma-td3", 0, reference_point=(0.0, -1000.0))
     with pytest.raises(ValueError, match="different hypervolume reference points"):
-        make_figures(tmp_path, PROFILE)
+        make_figures(tmp_path / PROFILE)
+    _write_run(tmp_path, "moma-td3", 0, profile="quick")
+    with pytest.raises(ValueError, match=r"different profiles \['quick', 'smoke'\]"):
+        make_figures(tmp_path / PROFILE)
 
 
 def test_figures_never_import_torch(results_root):
     code = (
         "import sys\n"
         "from e2m2.analysis import report\nfrom e2m2.launch import notebook_support\n"
-        f"report.make_figures({str(results_root)!r}, {PROFILE!r})\n"
+        f"report.make_figures({str(results_root / PROFILE)!r})\n"
         "support = notebook_support.check_figures_parameters("
-        f"{str(results_root)!r}, {PROFILE!r})\n"
+        f"{str(results_root / PROFILE)!r})\n"
         "heavy = sorted(m for m in ('torch', 'mujoco', 'gymnasium') if m in sys.modules)\n"
         "assert not heavy, heavy\n"
     )
@@ -335,7 +336,7 @@ def test_make_figures_draws_figure2_from_the_final_sweeps_when_every_run_has_one
         return original(evaluations, **kw)
 
     monkeypatch.setattr(plots, "figure2_pareto_fronts", spy)
-    make_figures(tmp_path, PROFILE)
+    make_figures(tmp_path / PROFILE)
     assert len(seen[-1]) == 4 * len(STEPS) * len(PREFERENCES)  # the training evaluations
     assert "Final policies' sweeps" not in (tmp_path / PROFILE / "summary.md").read_text()
     for run_dir in run_dirs:  # now a 5-preference final sweep per run
@@ -343,7 +344,7 @@ def test_make_figures_draws_figure2_from_the_final_sweeps_when_every_run_has_one
         sweep = pd.concat([ev[ev.step == 200]] * 2, ignore_index=True).head(5)
         sweep["pref_index"] = range(5)
         runs.RunDir(run_dir).write_sweep(sweep)
-    make_figures(tmp_path, PROFILE)
+    make_figures(tmp_path / PROFILE)
     assert len(seen[-1]) == 4 * 5
     assert set(seen[-1]["pref_index"]) == set(range(5))
     text = (tmp_path / PROFILE / "summary.md").read_text()

@@ -169,9 +169,9 @@ def test_fleet_resumes_bit_for_bit_and_each_run_remembers_its_fleet(tmp_path, st
     cut_cfgs = fleet_configs(_small_ant(tmp_path / "cut"), [3, 5])
     with pytest.raises(TrainingInterrupted, match=f"step {stop}"):
         train_fleet(cut_cfgs, progress=False, stop_at_step=stop)
-    fleet_dir = tmp_path / "cut" / "smoke" / "Ant-2x4" / "moma-td3" / "fleet-seeds-3-5"
+    fleet_dir = tmp_path / "cut" / "Ant-2x4" / "moma-td3" / "fleet-seeds-3-5"
     assert (fleet_dir / "checkpoint" / "manifest.json").is_file()
-    assert not (tmp_path / "cut" / "smoke" / "Ant-2x4" / "moma-td3" / "seed3"
+    assert not (tmp_path / "cut" / "Ant-2x4" / "moma-td3" / "seed3"
                 / "checkpoint").exists()
     resumed = train_fleet(cut_cfgs, progress=False)
     assert [r.status for r in resumed] == ["resumed", "resumed"]
@@ -241,10 +241,10 @@ def test_cli_trains_a_fleet_into_one_folder_per_run(tmp_path, capsys):
     assert code == 0
     assert [line.split(":")[0] for line in out] == ["trained", "trained"]
     for seed in (4, 2):
-        run = tmp_path / "smoke" / "Analytic-2" / "e2m2" / f"seed{seed}"
+        run = tmp_path / "Analytic-2" / "e2m2" / f"seed{seed}"
         assert (run / "run.json").is_file() and (run / "policy.pt").is_file()
         assert json.loads((run / "config.json").read_text())["config"]["seed"] == seed
-    assert np.isfinite(pd.read_csv(tmp_path / "smoke/Analytic-2/e2m2/seed2/metrics.csv")
+    assert np.isfinite(pd.read_csv(tmp_path / "Analytic-2/e2m2/seed2/metrics.csv")
                        .hypervolume).all()
 
 

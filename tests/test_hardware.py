@@ -176,6 +176,6 @@ def test_summary_lists_the_machines_of_a_set(tmp_path):
     assert (f"| {here['cpu_model']} | {here['cpu_capability']} | {here['native_bf16']} | fp32 | "
             f"{torch.__version__} | e2m2 seed 0: steps 0-900; moma-td3 seed 0: steps 400-900 |"
             ) in text
-    written = make_figures(tmp_path, "smoke")
+    written = make_figures(tmp_path)
     assert "## Machines" in written["summary_md"].read_text()
     assert isinstance(pd.read_csv(runs[0].segments), pd.DataFrame)

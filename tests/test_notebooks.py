@@ -144,11 +144,13 @@ def _failing_cell_id(output: Path) -> str:
      "run_dir='no/such/run' is not a complete run with its policy: no such folder"),
     ("02_preference_sweep.ipynb", ["-p", "n_preferences", "1"],
      "n_preferences=1 is not allowed"),
-    ("03_figures.ipynb", ["-p", "profile", "nope"], "profile='nope' is not allowed"),
+    ("03_figures.ipynb", ["-p", "results_dir", "no/such/set"],
+     "results_dir='no/such/set' is not allowed"),
 ])
 def test_bad_parameter_fails_in_the_first_cell(tmp_path, notebook_name, parameters, message):
     output = tmp_path / "out.ipynb"
-    done = _papermill(notebook_name, output, "-p", "results_dir", str(tmp_path), *parameters)
+    given = ["-p", "results_dir", str(tmp_path)] if notebook_name == "01_train.ipynb" else []
+    done = _papermill(notebook_name, output, *given, *parameters)
     assert done.returncode != 0
     assert "ConfigError" in done.stderr and message in done.stderr, done.stderr[-2000:]
     nb = nbformat.read(NOTEBOOKS / notebook_name, as_version=4)
@@ -166,19 +168,18 @@ def test_figures_notebook_stops_in_its_first_cell_on_a_damaged_results_file(tmp_
 
     assert issubclass(ResultsFileError, ConfigError)
     results_dir = tmp_path / "results"
-    shutil.copytree(REPO / "results" / "quick" / "Ant-2x4", results_dir / "quick" / "Ant-2x4")
-    metrics = RunDir(results_dir / "quick" / "Ant-2x4" / "e2m2" / "seed0").metrics
+    shutil.copytree(REPO / "results" / "quick" / "Ant-2x4", results_dir / "Ant-2x4")
+    metrics = RunDir(results_dir / "Ant-2x4" / "e2m2" / "seed0").metrics
     lines = metrics.read_text().splitlines(keepends=True)
     metrics.write_text("".join(lines[:-1]) + lines[-1][:20])
     output = tmp_path / "out.ipynb"
-    done = _papermill("03_figures.ipynb", output, "-p", "results_dir", str(results_dir),
-                      "-p", "profile", "quick")
+    done = _papermill("03_figures.ipynb", output, "-p", "results_dir", str(results_dir))
     assert done.returncode != 0
     message = f"ResultsFileError: {metrics} line {len(lines)} has 4 fields (cut off?)"
     assert message in done.stderr, done.stderr[-2000:]
     nb = nbformat.read(NOTEBOOKS / "03_figures.ipynb", as_version=4)
     assert _failing_cell_id(output) == nb.cells[nb.cells.index(_parameters_cell(nb)) + 1].id
-    assert not (results_dir / "quick" / "figures").exists()
+    assert not (results_dir / "figures").exists()
 
 
 @pytest.mark.slow  # three kernels and a training (~25 s): in make test-slow, so make test < 5 min
@@ -191,7 +192,7 @@ def test_notebooks_run_end_to_end_on_the_analytic_task(tmp_path):
                        "-p", "results_dir", str(results_dir))
     assert train.returncode == 0, train.stderr[-3000:]
     assert "Passed unknown parameter" not in train.stderr
-    run_dir = results_dir / "smoke" / "Analytic-2" / "e2m2" / "seed0"
+    run_dir = results_dir / "Analytic-2" / "e2m2" / "seed0"
     assert (run_dir / "run.json").is_file()
     config = json.loads((run_dir / "config.json").read_text())["config"]
     assert config["total_steps"] == 300 and config["algorithm"]["hidden_sizes"] == [16, 16]
@@ -213,12 +214,12 @@ def test_notebooks_run_end_to_end_on_the_analytic_task(tmp_path):
     assert len(frame) == 4 and set(frame["step"]) == {300} and set(frame["method"]) == {"e2m2"}
 
     drawn = _papermill("03_figures.ipynb", executed / "03.ipynb",
-                       "-p", "results_dir", str(results_dir), "-p", "profile", "smoke")
+                       "-p", "results_dir", str(results_dir))
     assert drawn.returncode == 0, drawn.stderr[-3000:]
     for stem in ("figure1_hypervolume", "figure2_pareto_fronts"):
         for fmt in ("png", "pdf"):
-            assert (results_dir / "smoke" / "figures" / f"{stem}.{fmt}").stat().st_size > 1000
-    summary = pd.read_csv(results_dir / "smoke" / "summary.csv")
+            assert (results_dir / "figures" / f"{stem}.{fmt}").stat().st_size > 1000
+    summary = pd.read_csv(results_dir / "summary.csv")
     assert summary["method"].tolist() == ["e2m2"]
 
 
@@ -314,12 +315,12 @@ def test_analysis_notebooks_run_on_a_fresh_clone_from_shipped_files(tmp_path):
     if render_steps:
         assert len(list(again.parent.glob("gifs/front_w*.gif"))) == 3
     done = _papermill("04_routing.ipynb", tmp_path / "04.ipynb", "-p", "results_dir",
-                      str(results), "-p", "n_preferences", "3", timeout=600)
+                      str(results / "quick"), "-p", "n_preferences", "3", timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     ablations = pd.read_csv(results / "quick" / "routing_Ant-2x4_ablations.csv")
     assert len(ablations) == 2 * (1 + 2 * 2 * 4)  # 2 seeds x (unablated + 2 x agents x experts)
     done = _papermill("05_preference_shift.ipynb", tmp_path / "05.ipynb", "-p", "results_dir",
-                      str(results), timeout=600)
+                      str(results / "quick"), timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     figures = results / "quick" / "figures"
     assert {p.name for p in figures.glob("*.png")} == {

@@ -54,7 +54,7 @@ def _descends_from(pid: int, ancestor: int) -> bool:
 
 
 def test_a_killed_kernel_stops_make_and_the_next_make_resumes_the_run(tmp_path):
-    run = RunDir(tmp_path / "smoke" / "Ant-2x4" / "e2m2" / "seed0")
+    run = RunDir(tmp_path / "Ant-2x4" / "e2m2" / "seed0")
     make = subprocess.Popen(_make_command(tmp_path, *ONE_RUN), env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 300
@@ -75,7 +75,7 @@ def test_a_killed_kernel_stops_make_and_the_next_make_resumes_the_run(tmp_path):
     config = json.loads(run.config.read_text())
     assert config["resumed_from_step"] >= 1500  # continued from the checkpoint, not from 0
     assert run.is_complete() and run.has_sweep()
-    assert (tmp_path / "smoke" / "figures" / "figure1_hypervolume.png").stat().st_size > 1000
+    assert (tmp_path / "figures" / "figure1_hypervolume.png").stat().st_size > 1000
 
 
 def test_two_reproductions_at_once_train_each_run_once(tmp_path):
@@ -84,7 +84,7 @@ def test_two_reproductions_at_once_train_each_run_once(tmp_path):
              for _ in range(2)]
     outputs = [m.communicate(timeout=900)[0] for m in makes]
     assert [m.returncode for m in makes] == [0, 0], [o[-3000:] for o in outputs]
-    root = tmp_path / "smoke"
+    root = tmp_path
     for method in ("e2m2", "moma-td3"):
         run = RunDir(root / "Ant-2x4" / method / "seed0")
         assert run.is_complete() and run.has_sweep()

@@ -54,7 +54,7 @@ def test_reader_copy_keeps_the_path_below_the_readers_folder(tmp_path, monkeypat
 
 def test_a_stored_sweep_is_shown_and_a_recomputed_one_goes_to_the_readers_folder(
         shipped, reader, capsys):
-    run = RunDir(shipped / "smoke" / "Analytic-2" / "e2m2" / "seed0")
+    run = RunDir(shipped / "Analytic-2" / "e2m2" / "seed0")
     first = support.sweep_policy(run.path, 3, 1, progress=False)  # no sweep yet: written
     assert run.has_sweep() and "wrote" in capsys.readouterr().out
     before = _snapshot(shipped)
@@ -78,7 +78,7 @@ def test_a_stored_sweep_is_shown_and_a_recomputed_one_goes_to_the_readers_folder
 
 
 def test_a_stored_preference_shift_is_shown_and_not_run_again(shipped, reader, capsys):
-    args = (str(shipped), "smoke", "Analytic-2", 0, "1,0@0;0,1@2", 1)
+    args = (str(shipped), "Analytic-2", 0, "1,0@0;0,1@2", 1)
     computed = shift_pipeline.run_preference_shift(*args, progress=False)
     assert computed.steps is not None
     before = _snapshot(shipped)
@@ -94,14 +94,14 @@ def test_a_stored_preference_shift_is_shown_and_not_run_again(shipped, reader, c
     copies = sorted(p.relative_to(reader) for p in reader.rglob("shift.csv"))
     assert len(copies) == 2 and list(reader.rglob("preference_shift_Analytic-2.png"))
     # another schedule than the stored one runs too, into the reader's folder
-    shift_pipeline.run_preference_shift(str(shipped), "smoke", "Analytic-2", 0, "0,1@0;1,0@2",
+    shift_pipeline.run_preference_shift(str(shipped), "Analytic-2", 0, "0,1@0;1,0@2",
                                         1, progress=False)
     assert _snapshot(shipped) == before
 
 
 @pytest.mark.slow  # expert ablations: make test stays under 5 minutes
 def test_a_stored_routing_analysis_is_read_not_rolled_out_again(shipped, reader, capsys):
-    args = (str(shipped), "smoke", "Analytic-2", 3, 1, True)
+    args = (str(shipped), "Analytic-2", 3, 1, True)
     computed = routing_pipeline.routing_analysis(*args, progress=False)
     before = _snapshot(shipped)
     capsys.readouterr()
@@ -125,7 +125,7 @@ def test_verify_reproduces_a_set_here_and_names_the_runs_beyond_the_tolerance(
     root = tmp_path / "results"
     shutil.copytree(shipped, root)
     for method in shift_pipeline.SHIFT_METHODS:  # every run ships its sweep
-        run_dir = root / "smoke" / "Analytic-2" / method / "seed0"
+        run_dir = root / "Analytic-2" / method / "seed0"
         if not RunDir(run_dir).has_sweep():
             support.sweep_policy(run_dir, 3, 1, progress=False)
     before = _snapshot(root)
@@ -138,7 +138,7 @@ def test_verify_reproduces_a_set_here_and_names_the_runs_beyond_the_tolerance(
     out = capsys.readouterr().out
     assert f"within {SET_HV_RTOL:.0%}" in out and "beyond" not in out
     # a stored sweep 20% better than its policy plays: beyond the tolerance, named
-    sweep = RunDir(root / "smoke" / "Analytic-2" / "e2m2" / "seed0")
+    sweep = RunDir(root / "Analytic-2" / "e2m2" / "seed0")
     frame = sweep.read_sweep()
     frame[[c for c in frame.columns if c.startswith("return_")]] *= 1.2
     sweep.write_sweep(frame)
@@ -175,7 +175,7 @@ def test_redrawing_every_shipped_set_gives_the_committed_bytes(tmp_path):
     sets = shipped_sets(copy)
     assert len(sets) >= 6
     for folder in sets:
-        make_figures(folder.parent, folder.name)
+        make_figures(folder)
         for name in REPORT_FILES:
             shipped = results / folder.relative_to(copy) / name
             assert (folder / name).read_bytes() == shipped.read_bytes(), shipped

@@ -24,7 +24,7 @@ from e2m2.launch.cli import main
 from e2m2.preferences import PreferenceError
 
 REPO = Path(__file__).resolve().parent.parent
-CHEETAH = REPO / "results" / "precision" / "fp32" / "quick" / "HalfCheetah-2x3" / "e2m2" / "seed0"
+CHEETAH = REPO / "results" / "precision" / "fp32" / "HalfCheetah-2x3" / "e2m2" / "seed0"
 
 
 def in_ci() -> bool:

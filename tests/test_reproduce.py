@@ -47,13 +47,13 @@ def pipeline(tmp_path_factory):
 
 
 def _run_dir(results_dir: Path, method: str, seed: int = 0) -> Path:
-    return results_dir / "smoke" / "Ant-2x4" / method / f"seed{seed}"
+    return results_dir / "Ant-2x4" / method / f"seed{seed}"
 
 
 def _targets(results_dir: Path) -> list[Path]:
     run_dirs = [_run_dir(results_dir, m) for m in METHODS]
     return ([r / "run.json" for r in run_dirs] + [r / "sweep.csv" for r in run_dirs]
-            + [results_dir / "smoke" / f for f in (*FIGURE_FILES, "summary.csv", "summary.md")])
+            + [results_dir / f for f in (*FIGURE_FILES, "summary.csv", "summary.md")])
 
 
 # the whole smoke reproduction (~3.5 min here; CI's first step runs it too): make test-slow
@@ -77,28 +77,28 @@ def test_pipeline_writes_every_file_with_its_schema(pipeline):
         assert list(sweep.columns) == list(evaluations.columns)
         assert len(sweep) == PROFILE_SWEEP_PREFERENCES["smoke"]
         assert set(sweep["method"]) == {method} and set(sweep["step"]) == {cfg.total_steps}
-        executed = results_dir / "smoke" / "executed"
+        executed = results_dir / "executed"
         assert (executed / f"01_train_{method}_seeds0.ipynb").is_file()  # a fleet of one
         assert (executed / f"02_preference_sweep_{method}_seed0.ipynb").is_file()
     for name in FIGURE_FILES:
-        data = (results_dir / "smoke" / name).read_bytes()
+        data = (results_dir / name).read_bytes()
         assert data.startswith(b"\x89PNG" if name.endswith("png") else b"%PDF")
         assert len(data) > 10_000
     # the analysis notebooks ran too: the router (04) and the preference shift (05)
-    figures = results_dir / "smoke" / "figures"
+    figures = results_dir / "figures"
     for stem in ("routing_Ant-2x4_weights", "routing_Ant-2x4_training",
                  "routing_Ant-2x4_ablations", "preference_shift_Ant-2x4"):
         assert (figures / f"{stem}.png").read_bytes().startswith(b"\x89PNG"), stem
         assert (figures / f"{stem}.pdf").read_bytes().startswith(b"%PDF"), stem
-    ablations = pd.read_csv(results_dir / "smoke" / "routing_Ant-2x4_ablations.csv")
+    ablations = pd.read_csv(results_dir / "routing_Ant-2x4_ablations.csv")
     assert len(ablations) == 1 + 2 * 2 * 4  # unablated + (only, without) x 2 agents x 4 experts
     for method in METHODS:
         assert (_run_dir(results_dir, method) / "shift.csv").is_file()
-    summary = pd.read_csv(results_dir / "smoke" / "summary.csv")
+    summary = pd.read_csv(results_dir / "summary.csv")
     assert summary["method"].tolist() == ["e2m2", "moma-td3"]
     assert summary["final_step"].tolist() == [cfg.total_steps] * 2
     assert pd.notna(summary.loc[0, "hv_improvement"])
-    text = (results_dir / "smoke" / "summary.md").read_text()
+    text = (results_dir / "summary.md").read_text()
     assert "| e2m2 |" in text and "| moma-td3 |" in text
 
     # the plan came first, with its estimate, then the notebooks
@@ -127,7 +127,7 @@ def test_second_reproduce_trains_nothing(pipeline):
 @pytest.mark.slow
 def test_make_figures_redraws_from_results_in_seconds(pipeline):
     results_dir, _ = pipeline
-    figure = results_dir / "smoke" / "figures" / "figure1_hypervolume.png"
+    figure = results_dir / "figures" / "figure1_hypervolume.png"
     before = figure.stat().st_mtime_ns
     started = time.perf_counter()
     done = _make("figures", "PROFILE=smoke", f"RESULTS={results_dir}")
@@ -141,13 +141,13 @@ def test_make_figures_redraws_from_results_in_seconds(pipeline):
 @pytest.mark.slow
 def test_a_failed_notebook_leaves_no_target(pipeline):
     results_dir, _ = pipeline
-    target = results_dir / "smoke" / "Ant-2x4" / "no-such-method" / "seed0" / "run.json"
+    target = results_dir / "Ant-2x4" / "no-such-method" / "seed0" / "run.json"
     done = _make(str(target), "PROFILE=smoke", f"RESULTS={results_dir}")
     assert done.returncode != 0
     assert "method='no-such-method' is not allowed" in done.stderr + done.stdout
     assert not target.exists()
     # the executed notebook is only a log of the failure
-    assert (results_dir / "smoke" / "executed" / "01_train_no-such-method_seed0.ipynb").is_file()
+    assert (results_dir / "executed" / "01_train_no-such-method_seed0.ipynb").is_file()
 
 
 def test_seeds_default_to_the_profile_and_bad_input_stops_before_training(tmp_path):
@@ -248,10 +248,10 @@ def test_a_completed_training_is_never_deleted_by_make(tmp_path):
     precious = [line for line in done.stdout.splitlines() if line.startswith(".PRECIOUS:")]
     assert precious
     for method in ("e2m2", "moma-td3"):  # the fleets' targets and the one-run rule's
-        assert f"{tmp_path}/smoke/Ant-2x4/{method}/seed0/run.json" in precious[0].split()
-    assert f"{tmp_path}/smoke/Ant-2x4/%/run.json" in precious[0].split()
-    for rule in (f"{tmp_path}/smoke/Ant-2x4/e2m2/seed0/run.json:",
-                 f"{tmp_path}/smoke/Ant-2x4/%/run.json:"):
+        assert f"{tmp_path}/Ant-2x4/{method}/seed0/run.json" in precious[0].split()
+    assert f"{tmp_path}/Ant-2x4/%/run.json" in precious[0].split()
+    for rule in (f"{tmp_path}/Ant-2x4/e2m2/seed0/run.json:",
+                 f"{tmp_path}/Ant-2x4/%/run.json:"):
         recipe = done.stdout[done.stdout.index(rule):]
         assert "rm -f $@" not in recipe.split("\n\n")[0]
 

@@ -145,10 +145,55 @@ def test_profile_checks(tmp_path):
     for bad in ("nope", None, ["quick"]):
         with pytest.raises(ConfigError, match=r"profile=.* is not allowed: one of smoke, quick"):
             runs.check_profile(bad)
+
+
+def _config_only_run(path):
+    path.mkdir(parents=True)
+    (path / "config.json").write_text("{}")
+
+
+def test_a_set_is_one_folder_and_an_old_path_says_where_its_set_went(tmp_path):
+    for bad in ("", None, 5):
+        with pytest.raises(ConfigError, match=r"results_dir=.* is not allowed: a non-empty path"):
+            runs.set_folder(bad)
     with pytest.raises(ConfigError, match="does not exist"):
-        runs.profile_dir(tmp_path, "quick")
-    (tmp_path / "quick").mkdir()
-    assert runs.profile_dir(tmp_path, "quick") == tmp_path / "quick"
+        runs.set_folder(tmp_path / "quick")
+    one_set = tmp_path / "results" / "ant-1m"
+    _config_only_run(one_set / "Ant-2x4" / "e2m2" / "seed0")
+    assert runs.set_folder(one_set) == one_set
+    # the old layout's profile folder inside the set: the line names the set
+    old = one_set / "paper"
+    with pytest.raises(ConfigError) as err:
+        runs.set_folder(old)
+    assert str(err.value) == (f"results_dir={str(old)!r} is not allowed: every set is now "
+                              f"results/<set>/ with no profile folder inside, and this set is "
+                              f"{one_set}")
+    # a folder of sets is not a set: the line lists them
+    _config_only_run(tmp_path / "results" / "quick" / "Ant-2x4" / "moma-td3" / "seed1")
+    with pytest.raises(ConfigError) as err:
+        runs.set_folder(tmp_path / "results")
+    assert str(err.value).endswith(f"holds sets: pass one of {one_set}, "
+                                   f"{tmp_path / 'results' / 'quick'}")
+    # an empty folder is a set with no runs yet (the readers then say that it holds none)
+    (tmp_path / "empty").mkdir()
+    assert runs.set_folder(tmp_path / "empty") == tmp_path / "empty"
+
+
+def test_the_shipped_sets_that_moved_name_their_new_folders():
+    for old, new in runs.OLD_LAYOUTS.items():
+        assert not (REPOSITORY / old).exists(), old
+        assert (REPOSITORY / new / "summary.md").is_file(), new
+        with pytest.raises(ConfigError, match=f"this set is {new}$"):
+            runs.set_folder(REPOSITORY / old)
+
+
+def test_a_run_lands_in_its_set_folder_by_default_results_of_its_profile():
+    from e2m2.config import build_config
+
+    assert build_config("quick").run_dir() == "results/quick/Ant-2x4/e2m2/seed0"
+    assert build_config("suite", env="HalfCheetah-2x3", method="moma-td3", seed=2,
+                        results_dir="results/fwdbwd").run_dir() == (
+        "results/fwdbwd/HalfCheetah-2x3/moma-td3/seed2")
 
 
 def test_provenance_records_versions_without_importing_torch():
@@ -405,7 +450,7 @@ def test_every_shipped_set_comes_from_one_clean_commit():
     with no uncommitted changes."""
     sets = shipped_sets(REPOSITORY / "results")
     assert {s.relative_to(REPOSITORY / "results").as_posix() for s in sets} >= {
-        "quick", "precision/fp32/quick", "precision/bf16/quick"}
+        "quick", "suite", "ant-1m", "fwdbwd", "precision/fp32", "precision/bf16"}
     for root in sets:
         commit = set_provenance(root)
         assert len(commit) == 40, root

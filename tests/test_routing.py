@@ -338,7 +338,8 @@ def test_boolean_parameter():
 
 
 @pytest.mark.parametrize("parameters, message", [
-    ({"profile": "nope"}, "profile='nope' is not allowed"),
+    ({"results_dir": "no/such/set"}, "results_dir='no/such/set' is not allowed: .* does not "
+                                     "exist"),
     ({"env": "Nope-1x1"}, "env='Nope-1x1' is not allowed: .* holds no e2m2 runs of Nope-1x1"),
     ({"env": "../quick"}, "env='../quick' is not allowed: a scenario name"),
     ({"n_preferences": 1}, "n_preferences=1 is not allowed: an integer >= 2"),
@@ -348,7 +349,7 @@ def test_boolean_parameter():
 ])
 def test_routing_parameters_are_checked_first(tmp_path, parameters, message):
     (tmp_path / "quick" / "Ant-2x4" / "e2m2" / "seed0").mkdir(parents=True)  # unfinished
-    values = {"results_dir": tmp_path, "profile": "quick", "env": "Ant-2x4", **parameters}
+    values = {"results_dir": tmp_path / "quick", "env": "Ant-2x4", **parameters}
     with pytest.raises(ConfigError, match=message):
         pipeline.routing_analysis(**values)
 
@@ -369,9 +370,9 @@ def tiny_results(tmp_path_factory):
 
 
 def test_routing_analysis_writes_its_tables_and_figures(tiny_results):
-    result = pipeline.routing_analysis(tiny_results, "smoke", "Analytic-2", n_preferences=3,
+    result = pipeline.routing_analysis(tiny_results, "Analytic-2", n_preferences=3,
                                        progress=False)
-    files = pipeline.routing_files(tiny_results, "smoke", "Analytic-2")
+    files = pipeline.routing_files(tiny_results, "Analytic-2")
     assert set(result.written) == {"weights_csv", "ablations_csv", *(
         f"{f}_{fmt}" for f in ("weights", "training", "ablations") for fmt in ("png", "pdf"))}
     assert result.written["weights_csv"] == files["weights_csv"]
@@ -390,7 +391,7 @@ def test_routing_analysis_writes_its_tables_and_figures(tiny_results):
     # the stacked weights are each seed's own router_weights
     from e2m2.learn.policy import load_policy
 
-    seed1 = router_weights(load_policy(tiny_results / "smoke" / "Analytic-2" / "e2m2" /
+    seed1 = router_weights(load_policy(tiny_results / "Analytic-2" / "e2m2" /
                                        "seed1")[0], 101)
     np.testing.assert_array_equal(
         result.weights.loc[result.weights["seed"] == 1, "alpha"].to_numpy(),
@@ -403,15 +404,15 @@ def test_routing_command_is_the_notebooks_pipeline(tiny_results, tmp_path, capsy
     assert [a for a in arguments if a != "progress"] == list(support.ROUTING_PARAMETERS)
     copy = tmp_path / "results"
     shutil.copytree(tiny_results, copy, ignore=shutil.ignore_patterns("routing_*", "figures"))
-    code = cli.main(["routing", "--results-dir", str(copy), "--profile", "smoke", "--env",
+    code = cli.main(["routing", "--results-dir", str(copy), "--env",
                      "Analytic-2", "--no-ablations", "--no-progress"])
     out = capsys.readouterr().out
     assert code == 0 and "router weights at the two ends of the simplex" in out
-    files = pipeline.routing_files(copy, "smoke", "Analytic-2")
+    files = pipeline.routing_files(copy, "Analytic-2")
     assert files["weights_csv"].is_file() and not files["ablations_csv"].exists()
     assert str(files["weights_csv"]) in out
     assert len(pd.read_csv(files["weights_csv"])) == 2 * ROUTER_GRID_POINTS * 2 * 4
-    code = cli.main(["routing", "--results-dir", str(copy), "--profile", "smoke", "--env",
+    code = cli.main(["routing", "--results-dir", str(copy), "--env",
                      "Analytic-2", "--n-preferences", "1"])
     assert code == 2
     assert "n_preferences=1 is not allowed: an integer >= 2" in capsys.readouterr().err
@@ -444,8 +445,8 @@ def test_routing_notebook_runs_under_papermill(tiny_results, tmp_path):
     output = tmp_path / "04.ipynb"
     done = subprocess.run(
         [str(REPO / ".venv" / "bin" / "papermill"), str(NOTEBOOK), str(output), "-k", "e2m2",
-         "--no-progress-bar", "-p", "results_dir", str(tiny_results), "-p", "profile", "smoke",
+         "--no-progress-bar", "-p", "results_dir", str(tiny_results),
          "-p", "env", "Analytic-2", "-p", "n_preferences", "3"],
         cwd=REPO, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert (tiny_results / "smoke" / "figures" / "routing_Analytic-2_ablations.png").is_file()
+    assert (tiny_results / "figures" / "routing_Analytic-2_ablations.png").is_file()

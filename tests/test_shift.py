@@ -451,16 +451,17 @@ def test_notebook_parameters_are_checked_before_any_work(tmp_path, no_work):
     root = tmp_path / "results"
     for method in pipeline.SHIFT_METHODS:
         _untrained_run(root, method)
-    good = dict(results_dir=str(root), profile="smoke", env="Analytic-2", seed=0,
+    good = dict(results_dir=str(root), env="Analytic-2", seed=0,
                 shift="1,0@0;0,1@2", episodes=1)
     runs, schedule, episodes, stem = pipeline.check_shift_parameters(**good)
     assert sorted(runs) == ["e2m2", "moma-td3"] and schedule.switch_steps == [2]
-    assert stem == root / "smoke" / "figures" / "preference_shift_Analytic-2"
+    assert stem == root / "figures" / "preference_shift_Analytic-2"
     cases = [
         (dict(env="Ant-9x9"), "env='Ant-9x9' is not allowed: one of "),
         (dict(seed=-1), "seed=-1 is not allowed: an integer >= 0"),
         (dict(episodes="0"), "episodes='0' is not allowed: an integer >= 1"),
-        (dict(profile="huge"), "profile='huge' is not allowed"),
+        (dict(results_dir=str(root / "smoke")), f"results_dir={str(root / 'smoke')!r} is not "
+                                                "allowed: every set is now results/<set>/"),
         (dict(shift="1,0@0;0,1@5"), "shift='1,0@0;0,1@5' is not allowed: segment 2 '0,1@5' has "
                                     "step 5, past the episode's last step 4"),
         (dict(seed=3), "env='Analytic-2', seed=3: the e2m2 run is missing: run_dir="),
@@ -469,17 +470,17 @@ def test_notebook_parameters_are_checked_before_any_work(tmp_path, no_work):
         with pytest.raises(ConfigError) as info:
             pipeline.check_shift_parameters(**{**good, **change})
         assert str(info.value).startswith(message), str(info.value)
-    assert not (root / "smoke" / "figures").exists()
+    assert not (root / "figures").exists()
 
 
 def test_notebook_helper_writes_both_runs_and_the_figure(tmp_path):
     root = tmp_path / "results"
     runs = [_untrained_run(root, method) for method in pipeline.SHIFT_METHODS]
-    outcome = pipeline.run_preference_shift(str(root), "smoke", "Analytic-2", 0,
+    outcome = pipeline.run_preference_shift(str(root), "Analytic-2", 0,
                                             "1,0@0;0,1@2", 1, progress=False)
     assert all(run.has_shift() for run in runs)
     assert outcome.summary["method"].tolist() == ["e2m2", "moma-td3"]
-    assert sorted(p.name for p in (root / "smoke" / "figures").iterdir()) == [
+    assert sorted(p.name for p in (root / "figures").iterdir()) == [
         "preference_shift_Analytic-2.pdf", "preference_shift_Analytic-2.png"]
     assert set(outcome.steps["method"]) == {"e2m2", "moma-td3"} and len(outcome.steps) == 10
 
@@ -489,16 +490,16 @@ def test_the_shift_command_is_the_notebooks_pipeline(tmp_path, capsys):
     assert [a for a in arguments if a != "progress"] == list(notebook_support.SHIFT_PARAMETERS)
     root = tmp_path / "results"
     runs = [_untrained_run(root, method) for method in pipeline.SHIFT_METHODS]
-    code = main(["preference-shift", "--results-dir", str(root), "--profile", "smoke",
+    code = main(["preference-shift", "--results-dir", str(root),
                  "--env", "Analytic-2", "--shift", "1,0@0;0,1@2", "--no-progress"])
     out = capsys.readouterr().out
     assert code == 0 and all(run.has_shift() for run in runs)
-    figure = root / "smoke" / "figures" / "preference_shift_Analytic-2.png"
+    figure = root / "figures" / "preference_shift_Analytic-2.png"
     assert str(figure) in out and figure.is_file()
     assert "settling_steps" in out and "moma-td3" in out
     assert _one_line_error(capsys, ["preference-shift", "--results-dir", str(root),
-                                    "--profile", "smoke", "--env", "Analytic-2", "--episodes",
-                                    "0"]) == "error: episodes=0 is not allowed: an integer >= 1"
+                                    "--env", "Analytic-2", "--episodes", "0"]
+                           ) == "error: episodes=0 is not allowed: an integer >= 1"
 
 
 def test_plot_preference_shift_draws_restarted_moving_averages():

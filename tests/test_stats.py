@@ -297,7 +297,7 @@ def test_make_figures_writes_the_moma_table_into_summary_md(tmp_path: Path):
                            cardinality=2, sparsity=0.5, wall_time_s=1.0)
                 runs.append_evaluation(run_dir, row, frame)
             runs.write_run_json(run_dir, {"env": ENV, "method": method, "seed": seed})
-    written = make_figures(tmp_path, "smoke")
+    written = make_figures(tmp_path / "smoke")
     text = written["summary_md"].read_text(encoding="utf-8")
     assert "| Ant-2x4 | e2m2 | 2 | 100 | -1.50 ± 0.71 | 1.65e+03 ± 7.07e+02 |" in text
     # hypervolume differences 50, 50: a degenerate interval; Welch t over equal spreads
@@ -440,7 +440,7 @@ def test_sets_document_puts_the_published_moma_td3_beside_the_suite_sets(tmp_pat
     assert ("| E2M2 | `suite` (500,000 steps, bf16) | 3 | 500,000 | 2,500 ± 100 | "
             "5.00e+06 ± 2.00e+05 | - | - |") in text
     assert ("| IND MO-TD3 | not trained yet: `make -j2 reproduce PROFILE=suite "
-            "ENV_NAME=HalfCheetah-2x3 METHODS=ind-mo-td3 RESULTS=results` |") in text
+            "ENV_NAME=HalfCheetah-2x3 METHODS=ind-mo-td3 RESULTS=results/baselines` |") in text
     assert ("| E2M2 | not trained yet: `make -j2 reproduce PROFILE=suite ENV_NAME=Walker2d-2x3 "
             "METHODS=e2m2 RESULTS=results/suite-walker2d` |") in text
     assert text.count("not trained yet") == 2 + 3 * 4

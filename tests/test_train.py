@@ -116,7 +116,7 @@ def test_finished_run_is_left_alone(tmp_path):
 
 def test_refuses_a_run_folder_held_by_another_process(tmp_path):
     cfg = _small_ant(tmp_path)
-    run_dir = tmp_path / "smoke" / "Ant-2x4" / "e2m2" / "seed3"
+    run_dir = tmp_path / "Ant-2x4" / "e2m2" / "seed3"
     run_dir.mkdir(parents=True)
     with open(run_dir / ".lock", "w") as holder:
         holder.write("4242")

@@ -57,8 +57,8 @@ def small_set(tmp_path_factory):
 
 
 def test_zero_torque_file_is_the_zero_policy_under_the_sets_protocol(small_set, capsys):
-    [(path, written)] = write_zero_torque(small_set / "smoke", progress=False)
-    assert written and path == small_set / "smoke" / "Analytic-2" / ZERO_TORQUE_FILE
+    [(path, written)] = write_zero_torque(small_set, progress=False)
+    assert written and path == small_set / "Analytic-2" / ZERO_TORQUE_FILE
     stored = pd.read_csv(path)
     evaluator = SweepEvaluator("Analytic-2", evaluation_sweep(3, 2), 1,
                                build_config("smoke", **TINY).eval_seed)
@@ -66,11 +66,11 @@ def test_zero_torque_file_is_the_zero_policy_under_the_sets_protocol(small_set, 
     assert len(stored) == 3
     pd.testing.assert_frame_equal(stored.drop(columns="env"), expected, check_dtype=False)
     before = path.read_bytes()
-    assert main(["zero-torque", "--results-dir", str(small_set / "smoke"), "--no-progress"]) == 0
+    assert main(["zero-torque", "--results-dir", str(small_set), "--no-progress"]) == 0
     assert "is stored: left as it is" in capsys.readouterr().out
     assert path.read_bytes() == before
-    make_figures(small_set, "smoke")
-    text = (small_set / "smoke" / "summary.md").read_text()
+    make_figures(small_set)
+    text = (small_set / "summary.md").read_text()
     assert "### Dominated by the zero-torque policy" in text
     assert "| Analytic-2 | E2M2 |" in text
 

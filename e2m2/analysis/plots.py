@@ -18,8 +18,8 @@ The other figures sit beside it, one module per analysis: :mod:`e2m2.analysis.pl
 (notebook 05).
 
 Each method looks the same in every figure (:func:`e2m2.methods.method_style`); sizes, fonts
-and formats are :mod:`e2m2.analysis.style`'s. The files of ``results/<profile>/`` (figures and
-summary) are written by :func:`e2m2.analysis.report.make_figures`.
+and formats are :mod:`e2m2.analysis.style`'s. The files of a set's folder ``results/<set>/``
+(figures and summary) are written by :func:`e2m2.analysis.report.make_figures`.
 
 This module never imports torch (directly or through the package): it runs from the results
 folder alone, e.g. on a laptop without the training stack.

@@ -63,7 +63,18 @@ COMPARED_METHODS = (BASELINE, CANDIDATE,
 """This project's methods in the table, in its row order (MOMA-AC's baselines IND MO-TD3 and
 outer-loop MA-TD3 included)."""
 
-RESULTS_FOLDERS = {"HalfCheetah-2x3": "results", "HalfCheetah-6x1": "results/suite-halfcheetah-6x1",
+RESULTS_FOLDERS = {"HalfCheetah-2x3": "results/suite",
+                   "HalfCheetah-6x1": "results/suite-halfcheetah-6x1",
                    "Hopper-3x1": "results/suite-hopper", "Walker2d-2x3": "results/suite-walker2d"}
-"""``RESULTS=`` of the command that would train a scenario no suite set holds yet (the set is
-``<RESULTS>/suite``); a scenario that some set holds is trained into that set's folder."""
+"""The set folder (``RESULTS=``) of each scenario's E2M2 and MOMA-TD3 runs: where the command
+that trains a missing one writes."""
+BASELINES_FOLDERS = {env: "results/baselines" if env == "HalfCheetah-2x3" else f"{folder}-baselines"
+                     for env, folder in RESULTS_FOLDERS.items()}
+"""The set folder of each scenario's IND MO-TD3 and MA-TD3 runs: a set of their own (a set is
+trained from one commit, so a method is never added to a set trained earlier)."""
+
+
+def results_folder(env: str, method: str) -> str:
+    """Where the command that trains ``method`` on ``env`` writes (:data:`RESULTS_FOLDERS`,
+    :data:`BASELINES_FOLDERS`)."""
+    return (RESULTS_FOLDERS if method in (BASELINE, CANDIDATE) else BASELINES_FOLDERS)[env]

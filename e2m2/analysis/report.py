@@ -1,6 +1,6 @@
 """The report of a set: its figures and summary, from the results folder.
 
-:func:`make_figures` reads the complete runs under ``results/<profile>/`` and writes
+:func:`make_figures` reads the complete runs of a set's folder ``results/<set>/`` and writes
 ``figures/figure1_hypervolume.{png,pdf}``, ``figures/figure2_pareto_fronts.{png,pdf}`` and its
 every-seed companion, ``figures/figure3_few_seeds.{png,pdf}``, ``summary.csv``
 (:func:`e2m2.analysis.stats.summarize`) and ``summary.md`` (:func:`summary_document`'s tables,
@@ -41,12 +41,12 @@ from e2m2.runs import (
     ResultsFileError,
     RunDir,
     load_results,
-    profile_dir,
     score_sweep,
+    set_folder,
 )
 
 FIGURES_DIR = "figures"
-"""Folder of the figure files, under ``results/<profile>/``."""
+"""Folder of the figure files, in a set's folder ``results/<set>/``."""
 FIGURE1_STEM = "figure1_hypervolume"
 """File name (without ``.png`` / ``.pdf``) of Figure 1."""
 FIGURE2_STEM = "figure2_pareto_fronts"
@@ -55,15 +55,14 @@ FIGURE3_STEM = "figure3_few_seeds"
 """File name (without ``.png`` / ``.pdf``) of Figure 3 (performance profile, take-off, the
 final fronts' episode lengths; :func:`e2m2.analysis.plots_reliability.figure3_few_seeds`)."""
 SUMMARY_CSV = "summary.csv"
-"""The summary table (:data:`e2m2.analysis.stats.SUMMARY_COLUMNS`), under
-``results/<profile>/``."""
+"""The summary table (:data:`e2m2.analysis.stats.SUMMARY_COLUMNS`), in a set's folder."""
 SUMMARY_MD = "summary.md"
-"""The summary as Markdown (:func:`summary_document`), under ``results/<profile>/``."""
+"""The summary as Markdown (:func:`summary_document`), in a set's folder."""
 REPORT_FILES = (*(f"{FIGURES_DIR}/{stem}.{fmt}"
                   for stem in (FIGURE1_STEM, FIGURE2_STEM, plots_fronts.ALL_SEEDS_STEM,
                                FIGURE3_STEM)
                   for fmt in ("png", "pdf")), SUMMARY_CSV, SUMMARY_MD)
-"""Every file :func:`make_figures` writes, relative to ``results/<profile>/``."""
+"""Every file :func:`make_figures` writes, relative to the set's folder."""
 
 
 # --- the summary table -----------------------------------------------------------------------
@@ -386,7 +385,7 @@ def sweep_metrics_frame(sweeps: pd.DataFrame, reference_point: Sequence[float]) 
     return pd.DataFrame(rows)
 
 
-# --- the files of a profile ------------------------------------------------------------------
+# --- the files of a set ----------------------------------------------------------------------
 def _run_reference_point(run: RunDir) -> tuple[float, ...]:
     """A run's hypervolume reference point (its ``config.json``), as floats."""
     point = run.config_field("reference_point")
@@ -450,21 +449,32 @@ def _claims_section(root: Path, env: str, summary: pd.DataFrame, front_summary: 
             + claims.claims_markdown(table, env))
 
 
-def _set_name(results_dir: str | os.PathLike, profile: str) -> str:
-    """A set's name in the commands its summary prints: its folder under ``results/`` (the
-    profile's name for a profile folder directly under ``results/``)."""
-    parts = Path(results_dir).resolve().parts
+def _set_name(root: str | os.PathLike) -> str:
+    """A set's name in the commands its summary prints: its folder under ``results/`` (else
+    the folder's own name)."""
+    parts = Path(root).resolve().parts
     if "results" in parts:
         below = parts[len(parts) - parts[::-1].index("results"):]
-        return "/".join(below) if below else profile
-    return Path(results_dir).resolve().name
+        if below:
+            return "/".join(below)
+    return Path(root).resolve().name
 
 
-def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None = None,
+def _profile(runs: Sequence[RunDir]) -> str:
+    """The one profile these runs were trained with (their ``config.json``)."""
+    profiles = sorted({str(run.config_field("profile")) for run in runs})
+    if len(profiles) != 1:
+        raise ValueError(f"the runs were trained with different profiles {profiles}; a set "
+                         "is one profile's runs")
+    return profiles[0]
+
+
+def make_figures(results_dir: str | os.PathLike, env: str | None = None,
                  seed: int | None = None) -> dict[str, Path]:
-    """Draw Figures 1 and 2 and write the summary table of ``<results_dir>/<profile>/``.
+    """Draw Figures 1 and 2 and write the summary table of the set ``<results_dir>/``.
 
-    Reads only the complete runs (those with ``run.json``) under ``<results_dir>/<profile>/``,
+    Reads only the complete runs (those with ``run.json``) under ``<results_dir>/``
+    (``<env>/<method>/seed<k>/``, :func:`e2m2.runs.set_folder`),
     all of them before anything is drawn, and then writes, each file atomically:
 
     - ``figures/figure1_hypervolume.{png,pdf}`` (:func:`e2m2.analysis.plots.figure1_hypervolume`),
@@ -482,7 +492,7 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
       improvement over MOMA-TD3 with its bootstrap interval over seeds).
 
     Args:
-        env: the scenario; None when the profile folder holds one only.
+        env: the scenario; None when the set holds one only.
 
     Returns:
         ``{"figure1_png", "figure1_pdf", "figure2_png", "figure2_pdf",
@@ -491,15 +501,15 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
         "summary_md"}`` -> written path.
 
     Raises:
-        ConfigError: an unknown profile, no such folder, or no complete run in it; a
+        ConfigError: a path that is not a set's folder, or no complete run in it; a
             :class:`e2m2.runs.ResultsFileError` (one line naming the file and the line or
             column) when a file of a run is damaged or holds another run's rows. Nothing is
             written then.
         ConfigError: no complete run, damaged files (:class:`e2m2.runs.ResultsFileError`),
-            several envs without ``env``, or runs that cannot be compared (different steps or
-            reference points, no seed shared by every method).
+            several envs without ``env``, or runs that cannot be compared (different steps,
+            reference points or profiles, no seed shared by every method).
     """
-    root = profile_dir(results_dir, profile)
+    root = set_folder(results_dir)
     metrics, evaluations = load_results(root, complete_only=True)
     if metrics.empty:
         raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} "
@@ -509,6 +519,7 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
         evaluations = evaluations[evaluations["env"].isin(metrics["env"].unique())]
         runs = [RunDir(d) for d in sorted(metrics["run_dir"].unique())]
         reference_point = _reference_point(runs)
+        profile = _profile(runs)
         if seed is None:
             seeds_per_method = [set(rows["seed"]) for _, rows in metrics.groupby("method")]
             shared = set.intersection(*seeds_per_method)
@@ -553,7 +564,7 @@ def make_figures(results_dir: str | os.PathLike, profile: str, env: str | None =
                                       curves, learning, front, objective)
         few_seeds = reliability.few_seeds_markdown(
             learning, threshold, objective, [run.read_run_json() for run in runs], profile,
-            int(metrics["step"].max()), _set_name(results_dir, profile))
+            int(metrics["step"].max()), _set_name(root))
         few_seeds = f"\n## Figure 2's seed\n\n{seed_text}\n" + claims_text + few_seeds
         document = (summary_document(summary, profile, reference_point, n_preferences,
                                      sweep_summary, sweep_preferences, curves=curves)

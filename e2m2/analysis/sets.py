@@ -128,16 +128,9 @@ def _welch_against_published(row: Mapping[str, Any], entry: published.Published,
     return f"{text} (t = {t:+.1f})" if math.isfinite(t) else text
 
 
-def _results_of_set(name: str) -> str:
-    """``RESULTS=`` of the set ``name`` (relative to ``results/``; the set is
-    ``<RESULTS>/<profile>``)."""
-    parent = name.rsplit("/", 1)[0] if "/" in name else ""
-    return f"results/{parent}" if parent else "results"
-
-
-def _train_command(env: str, method: str, results: str) -> str:
+def _train_command(env: str, method: str) -> str:
     return (f"`make -j2 reproduce PROFILE=suite ENV_NAME={env} METHODS={method} "
-            f"RESULTS={results}`")
+            f"RESULTS={published.results_folder(env, method)}`")
 
 
 def published_markdown(suite_sets: Sequence[tuple[str, Mapping[str, Any], pd.DataFrame]],
@@ -172,8 +165,6 @@ def published_markdown(suite_sets: Sequence[tuple[str, Mapping[str, Any], pd.Dat
         holders = [(name, protocol, summary[summary["env"] == entry.env])
                    for name, protocol, summary in suite_sets
                    if (summary["env"] == entry.env).any()]
-        results = (_results_of_set(holders[0][0]) if holders
-                   else published.RESULTS_FOLDERS[entry.env])
         for method in published.COMPARED_METHODS:
             label = method_style(method).label
             found = False
@@ -194,7 +185,7 @@ def published_markdown(suite_sets: Sequence[tuple[str, Mapping[str, Any], pd.Dat
                         *gaps]) + " |")
             if not found:
                 lines.append(f"| {label} | not trained yet: "
-                             f"{_train_command(entry.env, method, results)} | - | - | - | - | "
+                             f"{_train_command(entry.env, method)} | - | - | - | - | "
                              "- | - |")
         lines += ["", _scenario_verdict(entry, holders, grid), ""]
     lines += _published_notes(suite_sets, grid)

@@ -261,7 +261,7 @@ SUMMARY_COLUMNS = (
     "n_common_seeds",
     *(f"{name}_{stat}" for name in COMPARED_METRICS for stat in COMPARISON_STATS),
 )
-"""Columns of :func:`summarize` (and of ``results/<profile>/summary.csv``)."""
+"""Columns of :func:`summarize` (and of a set's ``summary.csv``)."""
 
 
 def summarize(metrics: pd.DataFrame, baseline: str = BASELINE, candidate: str = CANDIDATE,

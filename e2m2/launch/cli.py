@@ -207,10 +207,25 @@ def _reference_point(text: str | None, scenario) -> tuple[float, ...]:
     return build_config("paper", env=scenario.name, reference_point=text).reference_point
 
 
+def _add_old_profile_flag(p: argparse.ArgumentParser) -> None:
+    """A reader's ``--profile`` of before every set was one folder: accepted only to be
+    refused with one line (:func:`_refuse_old_profile`)."""
+    p.add_argument("--profile", default=None, help=argparse.SUPPRESS)
+
+
+def _refuse_old_profile(args: argparse.Namespace) -> None:
+    if args.profile is not None:
+        raise BadInput(f"--profile={args.profile!r} is not a flag of {args.command}: a set is "
+                       "one folder, its profile recorded in its runs; give the set with "
+                       "--results-dir (e.g. results/quick)")
+
+
 def cmd_figures(args: argparse.Namespace) -> int:
     from e2m2.analysis.report import make_figures
 
-    paths = make_figures(args.results_dir, args.profile)
+    _refuse_old_profile(args)
+
+    paths = make_figures(args.results_dir)
     for p in paths.values() if isinstance(paths, dict) else paths:
         print(p)
     return EXIT_OK
@@ -222,7 +237,8 @@ def cmd_routing(args: argparse.Namespace) -> int:
 
     from e2m2.launch.routing import routing_analysis
 
-    result = routing_analysis(args.results_dir, args.profile, args.env, args.n_preferences,
+    _refuse_old_profile(args)
+    result = routing_analysis(args.results_dir, args.env, args.n_preferences,
                               args.episodes_per_preference, not args.no_ablations,
                               progress=not args.no_progress, recompute=args.recompute)
     pd.set_option("display.width", 160)
@@ -243,7 +259,8 @@ def cmd_preference_shift(args: argparse.Namespace) -> int:
     pipeline)."""
     from e2m2.launch.shift import run_preference_shift
 
-    outcome = run_preference_shift(args.results_dir, args.profile, args.env, args.seed,
+    _refuse_old_profile(args)
+    outcome = run_preference_shift(args.results_dir, args.env, args.seed,
                                    args.shift, args.episodes, progress=not args.no_progress,
                                    recompute=args.recompute)
     print(outcome.summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
@@ -324,7 +341,7 @@ def cmd_sets(args: argparse.Namespace) -> int:
 
 def add_selection_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """What to reproduce, as ``make reproduce``'s variables name it (``plan`` and ``launch``
-    share these): profile, env, methods, seeds, results root, fleet size, precision, steps."""
+    share these): profile, env, methods, seeds, the set's folder, fleet size, precision, steps."""
     from e2m2.config import PROFILES
     from e2m2.methods import DEFAULT_METHODS
 
@@ -336,8 +353,8 @@ def add_selection_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
                              f'"{" ".join(DEFAULT_METHODS)}")')
     parser.add_argument("--seeds", default=None,
                         help="seeds, space- or comma-separated (default: the profile's)")
-    parser.add_argument("--results-dir", default="results",
-                        help="results root (default: results)")
+    parser.add_argument("--results-dir", default=None,
+                        help="the set's folder (default: results/<profile>)")
     parser.add_argument("--fleet-size", type=int, default=None,
                         help="runs per fleet, as make's FLEET_SIZE (default: all of a "
                              "method's seeds in one fleet)")
@@ -350,6 +367,17 @@ def add_selection_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
                         help="bf16 even on a CPU without native bf16 matmuls, as make's "
                              "ALLOW_SLOW_BF16=1 (default: such a request stops, exit 2)")
     return parser
+
+
+def _set_of(args: argparse.Namespace) -> str:
+    """``--results-dir``, else the profile's own set folder (``results/<profile>``)."""
+    from e2m2.config import default_results_dir
+
+    if args.results_dir is None:
+        return default_results_dir(args.profile)
+    if not args.results_dir:
+        raise BadInput(f"--results-dir={args.results_dir!r} is not allowed: a non-empty path")
+    return args.results_dir
 
 
 def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -369,7 +397,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     seeds = (list(PROFILE_SEEDS[args.profile]) if args.seeds in (None, "")
              else parse_seeds(args.seeds, "--seeds"))
-    print_plan(args.profile, args.env, parse_words(args.methods), seeds, args.results_dir,
+    print_plan(args.profile, args.env, parse_words(args.methods), seeds, _set_of(args),
                sweep_preferences=args.sweep_preferences, jobs=args.jobs,
                fleet_size=args.fleet_size, precision=args.precision or None,
                total_steps=args.total_steps, allow_slow_bf16=args.allow_slow_bf16)
@@ -406,7 +434,7 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
                         help="array elements running at once (default: all)")
     parser.add_argument("--slurm-folder", default=None,
                         help="submitit's folder for pickles and logs (default: "
-                             "<results>/<profile>/executed/slurm)")
+                             "<results-dir>/executed/slurm)")
     parser.add_argument("--slurm-cluster", default="slurm", choices=SLURM_CLUSTERS,
                         help="slurm, or submitit's local executor to try the array job on "
                              "this machine (default: slurm)")
@@ -437,7 +465,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
                          parallelism=args.slurm_parallelism, cluster=args.slurm_cluster)
     try:
         report = launch(args.backend, args.profile, args.env, parse_words(args.methods), seeds,
-                        args.results_dir, args.fleet_size, overrides,
+                        _set_of(args), args.fleet_size, overrides,
                         ray_address=args.ray_address or None, ray_num_cpus=args.ray_num_cpus,
                         slurm=slurm)
     except LaunchError as err:
@@ -541,10 +569,9 @@ def _default_of(function: Any, name: str) -> Any:
 
 def _add_set_analysis_arguments(p: argparse.ArgumentParser) -> None:
     """The flags of an analysis over a set's runs (``routing``, ``preference-shift``)."""
-    from e2m2.config import PROFILES
-
-    p.add_argument("--results-dir", default="results")
-    p.add_argument("--profile", default="quick", choices=PROFILES)
+    p.add_argument("--results-dir", default="results/quick",
+                   help="the set's folder (default: %(default)s)")
+    _add_old_profile_flag(p)
     p.add_argument("--env", default="Ant-2x4")
     p.add_argument("--recompute", action="store_true",
                    help="run a stored result again on this machine, into local/")
@@ -587,9 +614,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --shift: deterministic episodes (default: 1)")
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("figures", help="Figures 1 and 2 and the summary from results alone")
-    p.add_argument("--results-dir", default="results")
-    p.add_argument("--profile", default="quick", choices=PROFILES)
+    p = sub.add_parser("figures", help="Figures 1 and 2 and the summary of a set from its "
+                                       "results alone")
+    p.add_argument("--results-dir", default="results/quick",
+                   help="the set's folder (default: %(default)s)")
+    _add_old_profile_flag(p)
     p.set_defaults(func=cmd_figures)
 
     p = sub.add_parser("sets", help="one table of every shipped set under --results-dir "
@@ -616,7 +645,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("routing", help="what the routers of a set's E2M2 seeds learned "
                                        "(notebook 04): router weights, collapse diagnostic, "
-                                       "expert ablations -> <results-dir>/<profile>/routing_*")
+                                       "expert ablations -> <results-dir>/routing_*")
     _add_set_analysis_arguments(p)
     p.add_argument("--n-preferences", type=int, default=_default_of(routing_analysis,
                                                                       "n_preferences"),

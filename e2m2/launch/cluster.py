@@ -7,8 +7,8 @@ one *task* per (method, fleet): :func:`train_fleet_task`, which builds the fleet
 and calls :func:`e2m2.learn.loop.train_fleet`. Training checkpoints as usual, so a task run
 again (a Ray retry after its worker died, a Slurm requeue after a pre-emption, the same launch
 repeated) resumes from the fleet's checkpoint, bit for bit, and a complete run is left alone.
-The runs land in the same run folders as local runs (``<results>/<profile>/<env>/<method>/
-seed<k>/``).
+The runs land in the same run folders as local runs (``<results>/<env>/<method>/
+seed<k>/``, ``<results>`` the set's folder).
 
 Once every task is done, the launching process (never a worker) sweeps each complete run's
 final policy (:func:`e2m2.learn.policy.sweep_trained_run`, the profile's
@@ -59,6 +59,7 @@ from e2m2.config import (
     ConfigError,
     RunConfig,
     build_config,
+    default_results_dir,
     parse_seeds,
 )
 from e2m2.launch.errors import BadInput
@@ -297,7 +298,7 @@ class SlurmOptions:
     """Memory per element; None: an estimate from the fleet's replay buffers."""
     folder: str | None = None
     """submitit's folder (pickles and logs, named by job id); None:
-    ``<results>/<profile>/executed/slurm``."""
+    ``<results>/executed/slurm``."""
     max_requeues: int = 20
     """Timeouts after which an element is not requeued any more (pre-emptions do not count)."""
     parallelism: int | None = None
@@ -338,7 +339,7 @@ def fleet_memory_gb(cfgs: Sequence[RunConfig]) -> float:
 # --- the launch ------------------------------------------------------------------------------
 def launch(backend: str, profile: str, env: str = "Ant-2x4",
            methods: Sequence[str] = DEFAULT_METHODS, seeds: Sequence[int] | None = None,
-           results_dir: str = "results", fleet_size: int | None = None,
+           results_dir: str | None = None, fleet_size: int | None = None,
            overrides: dict[str, Any] | None = None, *, ray_address: str | None = None,
            ray_num_cpus: int | None = None, slurm: SlurmOptions | None = None,
            say: Callable[[str], None] | None = None) -> LaunchReport:
@@ -347,7 +348,8 @@ def launch(backend: str, profile: str, env: str = "Ant-2x4",
     Args:
         backend: one of :data:`BACKENDS`.
         profile, env, methods, seeds, results_dir: the reproduction (``make``'s PROFILE,
-            ENV_NAME, METHODS, SEEDS (None: the profile's), RESULTS).
+            ENV_NAME, METHODS, SEEDS (None: the profile's), RESULTS: the set's folder, None:
+            ``results/<profile>``).
         fleet_size: runs per fleet (``make``'s FLEET_SIZE); None = all of a method's seeds.
         overrides: config fields for every run (``precision``, ``total_steps``, ...).
         ray_address: an existing Ray cluster (``host:port``, ``ray://host:port``, ``auto``);
@@ -368,6 +370,8 @@ def launch(backend: str, profile: str, env: str = "Ant-2x4",
     module = require_package(backend) if backend != "local" else None
     if seeds is None:
         seeds = list(PROFILE_SEEDS[check_profile(profile)])
+    if results_dir is None:
+        results_dir = default_results_dir(check_profile(profile))
     methods = list(methods)
     if ray_num_cpus is not None and not (isinstance(ray_num_cpus, int) and ray_num_cpus >= 1):
         raise BadInput(f"--ray-num-cpus={ray_num_cpus!r} is not allowed: an integer >= 1")
@@ -392,7 +396,7 @@ def launch(backend: str, profile: str, env: str = "Ant-2x4",
              "ray": f"Ray cluster {ray_address}" if ray_address else "a local Ray cluster",
              "slurm": f"Slurm ({slurm.cluster} executor)"}[backend]
     say(f"launch: profile {profile}, env {env}, methods {' '.join(methods)}, seeds "
-        f"{' '.join(str(s) for s in seeds)} -> {Path(results_dir) / profile}; {len(tasks)} "
+        f"{' '.join(str(s) for s in seeds)} -> {results_dir}; {len(tasks)} "
         f"task(s) on {where}")
     done_runs = sum(p.complete for p in plans)
     if done_runs:
@@ -453,9 +457,9 @@ def _sweep_and_draw(report: LaunchReport, profile: str, env: str, results_dir: s
         return
     from e2m2.analysis.report import make_figures
 
-    report.figures = make_figures(results_dir, profile, env=env)
-    say(f"launch: done -> {Path(results_dir) / profile / 'summary.md'} and "
-        f"{Path(results_dir) / profile / 'figures'}/")
+    report.figures = make_figures(results_dir, env=env)
+    say(f"launch: done -> {Path(results_dir) / 'summary.md'} and "
+        f"{Path(results_dir) / 'figures'}/")
 
 
 # --- backends --------------------------------------------------------------------------------
@@ -561,7 +565,7 @@ def _run_on_ray(ray, tasks: list[FleetTask], say: Callable[[str], None],
 def _slurm_runner(submitit, options: SlurmOptions, profile: str, results_dir: str) -> Runner:
     def run(tasks: list[FleetTask], say: Callable[[str], None],
             before: Callable[[], None]) -> list[TaskOutcome]:
-        folder = options.folder or os.path.join(results_dir, profile, "executed", "slurm")
+        folder = options.folder or os.path.join(results_dir, "executed", "slurm")
         executor = submitit.AutoExecutor(folder=folder, cluster=options.cluster,
                                          slurm_max_num_timeout=options.max_requeues,
                                          local_max_num_timeout=options.max_requeues)

@@ -25,7 +25,14 @@ from typing import Any
 
 import pandas as pd
 
-from e2m2.config import ConfigError, RunConfig, build_config, flat_fields, parse_seeds
+from e2m2.config import (
+    ConfigError,
+    RunConfig,
+    build_config,
+    default_results_dir,
+    flat_fields,
+    parse_seeds,
+)
 from e2m2.launch.inputs import (
     boolean_parameter,
     integer_parameter,
@@ -36,9 +43,9 @@ from e2m2.runs import (
     REPOSITORY_ROOT,
     IncompleteRunError,
     RunDir,
-    profile_dir,
     reader_copy,
     reader_run,
+    set_folder,
 )
 
 TRAIN_COMMON_PARAMETERS = ("total_steps", "eval_every", "n_eval_preferences")
@@ -51,7 +58,7 @@ SWEEP_PARAMETERS = ("run_dir", "n_preferences", "episodes_per_preference", "rend
                     "recompute")
 """Parameters of ``02_preference_sweep.ipynb`` (``render_steps``: :func:`render_front_gifs`;
 ``recompute``: sweep and render a stored run again into the reader's folder)."""
-FIGURES_PARAMETERS = ("results_dir", "profile")
+FIGURES_PARAMETERS = ("results_dir",)
 """Parameters of ``03_figures.ipynb``."""
 
 
@@ -111,7 +118,8 @@ def train_config(**parameters: Any) -> RunConfig:
 
     ``parameters`` are :data:`TRAIN_PARAMETERS` (``None`` = the profile's default); strings are
     coerced as on the command line; ``overrides`` sets any other config field
-    (:func:`parse_overrides`). ``results_dir`` is resolved by :func:`project_path`.
+    (:func:`parse_overrides`). ``results_dir`` (the set's folder; ``""`` or None:
+    ``results/<profile>``) is resolved by :func:`project_path`.
 
     Raises:
         ConfigError: an unknown parameter, a field set twice, or a value that is not allowed.
@@ -127,8 +135,9 @@ def train_config(**parameters: Any) -> RunConfig:
         raise ConfigError(f"overrides sets {', '.join(twice)}, which is a parameter of its own: "
                           "give it once")
     values.update(extra)
-    if values.get("results_dir") is not None:
-        values["results_dir"] = os.fspath(project_path(values["results_dir"], "results_dir"))
+    # "" or None: the profile's own set folder, results/<profile>
+    values["results_dir"] = os.fspath(project_path(
+        values.get("results_dir") or default_results_dir(str(profile)), "results_dir"))
     return build_config(profile, **values)
 
 
@@ -264,23 +273,20 @@ def reproduction_table(run_dir: Any, sweep: pd.DataFrame, recompute: Any = False
 
 
 # --- 03_figures ------------------------------------------------------------------------------
-def check_figures_parameters(results_dir: Any, profile: Any) -> Path:
-    """Validate ``03``'s parameters; returns the results root (``<results_dir>``) as a path.
+def check_figures_parameters(results_dir: Any) -> Path:
+    """Validate ``03``'s parameters; returns the set's folder (``<results_dir>``) as a path.
 
     Raises:
-        ConfigError: an unknown profile, or no ``<results_dir>/<profile>`` folder
-            (:func:`e2m2.runs.profile_dir`).
+        ConfigError: a path that is not a set's folder (:func:`e2m2.runs.set_folder`).
     """
-    root = project_path(results_dir, "results_dir")
-    profile_dir(root, profile)
-    return root
+    return set_folder(project_path(results_dir, "results_dir"))
 
 
 # --- 04_routing and 05_preference_shift: e2m2.launch.routing, e2m2.launch.shift ------------
-ROUTING_PARAMETERS = ("results_dir", "profile", "env", "n_preferences",
+ROUTING_PARAMETERS = ("results_dir", "env", "n_preferences",
                       "episodes_per_preference", "ablations", "recompute")
 """Parameters of ``04_routing.ipynb`` (:func:`e2m2.launch.routing.routing_analysis`'s)."""
-SHIFT_PARAMETERS = ("results_dir", "profile", "env", "seed", "shift", "episodes", "recompute")
+SHIFT_PARAMETERS = ("results_dir", "env", "seed", "shift", "episodes", "recompute")
 """Parameters of ``05_preference_shift.ipynb`` (:func:`e2m2.launch.shift.
 run_preference_shift`'s)."""
 

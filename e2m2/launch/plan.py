@@ -272,7 +272,7 @@ def format_duration(seconds: float) -> str:
 def _figures_state(results_dir: str, profile: str, plans: Sequence[RunPlan]) -> str:
     from e2m2.analysis.report import REPORT_FILES  # matplotlib: only when a plan is printed
 
-    root = Path(results_dir) / profile
+    root = Path(results_dir)
     files = [root / name for name in REPORT_FILES]
     if not all(f.is_file() for f in files):
         return "to do"
@@ -322,7 +322,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     first = plans[0].config
     check_precision(first.algorithm.precision, first.device, first.allow_slow_bf16)
     print(f"make reproduce: profile {profile}, env {env}, methods {' '.join(methods)}, "
-          f"seeds {' '.join(str(s) for s in seeds)} -> {Path(results_dir) / profile}")
+          f"seeds {' '.join(str(s) for s in seeds)} -> {results_dir}")
 
     groups: dict[tuple[str, tuple[int, ...]], list[RunPlan]] = {}
     for plan in plans:
@@ -399,7 +399,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     from e2m2.analysis.report import FIGURES_DIR, SUMMARY_CSV, SUMMARY_MD
 
     print(f"  figures + summary        {_figures_state(results_dir, profile, plans)} "
-          f"({Path(results_dir) / profile / FIGURES_DIR}, {SUMMARY_CSV}, {SUMMARY_MD})")
+          f"({Path(results_dir) / FIGURES_DIR}, {SUMMARY_CSV}, {SUMMARY_MD})")
 
     figures_s = NOTEBOOK_START_S + 5.0
     if not estimates:

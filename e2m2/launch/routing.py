@@ -2,7 +2,7 @@
 
 :func:`routing_analysis` is the pipeline behind ``notebooks/04_routing.ipynb`` and
 ``python -m e2m2 routing`` (the same function, so a cluster or a script needs no papermill):
-for every complete E2M2 seed of ``<results_dir>/<profile>/<env>/e2m2/`` it reads the router
+for every complete E2M2 seed of ``<results_dir>/<env>/e2m2/`` it reads the router
 weights off the final actor (:func:`e2m2.eval.routing.router_weights`), the router entropy and
 expert utilisation of the training log, a collapse diagnostic
 (:func:`e2m2.analysis.routing.collapse_diagnostic`) and, with ``ablations``, every expert
@@ -30,10 +30,10 @@ from e2m2.launch.inputs import (
     stored_note,
 )
 from e2m2.methods import CANDIDATE
-from e2m2.runs import REPOSITORY_ROOT, IncompleteRunError, RunDir, profile_dir, reader_copy
+from e2m2.runs import REPOSITORY_ROOT, IncompleteRunError, RunDir, reader_copy, set_folder
 
 ROUTING_METHOD = CANDIDATE
-"""The method whose routers are read (``<results_dir>/<profile>/<env>/e2m2/``): the
+"""The method whose routers are read (``<results_dir>/<env>/e2m2/``): the
 candidate, whose actor has experts."""
 
 
@@ -42,17 +42,17 @@ def _seed_number(path: Path) -> int:
     return int(suffix) if suffix.isdigit() else -1
 
 
-def routing_runs(results_dir: Any, profile: Any, env: Any) -> list[Path]:
+def routing_runs(results_dir: Any, env: Any) -> list[Path]:
     """The complete E2M2 runs with their ``policy.pt`` under
-    ``<results_dir>/<profile>/<env>/e2m2/seed<k>``, by seed; incomplete ones are skipped with
+    ``<results_dir>/<env>/e2m2/seed<k>`` (a set's folder), by seed; incomplete ones are skipped with
     one printed line each.
 
     Raises:
-        ConfigError: an unknown profile or missing profile folder (:func:`e2m2.runs.
-            profile_dir`), an env with no E2M2 runs there (the message lists those that have
-            some), or no complete run with its policy.
+        ConfigError: a path that is not a set's folder (:func:`e2m2.runs.set_folder`), an
+            env with no E2M2 runs there (the message lists those that have some), or no
+            complete run with its policy.
     """
-    root = profile_dir(project_path(results_dir, "results_dir"), profile)
+    root = set_folder(project_path(results_dir, "results_dir"))
     if not isinstance(env, str) or not env or Path(env).name != env or env in (".", ".."):
         raise ConfigError(f"env={env!r} is not allowed: a scenario name such as 'Ant-2x4'")
     folder = root / env / ROUTING_METHOD
@@ -72,7 +72,7 @@ def routing_runs(results_dir: Any, profile: Any, env: Any) -> list[Path]:
     if not runs:
         raise ConfigError(f"env={env!r} is not allowed: {folder} holds no complete "
                           f"{ROUTING_METHOD} run with its policy.pt (train one first, e.g. "
-                          f"`make reproduce PROFILE={profile}`)")
+                          f"`make reproduce RESULTS={results_dir}`)")
     return runs
 
 
@@ -95,13 +95,13 @@ class RoutingAnalysis:
     ``<figure>_pdf`` for ``weights``, ``training`` and ``ablations``."""
 
 
-def routing_files(results_dir: str | os.PathLike, profile: str, env: str) -> dict[str, Path]:
-    """Where :func:`routing_analysis` writes: ``<results_dir>/<profile>/routing_<env>_weights.csv``,
+def routing_files(results_dir: str | os.PathLike, env: str) -> dict[str, Path]:
+    """Where :func:`routing_analysis` writes: ``<results_dir>/routing_<env>_weights.csv``,
     ``routing_<env>_ablations.csv`` and ``figures/routing_<env>_{weights,training,ablations}``
     (figure stems, ``.png`` and ``.pdf`` added when saved)."""
     from e2m2.analysis.report import FIGURES_DIR
 
-    base = Path(results_dir) / profile
+    base = Path(results_dir)
     files = {f"{table}_csv": base / f"routing_{env}_{table}.csv"
              for table in ("weights", "ablations")}
     files.update({f"{figure}_figure": base / FIGURES_DIR / f"routing_{env}_{figure}"
@@ -116,7 +116,7 @@ def _write_table(path: Path, frame: pd.DataFrame) -> None:
     atomic_write_text(path, frame.to_csv(index=False, lineterminator="\n"))
 
 
-def routing_analysis(results_dir: Any = "results", profile: Any = "quick", env: Any = "Ant-2x4",
+def routing_analysis(results_dir: Any = "results/quick", env: Any = "Ant-2x4",
                      n_preferences: Any = 21, episodes_per_preference: Any = 1,
                      ablations: Any = True, progress: bool = True,
                      recompute: Any = False) -> RoutingAnalysis:
@@ -124,7 +124,7 @@ def routing_analysis(results_dir: Any = "results", profile: Any = "quick", env: 
     ``python -m e2m2 routing``).
 
     Checks the parameters first (nothing is loaded before they pass), then for every complete
-    seed of ``<results_dir>/<profile>/<env>/e2m2/`` (:func:`routing_runs`): its router weights
+    seed of ``<results_dir>/<env>/e2m2/`` (:func:`routing_runs`): its router weights
     on :data:`e2m2.eval.routing.ROUTER_GRID_POINTS` points of the simplex, its training log's
     router entropy and expert utilisation, and (with ``ablations``) every expert ablation
     over ``n_preferences`` preferences of the linear sweep, ``episodes_per_preference``
@@ -144,17 +144,16 @@ def routing_analysis(results_dir: Any = "results", profile: Any = "quick", env: 
     episodes = integer_parameter("episodes_per_preference", episodes_per_preference, 1)
     ablate = boolean_parameter("ablations", ablations)
     again = boolean_parameter("recompute", recompute)
-    runs = routing_runs(results_dir, profile, env)
+    runs = routing_runs(results_dir, env)
     root = project_path(results_dir, "results_dir")
-    files = routing_files(root, str(profile), env)
+    files = routing_files(root, env)
     tables = ["weights_csv", *(["ablations_csv"] if ablate else [])]
     figures = ["weights", *(["ablations"] if ablate else [])]
     if not again and all(files[t].is_file() for t in tables) and all(
             figure_file(files[f"{f}_figure"], "png").is_file() for f in figures):
-        return _stored_routing(runs, files, ablate, reader_copy(root / str(profile),
-                                                                REPOSITORY_ROOT))
+        return _stored_routing(runs, files, ablate, reader_copy(root, REPOSITORY_ROOT))
     if again:
-        files = routing_files(reader_copy(root, REPOSITORY_ROOT), str(profile), env)
+        files = routing_files(reader_copy(root, REPOSITORY_ROOT), env)
 
     from e2m2.analysis import plots, plots_routing
     from e2m2.analysis.routing import collapse_diagnostic, routing_training_curves

@@ -32,16 +32,16 @@ from e2m2.runs import (
     REPOSITORY_ROOT,
     IncompleteRunError,
     RunDir,
-    profile_dir,
     reader_copy,
     reader_run,
+    set_folder,
 )
 
 SHIFT_METHODS = DEFAULT_METHODS
-"""The methods ``05_preference_shift`` compares (``<results_dir>/<profile>/<env>/<method>/
+"""The methods ``05_preference_shift`` compares (``<results_dir>/<env>/<method>/
 seed<seed>``), the candidate and its baseline."""
 SHIFT_FIGURE = "preference_shift_{env}"
-"""The figure's file name (without ``.png`` / ``.pdf``) under ``<results_dir>/<profile>/
+"""The figure's file name (without ``.png`` / ``.pdf``) under ``<results_dir>/
 figures/``."""
 
 
@@ -57,7 +57,7 @@ class PreferenceShiftOutcome:
     written: dict[str, Path]
 
 
-def check_shift_parameters(results_dir: Any, profile: Any, env: Any, seed: Any, shift: Any,
+def check_shift_parameters(results_dir: Any, env: Any, seed: Any, shift: Any,
                            episodes: Any) -> tuple[dict[str, Path], Any, int, Path]:
     """Validate ``05``'s parameters before any work.
 
@@ -65,10 +65,10 @@ def check_shift_parameters(results_dir: Any, profile: Any, env: Any, seed: Any, 
         ``(runs, schedule, episodes, figure_stem)``: the run folder of each of
         :data:`SHIFT_METHODS` (complete, with its ``policy.pt``), the parsed
         :class:`e2m2.preferences.PreferenceSchedule`, the episode count, and where the figure
-        goes (``<results_dir>/<profile>/figures/preference_shift_<env>``).
+        goes (``<results_dir>/figures/preference_shift_<env>``).
 
     Raises:
-        ConfigError: naming the parameter: an unknown profile or missing profile folder, an
+        ConfigError: naming the parameter: a path that is not a set's folder, an
             unknown env, a seed or episode count below its minimum, a schedule that does not
             parse or fit the env (:func:`e2m2.eval.shift.parse_shift`), or a method's run that
             is missing, unfinished or without its policy.
@@ -77,8 +77,7 @@ def check_shift_parameters(results_dir: Any, profile: Any, env: Any, seed: Any, 
     from e2m2.eval.shift import parse_shift
     from e2m2.preferences import PreferenceError
 
-    root = project_path(results_dir, "results_dir")
-    profile_dir(root, profile)
+    root = set_folder(project_path(results_dir, "results_dir"))
     if not isinstance(env, str) or env not in SCENARIOS:
         raise ConfigError(f"env={env!r} is not allowed: one of {', '.join(SCENARIOS)}")
     seed = integer_parameter("seed", seed, 0)
@@ -89,18 +88,18 @@ def check_shift_parameters(results_dir: Any, profile: Any, env: Any, seed: Any, 
         raise ConfigError(str(err)) from None
     runs = {}
     for method in SHIFT_METHODS:
-        run = RunDir(root / profile / env / method / f"seed{seed}")
+        run = RunDir(root / env / method / f"seed{seed}")
         try:
             run.require_complete(policy=True, what="run_dir")
         except IncompleteRunError as err:
             raise ConfigError(f"env={env!r}, seed={seed}: the {method} run is missing: {err}"
                               ) from None
         runs[method] = run.path
-    return runs, schedule, episodes, root / profile / "figures" / SHIFT_FIGURE.format(env=env)
+    return runs, schedule, episodes, root / "figures" / SHIFT_FIGURE.format(env=env)
 
 
-def run_preference_shift(results_dir: Any = "results", profile: Any = "quick",
-                         env: Any = "Ant-2x4", seed: Any = 0,
+def run_preference_shift(results_dir: Any = "results/quick", env: Any = "Ant-2x4",
+                         seed: Any = 0,
                          shift: Any = "0.9,0.1@0;0.1,0.9@500", episodes: Any = 1,
                          progress: bool = True, recompute: Any = False
                          ) -> PreferenceShiftOutcome:
@@ -113,7 +112,7 @@ def run_preference_shift(results_dir: Any = "results", profile: Any = "quick",
     (:func:`e2m2.learn.policy.shift_trained_run`); each run's ``shift.csv`` is written, and
     the figure
     (:func:`e2m2.analysis.plots_shift.plot_preference_shift`) is saved as PNG and PDF to
-    ``<results_dir>/<profile>/figures/preference_shift_<env>.{png,pdf}``. Imports torch.
+    ``<results_dir>/figures/preference_shift_<env>.{png,pdf}``. Imports torch.
 
     Reading never writes over a stored result: where both runs hold a ``shift.csv`` of this
     schedule and episode count and the figure is there (every shipped set), they are shown
@@ -124,7 +123,7 @@ def run_preference_shift(results_dir: Any = "results", profile: Any = "quick",
     Raises:
         ConfigError: see :func:`check_shift_parameters` (raised before anything is loaded).
     """
-    runs, schedule, episodes, stem = check_shift_parameters(results_dir, profile, env, seed,
+    runs, schedule, episodes, stem = check_shift_parameters(results_dir, env, seed,
                                                             shift, episodes)
     again = boolean_parameter("recompute", recompute)
     from e2m2.analysis.plots import save_figure, stored_image

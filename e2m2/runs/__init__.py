@@ -1,6 +1,6 @@
 """The run-folder layer: every file of a run, its schema, writing, reading and completeness.
 
-One run lives in ``results/<profile>/<env>/<method>/seed<k>/``::
+One run lives in ``<set>/<env>/<method>/seed<k>/`` (a set's folder, e.g. ``results/quick``)::
 
     config.json      {"config": ..., "provenance": ..., <extra>..., "started_at": ...}
     metrics.csv      one row per evaluation: env, method, seed, step, hypervolume, eum,
@@ -53,7 +53,7 @@ One module per job; each imports only from those above it::
     rundir.py   RunDir: one run folder, every file by name, reading and writing it, completeness
     load.py     runs as frames: read_run, load_results
     folders.py  where runs and sets live: shipped_sets, set_provenance, reader_copy, reader_run,
-                check_profile, profile_dir, fleet_dir
+                check_profile, set_folder, fleet_dir
 
 It re-exports every name its users import (``__all__``): ``from e2m2.runs import X`` needs no
 module name. The helpers that only its own modules share (``weight_and_return_columns``,
@@ -65,15 +65,16 @@ from __future__ import annotations
 
 from e2m2.runs.folders import (
     FLEET_PREFIX,
+    OLD_LAYOUTS,
     READER_DIR,
     READER_DIR_VARIABLE,
     REPOSITORY_ROOT,
     SET_REPORT,
     check_profile,
     fleet_dir,
-    profile_dir,
     reader_copy,
     reader_run,
+    set_folder,
     set_provenance,
     shipped_sets,
 )
@@ -151,5 +152,6 @@ __all__ = [
     "record_sweep", "append_evaluation", "write_run_json", "is_complete", "read_results_csv",
     "read_results_json", "read_config", "read_run", "load_results", "SET_REPORT", "shipped_sets",
     "set_provenance", "READER_DIR", "READER_DIR_VARIABLE", "REPOSITORY_ROOT", "reader_copy",
-    "reader_run", "check_profile", "profile_dir", "FLEET_PREFIX", "fleet_dir", "RunDir",
+    "reader_run", "check_profile", "set_folder", "OLD_LAYOUTS", "FLEET_PREFIX", "fleet_dir",
+    "RunDir",
 ]

@@ -1,7 +1,7 @@
 """Where runs and sets live: a shipped set and the one commit it was trained from
 (:func:`shipped_sets`, :func:`set_provenance`), the reader's folder for what is recomputed
-(:func:`reader_copy`, :func:`reader_run`), a profile's folder (:func:`check_profile`,
-:func:`profile_dir`) and a fleet's (:func:`fleet_dir`).
+(:func:`reader_copy`, :func:`reader_run`), a profile's name (:func:`check_profile`), a set's
+folder (:func:`set_folder`) and a fleet's (:func:`fleet_dir`).
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def reader_run(run_dir: str | os.PathLike) -> Path:
     return out
 
 
-# --- a profile's folder ----------------------------------------------------------------------
+# --- a profile, a set's folder --------------------------------------------------------------------
 def check_profile(profile: Any) -> str:
     """``profile`` when it is one of :data:`e2m2.config.PROFILES`; a ConfigError otherwise."""
     if not isinstance(profile, str) or profile not in PROFILES:
@@ -110,21 +110,59 @@ def check_profile(profile: Any) -> str:
     return profile
 
 
-def profile_dir(results_dir: str | os.PathLike, profile: Any) -> Path:
-    """``<results_dir>/<profile>``: the runs of one profile (the folder :func:`load_results`
-    reads for the figures).
+RUN_DEPTH = 3
+"""A set's runs are ``<set>/<env>/<method>/seed<k>/``: three folders below the set."""
+OLD_LAYOUTS = {"results/ant-1m/paper": "results/ant-1m", "results/fwdbwd/suite": "results/fwdbwd",
+               "results/precision/bf16/quick": "results/precision/bf16",
+               "results/precision/fp32/quick": "results/precision/fp32"}
+"""The shipped sets that held a ``<profile>/`` folder before every set had one layout: the
+old path (relative to the repository) -> the set's folder now."""
+
+
+def _runs_at_depth(folder: Path, depth: int) -> list[Path]:
+    return sorted(p.parent for p in folder.glob("/".join(["*"] * depth + [CONFIG_FILE])))
+
+
+def set_folder(results_dir: Any) -> Path:
+    """``results_dir`` as a set's folder: one layout for every set, its runs at
+    ``<results_dir>/<env>/<method>/seed<k>/`` (their profile recorded in their configs) and
+    its summary, figures and executed notebooks beside them.
 
     Raises:
-        ConfigError: an unknown profile, an empty path, or no such folder (nothing was trained
-            there yet).
+        ConfigError: one line for an empty path; a path that does not exist (naming where a
+            shipped set that moved went, :data:`OLD_LAYOUTS`, or a profile folder whose set
+            is now its parent); or a folder that holds no run at that depth but sets below it
+            (naming them: pass one of them).
     """
     if not isinstance(results_dir, str | os.PathLike) or os.fspath(results_dir) == "":
-        raise ConfigError(f"results_dir={results_dir!r} is not allowed: a non-empty path")
-    root = Path(results_dir) / check_profile(profile)
+        raise ConfigError(f"results_dir={results_dir!r} is not allowed: a non-empty path (a "
+                          "set's folder, e.g. results/quick)")
+    given = os.fspath(results_dir)
+    root = Path(results_dir)
     if not root.is_dir():
-        raise ConfigError(f"results_dir={os.fspath(results_dir)!r} is not allowed: {root} does "
-                          "not exist (train some runs first, e.g. `make reproduce "
-                          f"PROFILE={profile}`)")
+        try:
+            relative = root.resolve().relative_to(REPOSITORY_ROOT).as_posix()
+        except ValueError:
+            relative = None
+        moved = OLD_LAYOUTS.get(relative or "")
+        if moved is None and root.name in PROFILES and _runs_at_depth(root.parent, RUN_DEPTH):
+            moved = os.fspath(root.parent)
+        if moved is not None:
+            raise ConfigError(f"results_dir={given!r} is not allowed: every set is now "
+                              f"results/<set>/ with no profile folder inside, and this set is "
+                              f"{moved}")
+        raise ConfigError(f"results_dir={given!r} is not allowed: {root} does not exist "
+                          "(train some runs first, e.g. `make reproduce PROFILE=quick "
+                          f"RESULTS={given}`)")
+    if not _runs_at_depth(root, RUN_DEPTH):
+        below = sorted({run.parents[RUN_DEPTH - 1] for depth in range(RUN_DEPTH + 1, 7)
+                        for run in _runs_at_depth(root, depth)})
+        if below:
+            listed = ", ".join(os.fspath(p) for p in below[:8]) + (" ..." if len(below) > 8
+                                                                   else "")
+            raise ConfigError(f"results_dir={given!r} is not allowed: it is not a set's "
+                              f"folder (no <env>/<method>/seed<k>/ in it) but holds sets: "
+                              f"pass one of {listed}")
     return root
 
 
@@ -135,7 +173,7 @@ FLEET_PREFIX = "fleet-seeds-"
 
 def fleet_dir(run_dirs: Sequence[str | os.PathLike], seeds: Sequence[int]) -> RunDir:
     """Where a fleet of runs keeps its checkpoints: the run's own folder for a fleet of one,
-    else ``<results_dir>/<profile>/<env>/<method>/fleet-seeds-<s0>-<s1>-...`` (a checkpoint
+    else ``<results_dir>/<env>/<method>/fleet-seeds-<s0>-<s1>-...`` (a checkpoint
     holds every run of the fleet; each run still writes its own run folder)."""
     if len(run_dirs) == 1:
         return RunDir(run_dirs[0])

@@ -37,8 +37,8 @@ def load_results(results_dir: str | os.PathLike,
 
     Every folder holding a ``metrics.csv`` (or a ``run.json``) is a run; its
     ``evaluations.csv`` is read when present. Both frames get a ``run_dir`` column (the
-    folder, as a path usable with :func:`read_run`). Pass one profile's folder
-    (``results/<profile>``) so that runs of different profiles are not mixed
+    folder, as a path usable with :func:`read_run`). Pass one set's folder
+    (``results/<set>``) so that runs of different profiles are not mixed
     (:func:`e2m2.analysis.stats.aggregate` rejects such mixtures).
 
     Args:

@@ -137,7 +137,7 @@ class RunDir:
             raise IncompleteRunError(f"{head}: no such folder")
         if not self.is_run():
             raise IncompleteRunError(f"{head}: not a run folder (no {CONFIG_FILE}); expected "
-                                     "<results_dir>/<profile>/<env>/<method>/seed<k>")
+                                     "<set>/<env>/<method>/seed<k>")
         if not self.is_complete():
             raise IncompleteRunError(f"{head}: it has no {RUN_FILE} (its training is not "
                                      "finished; finish it first)")

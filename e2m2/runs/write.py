@@ -58,7 +58,7 @@ def write_config(run_dir: str | os.PathLike, config: Mapping[str, Any],
     clash = sorted({"config", "provenance", "started_at"} & set(extra))
     if clash:
         raise ValueError(f"extra keys {clash} are not allowed: config.json sets them itself")
-    # outputs are not code: this run's folder and its results root never make the tree dirty
+    # outputs are not code: this run's folder and its set's folder never make the tree dirty
     outputs = [run_dir] + ([config["results_dir"]] if config.get("results_dir") else [])
     document = {"config": dict(config), "provenance": provenance(outputs), **extra,
                 "started_at": now()}
