@@ -286,7 +286,7 @@ def test_a_deferred_nan_stops_the_loop_at_the_next_log_and_keeps_the_checkpoint(
     with pytest.raises(NonFiniteError, match=r"critic_grad_norm is not finite for seed 3 at step "
                                              r"320 \(logs of steps 317-320 checked\)"):
         train_fleet(cfgs, progress=False)
-    manifest = json.loads((tmp_path / "smoke/Ant-2x4/moma-td3/fleet-seeds-3-5/checkpoint/"
+    manifest = json.loads((tmp_path / "Ant-2x4/moma-td3/fleet-seeds-3-5/checkpoint/"
                            "manifest.json").read_text())
     assert [e["step"] for e in manifest["checkpoints"]] == [250]
 
