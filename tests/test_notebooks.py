@@ -70,6 +70,18 @@ def test_committed_without_outputs(notebook):
     assert "papermill" not in nb.metadata, name
 
 
+def test_papermill_reads_every_parameter_with_its_comment(notebook):
+    """papermill's own reading of the parameters cell (what ``-p`` and ``--help-notebook``
+    see) names every parameter: a comment it cannot parse drops the name, and ``-p`` then
+    warns "Passed unknown parameter"."""
+    import papermill
+
+    name, _ = notebook
+    inferred = papermill.inspect_notebook(str(NOTEBOOKS / name))
+    assert tuple(inferred) == tuple(EXPECTED_PARAMETERS[name])
+    assert all(p["help"] for p in inferred.values()), inferred
+
+
 def test_parameters_cell_holds_scalars_matching_the_package(notebook):
     name, nb = notebook
     cell = _parameters_cell(nb)
