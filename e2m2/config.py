@@ -176,7 +176,7 @@ class RunConfig:
     """Training seed: networks, replay sampling, exploration, preferences, env resets."""
     profile: str = "paper"
     """Profile whose defaults were applied (``smoke``, ``quick``, ``paper``, ``suite``)."""
-    results_dir: str = "results/paper"
+    results_dir: str = default_results_dir("paper")
     """The set's folder (default ``results/<profile>``); the run lands in
     ``<results_dir>/<env>/<method>/seed<k>/``. (Runs written before sets had one layout
     record the folder above ``<profile>/`` here.)"""

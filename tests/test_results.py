@@ -179,12 +179,18 @@ def test_a_set_is_one_folder_and_an_old_path_says_where_its_set_went(tmp_path):
     assert runs.set_folder(tmp_path / "empty") == tmp_path / "empty"
 
 
-def test_the_shipped_sets_that_moved_name_their_new_folders():
-    for old, new in runs.OLD_LAYOUTS.items():
+MOVED_SETS = {"results/ant-1m/paper": "results/ant-1m", "results/fwdbwd/suite": "results/fwdbwd",
+              "results/precision/bf16/quick": "results/precision/bf16",
+              "results/precision/fp32/quick": "results/precision/fp32"}
+
+
+def test_the_shipped_sets_that_moved_name_their_new_folders(monkeypatch):
+    monkeypatch.chdir(REPOSITORY)
+    for old, new in MOVED_SETS.items():
         assert not (REPOSITORY / old).exists(), old
         assert (REPOSITORY / new / "summary.md").is_file(), new
         with pytest.raises(ConfigError, match=f"this set is {new}$"):
-            runs.set_folder(REPOSITORY / old)
+            runs.set_folder(old)
 
 
 def test_a_run_lands_in_its_set_folder_by_default_results_of_its_profile():

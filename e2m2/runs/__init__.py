@@ -65,7 +65,6 @@ from __future__ import annotations
 
 from e2m2.runs.folders import (
     FLEET_PREFIX,
-    OLD_LAYOUTS,
     READER_DIR,
     READER_DIR_VARIABLE,
     REPOSITORY_ROOT,
@@ -152,6 +151,6 @@ __all__ = [
     "record_sweep", "append_evaluation", "write_run_json", "is_complete", "read_results_csv",
     "read_results_json", "read_config", "read_run", "load_results", "SET_REPORT", "shipped_sets",
     "set_provenance", "READER_DIR", "READER_DIR_VARIABLE", "REPOSITORY_ROOT", "reader_copy",
-    "reader_run", "check_profile", "set_folder", "OLD_LAYOUTS", "FLEET_PREFIX", "fleet_dir",
+    "reader_run", "check_profile", "set_folder", "FLEET_PREFIX", "fleet_dir",
     "RunDir",
 ]

@@ -112,13 +112,6 @@ def check_profile(profile: Any) -> str:
 
 RUN_DEPTH = 3
 """A set's runs are ``<set>/<env>/<method>/seed<k>/``: three folders below the set."""
-OLD_LAYOUTS = {"results/ant-1m/paper": "results/ant-1m", "results/fwdbwd/suite": "results/fwdbwd",
-               "results/precision/bf16/quick": "results/precision/bf16",
-               "results/precision/fp32/quick": "results/precision/fp32"}
-"""The shipped sets that held a ``<profile>/`` folder before every set had one layout: the
-old path (relative to the repository) -> the set's folder now."""
-
-
 def _runs_at_depth(folder: Path, depth: int) -> list[Path]:
     return sorted(p.parent for p in folder.glob("/".join(["*"] * depth + [CONFIG_FILE])))
 
@@ -130,9 +123,9 @@ def set_folder(results_dir: Any) -> Path:
 
     Raises:
         ConfigError: one line for an empty path; a path that does not exist (naming where a
-            shipped set that moved went, :data:`OLD_LAYOUTS`, or a profile folder whose set
-            is now its parent); or a folder that holds no run at that depth but sets below it
-            (naming them: pass one of them).
+            profile folder of the old layout went: ``<set>/<profile>`` whose parent holds the
+            runs, as every shipped set that moved); or a folder that holds no run at that
+            depth but sets below it (naming them: pass one of them).
     """
     if not isinstance(results_dir, str | os.PathLike) or os.fspath(results_dir) == "":
         raise ConfigError(f"results_dir={results_dir!r} is not allowed: a non-empty path (a "
@@ -140,17 +133,10 @@ def set_folder(results_dir: Any) -> Path:
     given = os.fspath(results_dir)
     root = Path(results_dir)
     if not root.is_dir():
-        try:
-            relative = root.resolve().relative_to(REPOSITORY_ROOT).as_posix()
-        except ValueError:
-            relative = None
-        moved = OLD_LAYOUTS.get(relative or "")
-        if moved is None and root.name in PROFILES and _runs_at_depth(root.parent, RUN_DEPTH):
-            moved = os.fspath(root.parent)
-        if moved is not None:
+        if root.name in PROFILES and _runs_at_depth(root.parent, RUN_DEPTH):
             raise ConfigError(f"results_dir={given!r} is not allowed: every set is now "
                               f"results/<set>/ with no profile folder inside, and this set is "
-                              f"{moved}")
+                              f"{os.fspath(root.parent)}")
         raise ConfigError(f"results_dir={given!r} is not allowed: {root} does not exist "
                           "(train some runs first, e.g. `make reproduce PROFILE=quick "
                           f"RESULTS={given}`)")
