@@ -68,9 +68,15 @@ setup: $(STAMP) $(KERNEL) ## build .venv from environment.lock and register the 
 lint: setup ## ruff check
 	$(VENV)/bin/ruff check e2m2 tests notebooks
 
-test: setup ## setup + ruff + pytest (slow tests excluded: make test-slow)
+# make test spreads its tests over one pytest-xdist worker per core (TEST_WORKERS=0: one
+# process, as make test-slow runs; its battery times kills and shares one JupyterLab).
+TEST_WORKERS ?= auto
+ifeq ($(filter auto,$(TEST_WORKERS))$(shell echo '$(TEST_WORKERS)' | grep -Ex '[0-9]{1,3}'),)
+$(error TEST_WORKERS=$(TEST_WORKERS) is not allowed: auto (one worker per core) or a number of workers, 0 for one process)
+endif
+test: setup ## setup + ruff + pytest on every core (slow tests excluded: make test-slow)
 	$(VENV)/bin/ruff check e2m2 tests notebooks
-	$(VENV)/bin/python -m pytest -q tests -m "not slow"
+	$(VENV)/bin/python -m pytest -q tests -m "not slow" -n $(TEST_WORKERS)
 
 test-slow: setup ## the slow tests (CI): the full fault battery (12 SIGKILLs, killed kernels, two makes at once), packaging
 	E2M2_FAULT_KILLS=12 $(VENV)/bin/python -m pytest -q tests/test_faults.py -k sigkill

@@ -160,6 +160,17 @@ class Lab:
             body = response.read()
         return json.loads(body) if body else None
 
+    def saved_notebook(self, name: str) -> dict | None:
+        """The notebook as the server reads it from disk; None while a save is writing it
+        (jupyter_server writes in place and answers 400 "Unreadable Notebook" to a read of
+        the half-written file)."""
+        try:
+            return self.api(f"/api/contents/{name}")["content"]
+        except urllib.error.HTTPError as error:
+            if error.code == 400 and b"Unreadable Notebook" in error.read():
+                return None
+            raise
+
     def log_tail(self, n: int = 3000) -> str:
         return self.log.read_text(errors="replace")[-n:] if self.log.exists() else ""
 
@@ -303,6 +314,13 @@ def wait_for(what: str, condition, timeout: float, lab: Lab | None = None, poll:
         time.sleep(poll)
 
 
+# True once the open notebook's tab is not dirty: JupyterLab clears the mark when the
+# server has answered the save, that is, when the file is written whole.
+SAVED_JS = """
+const tab = document.querySelector('#jp-main-dock-panel .lm-TabBar-tab.lm-mod-current');
+return tab !== null && !tab.classList.contains('jp-mod-dirty');
+"""
+
 # What the open notebook shows: one call, so that a poll sees one consistent state.
 NOTEBOOK_STATE_JS = """
 const panel = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden)');
@@ -391,8 +409,12 @@ def run_in_lab(driver, lab: Lab, name: str) -> dict:
     cells = state()["cells"]
 
     click_menu(driver, "File", "docmanager:save")  # what JupyterLab holds, as a reader saves it
+    # The server writes the file in place, so a read during the save can see half of it
+    # (HTTP 400 "Unreadable Notebook"): read it once JupyterLab has the save's answer.
+    wait_for(f"JupyterLab to finish saving {name}", lambda: driver.execute_script(
+        SAVED_JS), 60, lab)
     saved = wait_for(f"{name} to be saved with its outputs", lambda: (
-        nb := lab.api(f"/api/contents/{name}")["content"]) and any(
+        nb := lab.saved_notebook(name)) and any(
             c.get("outputs") for c in nb["cells"]) and nb, 60, lab)
 
     stem = Path(name).stem

@@ -160,6 +160,23 @@ def test_seeds_default_to_the_profile_and_bad_input_stops_before_training(tmp_pa
     assert not any(tmp_path.rglob("run.json"))
 
 
+@pytest.mark.parametrize("workers, flag", [(None, "-n auto"), ("0", "-n 0"), ("3", "-n 3")])
+def test_make_test_spreads_over_the_workers_asked_for(workers, flag):
+    args = ["-n", "test"] + ([f"TEST_WORKERS={workers}"] if workers else [])
+    dry = _make(*args)
+    assert dry.returncode == 0 and f'pytest -q tests -m "not slow" {flag}' in dry.stdout, dry
+
+
+@pytest.mark.parametrize("workers", ["two", "-1", "2 3", ""])
+def test_make_test_refuses_a_worker_count_it_cannot_use_in_one_line(workers):
+    bad = _make("-n", "test", f"TEST_WORKERS={workers}")
+    lines = bad.stderr.strip().splitlines()
+    assert bad.returncode == 2 and len(lines) == 1, bad
+    assert (f"TEST_WORKERS={workers} is not allowed: auto (one worker per core) or a number of "
+            "workers, 0 for one process") in lines[0]
+    assert "pytest" not in bad.stdout
+
+
 def test_plan_lists_done_and_partial_runs(tmp_path, capsys):
     done_dir = Path(build_config("smoke", method="e2m2", seed=0,
                                  results_dir=str(tmp_path)).run_dir())
