@@ -160,17 +160,6 @@ class Lab:
             body = response.read()
         return json.loads(body) if body else None
 
-    def saved_notebook(self, name: str) -> dict | None:
-        """The notebook as the server reads it from disk; None while a save is writing it
-        (jupyter_server writes in place and answers 400 "Unreadable Notebook" to a read of
-        the half-written file)."""
-        try:
-            return self.api(f"/api/contents/{name}")["content"]
-        except urllib.error.HTTPError as error:
-            if error.code == 400 and b"Unreadable Notebook" in error.read():
-                return None
-            raise
-
     def log_tail(self, n: int = 3000) -> str:
         return self.log.read_text(errors="replace")[-n:] if self.log.exists() else ""
 
@@ -222,6 +211,12 @@ def serve_lab(root_dir: Path, state: Path):
     notification.mkdir(parents=True)
     (notification / "notification.jupyterlab-settings").write_text(
         json.dumps({"fetchNews": "false", "checkForUpdates": False}))
+    # no autosave: the test's own save is the only write, and it reads the file only after
+    # that save has its answer (jupyter_server writes in place; a read during a write answers
+    # 400 "Unreadable Notebook", or moves the half-written file aside)
+    docmanager = state / "settings" / "@jupyterlab" / "docmanager-extension"
+    docmanager.mkdir(parents=True)
+    (docmanager / "plugin.jupyterlab-settings").write_text(json.dumps({"autosave": False}))
     env = {k: v for k, v in os.environ.items() if not k.startswith(("MAKE", "MFLAGS"))}
     env.update(JUPYTER_CONFIG_DIR=str(state / "config"), JUPYTER_DATA_DIR=str(state / "data"),
                JUPYTER_RUNTIME_DIR=str(state / "runtime"), IPYTHONDIR=str(state / "ipython"),
@@ -414,7 +409,7 @@ def run_in_lab(driver, lab: Lab, name: str) -> dict:
     wait_for(f"JupyterLab to finish saving {name}", lambda: driver.execute_script(
         SAVED_JS), 60, lab)
     saved = wait_for(f"{name} to be saved with its outputs", lambda: (
-        nb := lab.saved_notebook(name)) and any(
+        nb := lab.api(f"/api/contents/{name}")["content"]) and any(
             c.get("outputs") for c in nb["cells"]) and nb, 60, lab)
 
     stem = Path(name).stem
