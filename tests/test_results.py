@@ -202,6 +202,70 @@ def test_a_run_lands_in_its_set_folder_by_default_results_of_its_profile():
         "results/fwdbwd/HalfCheetah-2x3/moma-td3/seed2")
 
 
+def _trained_run(cfg) -> Path:
+    """A run folder of ``cfg`` as training leaves it: its ``config.json``."""
+    RunDir(cfg.run_dir()).write_config(cfg.to_dict())
+    return Path(cfg.run_dir())
+
+
+def _joins(cfg, seeds=None) -> str | None:
+    """check_joins_set's refusal of ``cfg``'s fleet (None: it may join)."""
+    from e2m2.learn.loop import fleet_configs
+
+    try:
+        runs.check_joins_set(fleet_configs(cfg, seeds or [cfg.seed]))
+    except ConfigError as err:
+        return str(err)
+    return None
+
+
+def test_a_new_run_joins_its_set_only_under_the_sets_protocol(tmp_path):
+    from e2m2.config import build_config
+
+    home = str(tmp_path / "set")
+    quick = build_config("quick", results_dir=home)
+    held = _trained_run(quick)  # results/<set>/Ant-2x4/e2m2/seed0, profile quick
+    way_out = ("and a set is one protocol; train with the set's settings (make: its PROFILE, "
+               "SEEDS and overrides) or into another results_dir")
+    # another profile: `make routing RESULTS=results/quick` with make's default PROFILE=paper
+    assert _joins(build_config("paper", results_dir=home, seed=1)) == (
+        f"profile='paper' is not allowed in results_dir={home!r}: the set's runs were trained "
+        f"with profile='quick' (e.g. {held}), {way_out}")
+    # the profile's budget changed for the new run only
+    assert _joins(build_config("quick", results_dir=home, method="moma-td3",
+                               total_steps=50_000)) == (
+        f"total_steps=50000 is not allowed in results_dir={home!r}: the set's runs were "
+        f"trained with total_steps=100000 (e.g. {held}), {way_out}")
+    assert "reference_point=[0.0, -2000.0] is not allowed" in _joins(build_config(
+        "quick", results_dir=home, seed=1, reference_point="[0, -2000]"))
+    assert "precision='bf16' is not allowed" in _joins(build_config(
+        "quick", results_dir=home, seed=1, precision="bf16", allow_slow_bf16=True))
+    # the same protocol: more seeds, another method, the run itself (a resume), a fleet with it
+    assert _joins(build_config("quick", results_dir=home, seed=5)) is None
+    assert _joins(build_config("quick", results_dir=home, method="moma-td3")) is None
+    assert _joins(build_config("quick", results_dir=home, total_steps=50_000)) is None
+    assert _joins(build_config("quick", results_dir=home, total_steps=50_000), [0, 1]) is None
+    # another env of the set keeps its own protocol but not another profile
+    assert _joins(build_config("quick", results_dir=home, env="HalfCheetah-2x3",
+                               reference_point="[-1000, -1000]")) is None
+    assert "profile='suite' is not allowed" in _joins(build_config(
+        "suite", results_dir=home, env="HalfCheetah-2x3"))
+    # a set that does not exist yet takes any protocol
+    assert _joins(build_config("paper", results_dir=str(tmp_path / "new"))) is None
+
+
+def test_training_into_a_set_of_another_protocol_stops_before_writing(tmp_path):
+    from e2m2.config import build_config
+    from e2m2.learn.loop import train
+
+    home = str(tmp_path / "set")
+    _trained_run(build_config("quick", results_dir=home, env="Analytic-2"))
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    with pytest.raises(ConfigError, match="^profile='smoke' is not allowed in results_dir="):
+        train(build_config("smoke", results_dir=home, env="Analytic-2", seed=1), progress=False)
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
 def test_provenance_records_versions_without_importing_torch():
     import sys
 

@@ -63,7 +63,7 @@ from e2m2.learn.live import LiveLog, require_tensorboard
 from e2m2.learn.logs import NonFiniteError, UpdateLogs
 from e2m2.learn.replay import ReplayBuffer, row_bytes
 from e2m2.preferences import evaluation_sweep
-from e2m2.runs import RunDir, fleet_dir, objective_columns
+from e2m2.runs import RunDir, check_joins_set, fleet_dir, objective_columns
 
 
 class TrainingInterrupted(Exception):
@@ -181,7 +181,8 @@ def check_fleet(cfgs: Sequence[RunConfig], env_options: dict | None = None) -> D
     """Validate a fleet before anything is written; returns the task's dims.
 
     Raises ConfigError (one line, exit 2) naming the problem: no runs, configs that differ in
-    more than the seed, repeated seeds, ``device`` without CUDA, ``tensorboard`` without the
+    more than the seed, repeated seeds, runs whose set holds runs of another protocol
+    (:func:`e2m2.runs.check_joins_set`), ``device`` without CUDA, ``tensorboard`` without the
     tensorboard package, or a fleet whose replay buffers would not fit in the memory this
     machine has available.
     """
@@ -197,6 +198,7 @@ def check_fleet(cfgs: Sequence[RunConfig], env_options: dict | None = None) -> D
     seeds = [cfg.seed for cfg in cfgs]
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds={seeds} is not allowed: each seed at most once")
+    check_joins_set(cfgs)
     device = cfgs[0].device
     if device != "cpu":
         index = int(device.split(":")[1]) if ":" in device else 0

@@ -68,7 +68,9 @@ from e2m2.runs.folders import (
     READER_DIR,
     READER_DIR_VARIABLE,
     REPOSITORY_ROOT,
+    SET_PROTOCOL_FIELDS,
     SET_REPORT,
+    check_joins_set,
     check_profile,
     fleet_dir,
     reader_copy,
@@ -151,6 +153,6 @@ __all__ = [
     "record_sweep", "append_evaluation", "write_run_json", "is_complete", "read_results_csv",
     "read_results_json", "read_config", "read_run", "load_results", "SET_REPORT", "shipped_sets",
     "set_provenance", "READER_DIR", "READER_DIR_VARIABLE", "REPOSITORY_ROOT", "reader_copy",
-    "reader_run", "check_profile", "set_folder", "FLEET_PREFIX", "fleet_dir",
-    "RunDir",
+    "reader_run", "check_profile", "set_folder", "SET_PROTOCOL_FIELDS", "check_joins_set",
+    "FLEET_PREFIX", "fleet_dir", "RunDir",
 ]

@@ -1,11 +1,13 @@
 """Where runs and sets live: a shipped set and the one commit it was trained from
 (:func:`shipped_sets`, :func:`set_provenance`), the reader's folder for what is recomputed
 (:func:`reader_copy`, :func:`reader_run`), a profile's name (:func:`check_profile`), a set's
-folder (:func:`set_folder`) and a fleet's (:func:`fleet_dir`).
+folder (:func:`set_folder`), the protocol a new run shares with its set
+(:func:`check_joins_set`) and a fleet's folder (:func:`fleet_dir`).
 """
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -150,6 +152,50 @@ def set_folder(results_dir: Any) -> Path:
                               f"folder (no <env>/<method>/seed<k>/ in it) but holds sets: "
                               f"pass one of {listed}")
     return root
+
+
+SET_PROTOCOL_FIELDS = ("profile", "total_steps", "eval_every", "n_eval_preferences",
+                       "episodes_per_preference", "eval_seed", "reference_point",
+                       "observations", "precision")
+"""What the runs of one env in a set share: its figures, summary and tests compare them as
+runs of one protocol. ``profile`` is shared by the whole set (the readers take it from the
+runs' configs)."""
+
+
+def check_joins_set(configs: Sequence[Any]) -> None:
+    """New runs (``RunConfig`` s of one fleet) may join their set (``results_dir``) only under
+    its protocol: :data:`SET_PROTOCOL_FIELDS` as the set's other runs recorded them, the
+    profile against every run, the rest against the runs of the same env. The runs being
+    trained are not compared with themselves (a resume is the checkpoint's check). So that a
+    make target whose defaults are another profile's (``make routing RESULTS=results/quick``
+    without ``PROFILE=quick``) stops in one line instead of training into a shipped set.
+
+    Raises:
+        ConfigError: naming the field, both values, a run that holds the other value and the
+            way out.
+    """
+    if not configs:
+        return
+    cfg = configs[0]
+    root = Path(cfg.results_dir)
+    if not root.is_dir():
+        return
+    own = {Path(c.run_dir()).resolve() for c in configs}
+    mine = json.loads(json.dumps({k: cfg.flat()[k] for k in SET_PROTOCOL_FIELDS}))
+    for folder in _runs_at_depth(root, RUN_DEPTH):
+        if folder.resolve() in own:
+            continue
+        run = RunDir(folder)
+        fields = SET_PROTOCOL_FIELDS if run.config_field("env") == cfg.env else ("profile",)
+        for name in fields:
+            theirs = json.loads(json.dumps(run.config_field(name)))
+            if theirs != mine[name]:
+                raise ConfigError(
+                    f"{name}={mine[name]!r} is not allowed in results_dir="
+                    f"{os.fspath(cfg.results_dir)!r}: the set's runs were trained with "
+                    f"{name}={theirs!r} (e.g. {os.fspath(folder)}), and a set is one protocol; "
+                    "train with the set's settings (make: its PROFILE, SEEDS and overrides) or "
+                    "into another results_dir")
 
 
 # --- fleets ---------------------------------------------------------------------------------
