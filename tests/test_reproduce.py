@@ -15,7 +15,13 @@ import pandas as pd
 import pytest
 
 from e2m2 import runs
-from e2m2.config import PROFILE_SEEDS, PROFILE_SWEEP_PREFERENCES, build_config, parse_seeds
+from e2m2.config import (
+    PROFILE_SEEDS,
+    PROFILE_SWEEP_PREFERENCES,
+    ConfigError,
+    build_config,
+    parse_seeds,
+)
 from e2m2.launch import plan
 
 REPO = Path(__file__).resolve().parent.parent
@@ -175,6 +181,21 @@ def test_make_test_refuses_a_worker_count_it_cannot_use_in_one_line(workers):
     assert (f"TEST_WORKERS={workers} is not allowed: auto (one worker per core) or a number of "
             "workers, 0 for one process") in lines[0]
     assert "pytest" not in bad.stdout
+
+
+def test_plan_stops_in_one_line_before_training_into_a_set_of_another_protocol(tmp_path, capsys):
+    """make runs the plan before any notebook: `make routing RESULTS=<a quick set>` without
+    PROFILE=quick would train the paper profile's seeds into it."""
+    held = build_config("quick", method="e2m2", seed=0, results_dir=str(tmp_path))
+    runs.write_config(held.run_dir(), held.to_dict())
+    runs.write_run_json(held.run_dir(), {"method": "e2m2"})
+    (Path(held.run_dir()) / "sweep.csv").write_text("x\n")
+    before = sorted(tmp_path.rglob("*"))
+    with pytest.raises(ConfigError, match=r"^profile='paper' is not allowed in results_dir="):
+        plan.print_plan("paper", "Ant-2x4", ["e2m2"], [0, 1], str(tmp_path))
+    assert capsys.readouterr().out == "" and sorted(tmp_path.rglob("*")) == before
+    plan.print_plan("quick", "Ant-2x4", ["e2m2"], [0], str(tmp_path))  # its own: all done
+    assert "Nothing to train or sweep" in capsys.readouterr().out
 
 
 def test_plan_lists_done_and_partial_runs(tmp_path, capsys):

@@ -39,6 +39,7 @@ from e2m2.runs import (
     RUN_FILE,
     SWEEP_FILE,
     RunDir,
+    check_joins_set,
     check_profile,
     checkpoint_step,
     fleet_dir,
@@ -105,7 +106,8 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
     """The state of every (method, seed) run, the seeds grouped into fleets of
     ``fleet_size`` (None: one fleet per method), at ``precision`` and ``total_steps`` (None:
     the profile's) and with any other config fields of ``overrides``; validates the names and
-    values (ConfigError)."""
+    values, and that the runs left to train share their set's protocol
+    (:func:`e2m2.runs.check_joins_set`) (ConfigError)."""
     extra: dict[str, Any] = dict(overrides or {})
     if precision is not None:
         extra["precision"] = precision
@@ -126,6 +128,9 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
             cfgs = [build_config(profile, env=env, method=method, seed=seed,
                                  results_dir=results_dir, **extra) for seed in group]
             left = [c for c in cfgs if not RunDir(c.run_dir()).is_complete()]
+            # make runs the plan before any notebook: a run that cannot join its set stops
+            # here, before papermill writes an executed notebook into the set
+            check_joins_set(left)
             # the incomplete runs train (and checkpoint) as one fleet, as train_fleet does
             fleet = fleet_dir([c.run_dir() for c in left], [c.seed for c in left]) if left \
                 else None
@@ -301,8 +306,9 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         allow_slow_bf16: plan bf16 on a CPU without native bf16 (``make``'s ALLOW_SLOW_BF16).
 
     Raises:
-        ConfigError: an unknown profile, env, method, a bad seed or count, or bf16 on a CPU
-            without native bf16 unless ``allow_slow_bf16`` (nothing is printed).
+        ConfigError: an unknown profile, env, method, a bad seed or count, runs to train
+            into a set of another protocol, or bf16 on a CPU without native bf16 unless
+            ``allow_slow_bf16`` (nothing is printed).
     """
     check_profile(profile)
     if sweep_preferences is not None and not (
