@@ -194,3 +194,35 @@ def test_front_markdown_reads_lengths_and_terminations_at_low_speed_preferences(
     text = reliability.front_markdown(sweeps, "final policies' sweeps")
     # all: mean length (10 + 30 + 1000 + 1000) / 4 = 510, 50% terminated; w <= 0.2: 20, 100%
     assert "| Ant-2x4 | E2M2 | 510 | 50% | 20 | 100% |" in text
+
+
+def test_the_cluster_command_trains_under_the_sets_protocol():
+    """The seeds-needed command names the set's env and precision (make's defaults are
+    Ant-2x4 and fp32: without them a HalfCheetah set's command trained Ant-2x4), and make
+    reads each of its variables as the plan's flags."""
+    import os
+    import shlex
+    import subprocess
+    from pathlib import Path
+
+    from e2m2.analysis.reliability import cluster_command
+
+    command = cluster_command("suite", "HalfCheetah-2x3-FwdBwd", "bf16", 500_000, 2,
+                              ("e2m2", "moma-td3"), "fwdbwd")
+    assert command == (
+        'make reproduce PROFILE=suite ENV_NAME=HalfCheetah-2x3-FwdBwd PRECISION=bf16 '
+        'TOTAL_STEPS=500000 METHODS="e2m2 moma-td3" SEEDS="0 1" RUNNER=slurm FLEET_SIZE=5 '
+        'RESULTS=results/fwdbwd-2-seeds')
+    assert "SEEDS=\"$(seq -s ' ' 0 58)\"" in cluster_command(
+        "paper", "Ant-2x4", "fp32", 10, 59, ("e2m2", "moma-td3"), "ant-1m")
+    variables = [word for word in shlex.split(command)[2:] if not word.startswith("RUNNER")]
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MAKE", "MFLAGS"))}
+    repo = Path(__file__).resolve().parents[1]
+    dry = subprocess.run(["make", "--no-print-directory", "-C", str(repo), "-n", "plan",
+                          "-o", ".venv/.installed",
+                          "-o", ".venv/share/jupyter/kernels/e2m2/kernel.json", *variables],
+                         capture_output=True, text=True, timeout=120, check=False, env=env)
+    assert dry.returncode == 0, dry.stderr
+    assert ("--profile suite --env HalfCheetah-2x3-FwdBwd --methods \"e2m2 moma-td3\" "
+            "--seeds \"0 1\" --results-dir results/fwdbwd-2-seeds --fleet-size 5 "
+            "--precision bf16 --total-steps 500000") in dry.stdout, dry.stdout

@@ -74,24 +74,28 @@ def set_learning(metrics: pd.DataFrame, evaluations: pd.DataFrame
             objective)
 
 
-def _cluster_command(profile: str, total_steps: int, n_seeds: int, methods: Sequence[str],
-                     set_name: str) -> str:
+def cluster_command(profile: str, env: str, precision: str, total_steps: int, n_seeds: int,
+                    methods: Sequence[str], set_name: str) -> str:
+    """The ``make reproduce`` that trains ``n_seeds`` seeds per method under a set's protocol
+    (its profile, env, precision and budget; the rest is the profile's) on Slurm, into a set
+    of its own."""
     seeds = " ".join(str(s) for s in range(n_seeds)) if n_seeds <= 8 else (
         f"$(seq -s ' ' 0 {n_seeds - 1})")
-    return (f"make reproduce PROFILE={profile} TOTAL_STEPS={total_steps} "
-            f"METHODS=\"{' '.join(methods)}\" SEEDS=\"{seeds}\" RUNNER=slurm FLEET_SIZE=5 "
-            f"RESULTS=results/{set_name}-{n_seeds}-seeds")
+    return (f"make reproduce PROFILE={profile} ENV_NAME={env} PRECISION={precision} "
+            f"TOTAL_STEPS={total_steps} METHODS=\"{' '.join(methods)}\" SEEDS=\"{seeds}\" "
+            f"RUNNER=slurm FLEET_SIZE=5 RESULTS=results/{set_name}-{n_seeds}-seeds")
 
 
 def few_seeds_markdown(learning: pd.DataFrame, threshold: float, objective: str,
                        run_records: Sequence[Mapping[str, Any]], profile: str,
-                       total_steps: int, set_name: str) -> str:
+                       total_steps: int, set_name: str, precisions: Mapping[str, str]) -> str:
     """The set's section "Few seeds": per env, a row per method (IQM and mean of the final
     hypervolume with stratified bootstrap 95% intervals, take-off, steps to 50% and 90% of the
     final gain, the time-averaged hypervolume), then candidate against baseline: ``P(X > Y)``
     of the final hypervolume and of the AUC with intervals, and the seeds per method Welch's
     test needs to find the paper's 22% with 80% power at the spread measured here, with the
-    command that trains them and their cost at this set's measured speed (``run.json``)."""
+    command that trains them and their cost at this set's measured speed (``run.json``).
+    ``precisions``: each env's precision as its runs recorded (the command trains in it)."""
     header = ["method", "seeds", "final HV: IQM [95% CI]", "final HV: mean [95% CI]",
               f"take-off: seeds with best {objective} return > {threshold:,.0f}",
               "first take-off (median step)", "final HV of the seeds that take off (mean)",
@@ -148,8 +152,8 @@ def few_seeds_markdown(learning: pd.DataFrame, threshold: float, objective: str,
                          f"**{needed} seeds per method** at the spread measured here (normal "
                          "seeds with these standard deviations, simulated). On a Slurm cluster "
                          f"(`RUNNER=ray` for Ray):\n\n```\n"
-                         + _cluster_command(profile, total_steps, needed,
-                                            (CANDIDATE, BASELINE), set_name)
+                         + cluster_command(profile, str(env), precisions[env], total_steps,
+                                           needed, (CANDIDATE, BASELINE), set_name)
                          + f"\n```\n\n`make plan` with the same arguments prints the cost on "
                          f"the machine it runs on{runs_cost}.\n")
         sections.append(text)
