@@ -71,8 +71,10 @@ lint: setup ## ruff check
 # make test spreads its tests over one pytest-xdist worker per core (TEST_WORKERS=0: one
 # process, as make test-slow runs; its battery times kills and shares one JupyterLab).
 TEST_WORKERS ?= auto
-ifeq ($(filter auto,$(TEST_WORKERS))$(shell echo '$(TEST_WORKERS)' | grep -Ex '[0-9]{1,3}'),)
+ifneq ($(TEST_WORKERS),auto)
+ifeq ($(shell echo '$(TEST_WORKERS)' | grep -Ex '[0-9]{1,3}'),)
 $(error TEST_WORKERS=$(TEST_WORKERS) is not allowed: auto (one worker per core) or a number of workers, 0 for one process)
+endif
 endif
 test: setup ## setup + ruff + pytest on every core (slow tests excluded: make test-slow)
 	$(VENV)/bin/ruff check e2m2 tests notebooks

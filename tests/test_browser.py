@@ -309,11 +309,11 @@ def wait_for(what: str, condition, timeout: float, lab: Lab | None = None, poll:
         time.sleep(poll)
 
 
-# True once the open notebook's tab is not dirty: JupyterLab clears the mark when the
-# server has answered the save, that is, when the file is written whole.
-SAVED_JS = """
+# Whether the open notebook's tab shows unsaved changes (null: no tab). JupyterLab clears the
+# mark when the server has answered the save, that is, when the file is written whole.
+TAB_DIRTY_JS = """
 const tab = document.querySelector('#jp-main-dock-panel .lm-TabBar-tab.lm-mod-current');
-return tab !== null && !tab.classList.contains('jp-mod-dirty');
+return tab === null ? null : tab.classList.contains('jp-mod-dirty');
 """
 
 # What the open notebook shows: one call, so that a poll sees one consistent state.
@@ -403,11 +403,14 @@ def run_in_lab(driver, lab: Lab, name: str) -> dict:
             "return arguments[0].complete;", image), 30, lab)
     cells = state()["cells"]
 
-    click_menu(driver, "File", "docmanager:save")  # what JupyterLab holds, as a reader saves it
     # The server writes the file in place, so a read during the save can see half of it
-    # (HTTP 400 "Unreadable Notebook"): read it once JupyterLab has the save's answer.
+    # (HTTP 400 "Unreadable Notebook"): read it once JupyterLab has the save's answer, which
+    # is when the mark of unsaved changes (there after Run All, autosave off) goes.
+    wait_for(f"{name}'s tab to mark its new outputs unsaved", lambda: driver.execute_script(
+        TAB_DIRTY_JS) is True, 30, lab)
+    click_menu(driver, "File", "docmanager:save")  # what JupyterLab holds, as a reader saves it
     wait_for(f"JupyterLab to finish saving {name}", lambda: driver.execute_script(
-        SAVED_JS), 60, lab)
+        TAB_DIRTY_JS) is False, 60, lab)
     saved = wait_for(f"{name} to be saved with its outputs", lambda: (
         nb := lab.api(f"/api/contents/{name}")["content"]) and any(
             c.get("outputs") for c in nb["cells"]) and nb, 60, lab)

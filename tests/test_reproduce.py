@@ -173,7 +173,7 @@ def test_make_test_spreads_over_the_workers_asked_for(workers, flag):
     assert dry.returncode == 0 and f'pytest -q tests -m "not slow" {flag}' in dry.stdout, dry
 
 
-@pytest.mark.parametrize("workers", ["two", "-1", "2 3", ""])
+@pytest.mark.parametrize("workers", ["two", "-1", "2 3", "", "auto 2", "2 auto", "auto auto"])
 def test_make_test_refuses_a_worker_count_it_cannot_use_in_one_line(workers):
     bad = _make("-n", "test", f"TEST_WORKERS={workers}")
     lines = bad.stderr.strip().splitlines()

@@ -225,17 +225,17 @@ def test_a_new_run_joins_its_set_only_under_the_sets_protocol(tmp_path):
     home = str(tmp_path / "set")
     quick = build_config("quick", results_dir=home)
     held = _trained_run(quick)  # results/<set>/Ant-2x4/e2m2/seed0, profile quick
-    way_out = ("and a set is one protocol; train with the set's settings (make: its PROFILE, "
-               "SEEDS and overrides) or into another results_dir")
+    way_out = ("and a set is one protocol; train with the set's settings, or into another "
+               "results_dir")
     # another profile: `make routing RESULTS=results/quick` with make's default PROFILE=paper
     assert _joins(build_config("paper", results_dir=home, seed=1)) == (
-        f"profile='paper' is not allowed in results_dir={home!r}: the set's runs were trained "
-        f"with profile='quick' (e.g. {held}), {way_out}")
+        f"profile='paper' is not allowed in results_dir={home!r}: its run {held} was trained "
+        f"with profile='quick', {way_out}")
     # the profile's budget changed for the new run only
     assert _joins(build_config("quick", results_dir=home, method="moma-td3",
                                total_steps=50_000)) == (
-        f"total_steps=50000 is not allowed in results_dir={home!r}: the set's runs were "
-        f"trained with total_steps=100000 (e.g. {held}), {way_out}")
+        f"total_steps=50000 is not allowed in results_dir={home!r}: its run {held} was "
+        f"trained with total_steps=100000, {way_out}")
     assert "reference_point=[0.0, -2000.0] is not allowed" in _joins(build_config(
         "quick", results_dir=home, seed=1, reference_point="[0, -2000]"))
     assert "precision='bf16' is not allowed" in _joins(build_config(
@@ -250,6 +250,11 @@ def test_a_new_run_joins_its_set_only_under_the_sets_protocol(tmp_path):
                                reference_point="[-1000, -1000]")) is None
     assert "profile='suite' is not allowed" in _joins(build_config(
         "suite", results_dir=home, env="HalfCheetah-2x3"))
+    # the sweep of a reference policy (`evaluate --policy zero --results-dir <set>`) is no
+    # trained run: its config has no profile
+    RunDir(tmp_path / "set" / "reference" / "Ant-2x4" / "zero").write_config(
+        {"env": "Ant-2x4", "policy": "zero"})
+    assert _joins(build_config("quick", results_dir=home, seed=5)) is None
     # a set that does not exist yet takes any protocol
     assert _joins(build_config("paper", results_dir=str(tmp_path / "new"))) is None
 

@@ -88,21 +88,22 @@ def cluster_command(profile: str, env: str, precision: str, total_steps: int, n_
 
 def few_seeds_markdown(learning: pd.DataFrame, threshold: float, objective: str,
                        run_records: Sequence[Mapping[str, Any]], profile: str,
-                       total_steps: int, set_name: str, precisions: Mapping[str, str]) -> str:
+                       budgets: Mapping[str, int], precisions: Mapping[str, str],
+                       set_name: str) -> str:
     """The set's section "Few seeds": per env, a row per method (IQM and mean of the final
     hypervolume with stratified bootstrap 95% intervals, take-off, steps to 50% and 90% of the
     final gain, the time-averaged hypervolume), then candidate against baseline: ``P(X > Y)``
     of the final hypervolume and of the AUC with intervals, and the seeds per method Welch's
     test needs to find the paper's 22% with 80% power at the spread measured here, with the
     command that trains them and their cost at this set's measured speed (``run.json``).
-    ``precisions``: each env's precision as its runs recorded (the command trains in it)."""
+    ``budgets`` and ``precisions``: each env's steps and precision as its runs recorded (the
+    command trains in them)."""
     header = ["method", "seeds", "final HV: IQM [95% CI]", "final HV: mean [95% CI]",
               f"take-off: seeds with best {objective} return > {threshold:,.0f}",
               "first take-off (median step)", "final HV of the seeds that take off (mean)",
               "steps to 50% of the final gain", "steps to 90%",
               "time-averaged HV (AUC / steps)"]
     sections = []
-    cost = fewseeds.core_hours_per_run(run_records, total_steps)
     for env, rows in learning.groupby("env", sort=True):
         lines = [f"### {env}\n", "| " + " | ".join(header) + " |",
                  "|" + "|".join(["---"] * len(header)) + "|"]
@@ -138,6 +139,7 @@ def few_seeds_markdown(learning: pd.DataFrame, threshold: float, objective: str,
                      f"{_with_interval(*poi['final_hypervolume'], form=lambda v: f'{v:.2f}')} |\n"
                      f"| P({label_c} > {label_b}), time-averaged HV | "
                      f"{_with_interval(*poi['auc'], form=lambda v: f'{v:.2f}')} |\n")
+            cost = fewseeds.core_hours_per_run(run_records, budgets[env])
             if needed is None:
                 text += ("\nSeeds for the paper's 22%: not estimable from these seeds (fewer "
                          "than 2 per method, or more than 2,000 needed).\n")
@@ -152,7 +154,7 @@ def few_seeds_markdown(learning: pd.DataFrame, threshold: float, objective: str,
                          f"**{needed} seeds per method** at the spread measured here (normal "
                          "seeds with these standard deviations, simulated). On a Slurm cluster "
                          f"(`RUNNER=ray` for Ray):\n\n```\n"
-                         + cluster_command(profile, str(env), precisions[env], total_steps,
+                         + cluster_command(profile, str(env), precisions[env], budgets[env],
                                            needed, (CANDIDATE, BASELINE), set_name)
                          + f"\n```\n\n`make plan` with the same arguments prints the cost on "
                          f"the machine it runs on{runs_cost}.\n")

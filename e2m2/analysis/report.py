@@ -564,8 +564,9 @@ def make_figures(results_dir: str | os.PathLike, env: str | None = None,
                                       curves, learning, front, objective)
         few_seeds = reliability.few_seeds_markdown(
             learning, threshold, objective, [run.read_run_json() for run in runs], profile,
-            int(metrics["step"].max()), _set_name(root),
-            {str(run.config_field("env")): str(run.config_field("precision")) for run in runs})
+            {str(env): int(step) for env, step in metrics.groupby("env")["step"].max().items()},
+            {str(run.config_field("env")): str(run.config_field("precision")) for run in runs},
+            _set_name(root))
         few_seeds = f"\n## Figure 2's seed\n\n{seed_text}\n" + claims_text + few_seeds
         document = (summary_document(summary, profile, reference_point, n_preferences,
                                      sweep_summary, sweep_preferences, curves=curves)

@@ -162,6 +162,10 @@ runs of one protocol. ``profile`` is shared by the whole set (the readers take i
 runs' configs)."""
 
 
+def _is_seed_folder(name: str) -> bool:
+    return name.startswith("seed") and name[4:].isdigit()
+
+
 def check_joins_set(configs: Sequence[Any]) -> None:
     """New runs (``RunConfig`` s of one fleet) may join their set (``results_dir``) only under
     its protocol: :data:`SET_PROTOCOL_FIELDS` as the set's other runs recorded them, the
@@ -183,19 +187,18 @@ def check_joins_set(configs: Sequence[Any]) -> None:
     own = {Path(c.run_dir()).resolve() for c in configs}
     mine = json.loads(json.dumps({k: cfg.flat()[k] for k in SET_PROTOCOL_FIELDS}))
     for folder in _runs_at_depth(root, RUN_DEPTH):
-        if folder.resolve() in own:
+        # a trained run's folder is seed<k>; `evaluate --policy` writes reference/<env>/<policy>
+        if folder.resolve() in own or not _is_seed_folder(folder.name):
             continue
-        run = RunDir(folder)
-        fields = SET_PROTOCOL_FIELDS if run.config_field("env") == cfg.env else ("profile",)
-        for name in fields:
-            theirs = json.loads(json.dumps(run.config_field(name)))
-            if theirs != mine[name]:
+        recorded = RunDir(folder).config_fields(("env",) + SET_PROTOCOL_FIELDS)
+        theirs = json.loads(json.dumps(recorded))
+        for name in SET_PROTOCOL_FIELDS if theirs["env"] == cfg.env else ("profile",):
+            if theirs[name] != mine[name]:
                 raise ConfigError(
                     f"{name}={mine[name]!r} is not allowed in results_dir="
-                    f"{os.fspath(cfg.results_dir)!r}: the set's runs were trained with "
-                    f"{name}={theirs!r} (e.g. {os.fspath(folder)}), and a set is one protocol; "
-                    "train with the set's settings (make: its PROFILE, SEEDS and overrides) or "
-                    "into another results_dir")
+                    f"{os.fspath(cfg.results_dir)!r}: its run {os.fspath(folder)} was trained "
+                    f"with {name}={theirs[name]!r}, and a set is one protocol; train with the "
+                    "set's settings, or into another results_dir")
 
 
 # --- fleets ---------------------------------------------------------------------------------

@@ -229,13 +229,22 @@ class RunDir:
         ``algorithm``); for a field of :data:`FIELDS_ADDED_LATER` that a run of an earlier
         version does not record, the default it trained with; a ResultsFileError when it is
         in neither."""
-        for scope in self._config_scopes():
-            if name in scope:
-                return scope[name]
-        if name in FIELDS_ADDED_LATER:
-            return flat_fields()[name].default
-        raise file_error(self.config, f"has no {name!r} in its \"config\"; expected every field "
-                                      "of the run's configuration")
+        return self.config_fields((name,))[name]
+
+    def config_fields(self, names: Sequence[str]) -> dict[str, Any]:
+        """:meth:`config_field` of each of ``names``, ``config.json`` read once."""
+        scopes = self._config_scopes()
+        values = {}
+        for name in names:
+            scope = next((scope for scope in scopes if name in scope), None)
+            if scope is not None:
+                values[name] = scope[name]
+            elif name in FIELDS_ADDED_LATER:
+                values[name] = flat_fields()[name].default
+            else:
+                raise file_error(self.config, f"has no {name!r} in its \"config\"; expected "
+                                              "every field of the run's configuration")
+        return values
 
     def _read(self, path: Path, schema: CsvSchema) -> pd.DataFrame:
         return read_results_csv(path, schema, self.run_key() if schema.one_run else None,
