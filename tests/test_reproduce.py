@@ -34,8 +34,10 @@ KEEP_VENV = ["-o", ".venv/.installed", "-o", ".venv/share/jupyter/kernels/e2m2/k
 
 
 def _make(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
-    # a parent make's jobserver (make test -j2) is not ours to use
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("MAKE", "MFLAGS"))}
+    # a parent make's jobserver (make test -j2) is not ours to use, nor its command line's
+    # variables, which make puts in its recipes' environment (make test TEST_WORKERS=0)
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("MAKE", "MFLAGS")) and k != "TEST_WORKERS"}
     return subprocess.run(["make", "--no-print-directory", "-C", str(REPO), *KEEP_VENV, *args],
                           capture_output=True, text=True, timeout=timeout, check=False, env=env)
 
