@@ -565,7 +565,8 @@ def make_figures(results_dir: str | os.PathLike, env: str | None = None,
         few_seeds = reliability.few_seeds_markdown(
             learning, threshold, objective, [run.read_run_json() for run in runs], profile,
             {str(env): int(step) for env, step in metrics.groupby("env")["step"].max().items()},
-            {str(run.config_field("env")): str(run.config_field("precision")) for run in runs},
+            {str(fields["env"]): str(fields["precision"])
+             for fields in (run.config_fields(("env", "precision")) for run in runs)},
             _set_name(root))
         few_seeds = f"\n## Figure 2's seed\n\n{seed_text}\n" + claims_text + few_seeds
         document = (summary_document(summary, profile, reference_point, n_preferences,

@@ -185,7 +185,7 @@ def check_joins_set(configs: Sequence[Any]) -> None:
     if not root.is_dir():
         return
     own = {Path(c.run_dir()).resolve() for c in configs}
-    mine = json.loads(json.dumps({k: cfg.flat()[k] for k in SET_PROTOCOL_FIELDS}))
+    mine = cfg.flat_json()
     for folder in _runs_at_depth(root, RUN_DEPTH):
         # a trained run's folder is seed<k>; `evaluate --policy` writes reference/<env>/<policy>
         if folder.resolve() in own or not _is_seed_folder(folder.name):
