@@ -81,6 +81,8 @@ def _one_error_line(capsys) -> str:
     (["--backend", "ray", "--seeds", "-1"], "--seeds"),
     (["--backend", "local", "--fleet-size", "abc"], "--fleet-size"),
     (["--backend", "slurm", "--slurm-time-min", "0"], "--slurm-time-min=0"),
+    (["--backend", "local", "--sweep-episodes", "0"], "--sweep-episodes=0"),
+    (["--backend", "local", "--sweep-preferences", "1"], "--sweep-preferences=1"),
 ])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys, argv, says):
     results = tmp_path / "results"
@@ -381,13 +383,15 @@ def test_the_command_line_passes_every_option_to_launch(tmp_path, monkeypatch):
                  "--methods", "e2m2,moma-td3", "--seeds", "0 1 2", "--fleet-size", "2",
                  "--precision", "bf16", "--total-steps", "1000000", "--device", "cuda",
                  "--results-dir", str(tmp_path), "--ray-address", "10.0.0.1:6379",
-                 "--ray-num-cpus", "4", "--slurm-partition", "gpu", "--slurm-time-min", "720"]) == 0
+                 "--ray-num-cpus", "4", "--slurm-partition", "gpu", "--slurm-time-min", "720",
+                 "--sweep-preferences", "50", "--sweep-episodes", "3"]) == 0
     assert seen["args"] == ("ray", "paper", "HalfCheetah-2x3", ["e2m2", "moma-td3"], [0, 1, 2],
                             str(tmp_path), 2, {"precision": "bf16", "total_steps": 1000000,
                                                "device": "cuda"})
     assert seen["kwargs"]["ray_address"] == "10.0.0.1:6379"
     assert seen["kwargs"]["ray_num_cpus"] == 4
     assert seen["kwargs"]["slurm"] == SlurmOptions(partition="gpu", time_min=720)
+    assert (seen["kwargs"]["sweep_preferences"], seen["kwargs"]["sweep_episodes"]) == (50, 3)
 
 
 def test_the_slurm_memory_and_the_fleet_check_count_the_same_replay_bytes(monkeypatch):
@@ -435,3 +439,11 @@ def test_a_suite_launch_sweeps_each_run_and_rolls_it_out_on_moma_acs_eum_weights
     again = cluster.LaunchReport("local", plans, tasks)
     cluster._sweep_and_draw(again, "suite", "Analytic-2", str(tmp_path), said.append)
     assert again.swept == []
+    # SWEEP_PREFERENCES= and SWEEP_EPISODES= through make: the sweep takes them, not the
+    # profile's 100 x 5
+    plans[0].run.sweep.unlink()
+    other = cluster.LaunchReport("local", plans, tasks)
+    cluster._sweep_and_draw(other, "suite", "Analytic-2", str(tmp_path), said.append, 7, 2)
+    assert other.swept == [plans[0].run.sweep]
+    assert len(plans[0].run.read_sweep()) == 7
+    assert any("(7 preferences x 2)" in line for line in said)

@@ -216,6 +216,30 @@ def test_plan_lists_done_and_partial_runs(tmp_path, capsys):
     assert plan.evaluation_steps(cfg, 1500) == 1
 
 
+def test_plan_takes_makes_sweep_preferences_and_episodes(tmp_path, capsys):
+    """`make plan SWEEP_PREFERENCES=20 SWEEP_EPISODES=3` passes both on, and the plan lists
+    the sweep the pipeline will run; a bad count is one line before anything is printed."""
+    dry = _make("-n", "plan", "PROFILE=suite", "SWEEP_PREFERENCES=20", "SWEEP_EPISODES=3",
+                f"RESULTS={tmp_path}")
+    assert dry.returncode == 0, dry.stderr[-2000:]
+    assert "--sweep-preferences 20 --sweep-episodes 3" in dry.stdout
+    default = _make("-n", "plan", "PROFILE=suite", f"RESULTS={tmp_path}")
+    assert "--sweep-preferences 100 --sweep-episodes 5" in default.stdout
+    run_dir = Path(build_config("smoke", method="e2m2", seed=0,
+                                results_dir=str(tmp_path)).run_dir())
+    runs.write_run_json(run_dir, {"method": "e2m2"})
+    (run_dir / "policy.pt").write_bytes(b"")
+    plan.print_plan("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path), sweep_preferences=20,
+                    sweep_episodes=3)
+    assert "e2m2  seed 0   to do: trained; sweep 20 preferences x 3 episodes" in \
+        capsys.readouterr().out
+    plan.print_plan("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
+    assert "to do: trained; sweep 10 preferences\n" in capsys.readouterr().out
+    with pytest.raises(ConfigError, match=r"^sweep_episodes=0 is not allowed: an integer >= 1$"):
+        plan.print_plan("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path), sweep_episodes=0)
+    assert capsys.readouterr().out == ""
+
+
 def test_plan_flags_a_shipped_run_without_its_sweep(tmp_path, capsys):
     run_dir = Path(build_config("smoke", method="moma-td3", seed=0,
                                 results_dir=str(tmp_path)).run_dir())
@@ -351,6 +375,10 @@ def test_the_plan_prices_each_final_rollout_by_its_preferences_and_episodes(tmp_
     assert plan.estimate_fleet_s([swept], copy_step, 100) == pytest.approx(250 + start)
     assert plan.estimate_fleet_s([dataclasses.replace(swept, eum_to_do=False)], copy_step,
                                  100) == 0.0
+    # SWEEP_EPISODES=2 prices the sweep at 100 x 2 x 1,000 = 200 s; MOMA-AC's EUM weights
+    # keep the run's own 5 episodes
+    assert plan.estimate_fleet_s([finished], copy_step, 100, 2) == pytest.approx(450 + 2 * start)
+    assert plan.estimate_fleet_s([finished], copy_step, 20, 1) == pytest.approx(270 + 2 * start)
     [paper] = plan.plan_runs("paper", "Ant-2x4", ["e2m2"], [0], str(tmp_path))
     assert not paper.eum_to_do  # no MOMA-AC row for the paper's protocol
     # what is left to do here: a swept suite run still has its EUM rollouts, but only with

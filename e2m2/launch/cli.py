@@ -399,6 +399,9 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     add_selection_arguments(parser)
     parser.add_argument("--sweep-preferences", type=int, default=None,
                         help="preferences of each final sweep (default: the profile's)")
+    parser.add_argument("--sweep-episodes", type=int, default=None,
+                        help="episodes per preference of each final sweep (default: each "
+                             "run's own)")
     parser.add_argument("--jobs", type=int, default=2,
                         help="also estimate make -jJOBS (default: 2)")
     return parser
@@ -414,7 +417,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     print_plan(args.profile, args.env, parse_words(args.methods), seeds, _set_of(args),
                sweep_preferences=args.sweep_preferences, jobs=args.jobs,
                fleet_size=args.fleet_size, precision=args.precision or None,
-               total_steps=args.total_steps, allow_slow_bf16=args.allow_slow_bf16)
+               total_steps=args.total_steps, allow_slow_bf16=args.allow_slow_bf16,
+               sweep_episodes=args.sweep_episodes)
     return EXIT_OK
 
 
@@ -428,6 +432,11 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("--device", default=None,
                         help="cpu or cuda: a cuda fleet asks Ray / Slurm for one GPU "
                              "(default: the profile's, cpu)")
+    parser.add_argument("--sweep-preferences", type=int, default=None,
+                        help="preferences of each final sweep (default: the profile's)")
+    parser.add_argument("--sweep-episodes", type=int, default=None,
+                        help="episodes per preference of each final sweep (default: the "
+                             "profile's)")
     parser.add_argument("--ray-address", default=None,
                         help="an existing Ray cluster, host:port of its head (default: "
                              "$RAY_ADDRESS, else a new local cluster on this machine)")
@@ -481,7 +490,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
         report = launch(args.backend, args.profile, args.env, parse_words(args.methods), seeds,
                         _set_of(args), args.fleet_size, overrides,
                         ray_address=args.ray_address or None, ray_num_cpus=args.ray_num_cpus,
-                        slurm=slurm)
+                        slurm=slurm, sweep_preferences=args.sweep_preferences,
+                        sweep_episodes=args.sweep_episodes)
     except LaunchError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_ERROR

@@ -344,6 +344,7 @@ def launch(backend: str, profile: str, env: str = "Ant-2x4",
            results_dir: str | None = None, fleet_size: int | None = None,
            overrides: dict[str, Any] | None = None, *, ray_address: str | None = None,
            ray_num_cpus: int | None = None, slurm: SlurmOptions | None = None,
+           sweep_preferences: int | None = None, sweep_episodes: int | None = None,
            say: Callable[[str], None] | None = None) -> LaunchReport:
     """Train every fleet of a reproduction on ``backend``, then sweep and draw here.
 
@@ -357,6 +358,8 @@ def launch(backend: str, profile: str, env: str = "Ant-2x4",
         ray_address: an existing Ray cluster (``host:port``, ``ray://host:port``, ``auto``);
             None starts a local one with ``ray_num_cpus`` CPUs (None: this machine's cores).
         slurm: the array job's options (:class:`SlurmOptions`).
+        sweep_preferences, sweep_episodes: each final sweep's preferences and episodes per
+            preference (``make``'s SWEEP_PREFERENCES, SWEEP_EPISODES); None: the profile's.
         say: where progress lines go (default: stdout).
 
     Returns:
@@ -377,6 +380,10 @@ def launch(backend: str, profile: str, env: str = "Ant-2x4",
     methods = list(methods)
     if ray_num_cpus is not None and not (isinstance(ray_num_cpus, int) and ray_num_cpus >= 1):
         raise BadInput(f"--ray-num-cpus={ray_num_cpus!r} is not allowed: an integer >= 1")
+    for flag, value, least in (("--sweep-preferences", sweep_preferences, 2),
+                               ("--sweep-episodes", sweep_episodes, 1)):
+        if value is not None and not (isinstance(value, int) and value >= least):
+            raise BadInput(f"{flag}={value!r} is not allowed: an integer >= {least}")
     if backend == "ray" and ray_address is None:
         ray_address = os.environ.get("RAY_ADDRESS") or None
     if backend != "local":  # workers may start elsewhere than this folder
@@ -419,7 +426,7 @@ def launch(backend: str, profile: str, env: str = "Ant-2x4",
                 say(f"  done: {outcome.task.name} ({states})")
             else:
                 say(f"  failed: {outcome.task.name}: {outcome.error}")
-    _sweep_and_draw(report, profile, env, results_dir, say)
+    _sweep_and_draw(report, profile, env, results_dir, say, sweep_preferences, sweep_episodes)
     return report
 
 
@@ -433,15 +440,17 @@ def _drop_stale_sweeps(plans: Sequence[RunPlan]) -> None:
 
 
 def _sweep_and_draw(report: LaunchReport, profile: str, env: str, results_dir: str,
-                    say: Callable[[str], None]) -> None:
-    """Each complete run's final sweep (unless it has one) and, under MOMA-AC's profile, its
-    rollouts on MOMA-AC's EUM weights (unless it has them), then the figures when every run of
-    the plan is complete and nothing failed."""
+                    say: Callable[[str], None], sweep_preferences: int | None = None,
+                    sweep_episodes: int | None = None) -> None:
+    """Each complete run's final sweep (``sweep_preferences`` x ``sweep_episodes``, None: the
+    profile's; unless it has one) and, under MOMA-AC's profile, its rollouts on MOMA-AC's EUM
+    weights (unless it has them), then the figures when every run of the plan is complete and
+    nothing failed."""
     from e2m2.launch.moma_ac_eum import write_eum_sweeps
     from e2m2.learn.policy import sweep_trained_run
 
-    n_preferences = PROFILE_SWEEP_PREFERENCES[profile]
-    episodes = int(PROFILE_DEFAULTS[profile].get("episodes_per_preference", 1))
+    n_preferences = sweep_preferences or PROFILE_SWEEP_PREFERENCES[profile]
+    episodes = sweep_episodes or int(PROFILE_DEFAULTS[profile].get("episodes_per_preference", 1))
     for plan in report.plans:
         run = plan.run
         eum_to_do = eum_sweep_to_do(profile, run)  # now: a retrained run dropped its file

@@ -232,11 +232,11 @@ def workable(plan: RunPlan) -> bool:
 
 
 def estimate_fleet_s(plans: Sequence[RunPlan], calibration: Calibration,
-                     sweep_preferences: int) -> float:
+                     sweep_preferences: int, sweep_episodes: int | None = None) -> float:
     """Seconds left for one fleet (its runs that are not complete train together, from their
     common resume step, each evaluated in turn), then every run's sweep (of
-    ``sweep_preferences`` x the run's episodes per preference) and, where it is to do, its
-    rollouts on MOMA-AC's EUM weights."""
+    ``sweep_preferences`` x ``sweep_episodes``, None: the run's episodes per preference) and,
+    where it is to do, its rollouts on MOMA-AC's EUM weights (the run's own episodes)."""
     training = [p for p in plans if not p.complete]
     seconds = 0.0
     if training:
@@ -255,18 +255,21 @@ def estimate_fleet_s(plans: Sequence[RunPlan], calibration: Calibration,
                     * calibration.eval_copy_step_s
                     + NOTEBOOK_START_S)
     for plan in plans:
-        rollouts = [n for n, to_do in ((sweep_preferences, not plan.swept),
-                                       (published.EUM_WEIGHTS, plan.eum_to_do)) if to_do]
-        for n_preferences in rollouts:
-            seconds += (_evaluation_points(plan.config, n_preferences)
-                        * plan.config.episodes_per_preference * _episode_limit(plan.config.env)
-                        * calibration.eval_copy_step_s + NOTEBOOK_START_S)
+        own_episodes = plan.config.episodes_per_preference
+        rollouts = [(n, episodes) for n, episodes, to_do in (
+            (sweep_preferences, sweep_episodes or own_episodes, not plan.swept),
+            (published.EUM_WEIGHTS, own_episodes, plan.eum_to_do)) if to_do]
+        for n_preferences, episodes in rollouts:
+            seconds += (_evaluation_points(plan.config, n_preferences) * episodes
+                        * _episode_limit(plan.config.env) * calibration.eval_copy_step_s
+                        + NOTEBOOK_START_S)
     return seconds
 
 
-def estimate_run_s(plan: RunPlan, calibration: Calibration, sweep_preferences: int) -> float:
+def estimate_run_s(plan: RunPlan, calibration: Calibration, sweep_preferences: int,
+                   sweep_episodes: int | None = None) -> float:
     """Seconds left for one run trained alone: :func:`estimate_fleet_s` of a fleet of one."""
-    return estimate_fleet_s([plan], calibration, sweep_preferences)
+    return estimate_fleet_s([plan], calibration, sweep_preferences, sweep_episodes)
 
 
 def fleets_of(seeds: Sequence[int], fleet_size: int | None) -> list[list[int]]:
@@ -314,7 +317,8 @@ def _figures_state(results_dir: str, profile: str, plans: Sequence[RunPlan]) -> 
 def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], results_dir: str,
                sweep_preferences: int | None = None, jobs: int = 2,
                fleet_size: int | None = None, precision: str | None = None,
-               total_steps: int | None = None, allow_slow_bf16: bool = False) -> None:
+               total_steps: int | None = None, allow_slow_bf16: bool = False,
+               sweep_episodes: int | None = None) -> None:
     """Print what ``make reproduce`` will run and an estimate of how long it will take.
 
     Args:
@@ -327,6 +331,8 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         precision: ``fp32`` or ``bf16`` (``make``'s PRECISION); None = the profile's.
         total_steps: training steps per run (``make``'s TOTAL_STEPS); None = the profile's.
         allow_slow_bf16: plan bf16 on a CPU without native bf16 (``make``'s ALLOW_SLOW_BF16).
+        sweep_episodes: episodes per preference of each final sweep (``make``'s
+            SWEEP_EPISODES); None = each run's own.
 
     Raises:
         ConfigError: an unknown profile, env, method, a bad seed or count, runs to train
@@ -338,6 +344,9 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
             isinstance(sweep_preferences, int) and sweep_preferences >= 2):
         raise ConfigError(f"sweep_preferences={sweep_preferences!r} is not allowed: an integer "
                           ">= 2")
+    if sweep_episodes is not None and not (
+            isinstance(sweep_episodes, int) and sweep_episodes >= 1):
+        raise ConfigError(f"sweep_episodes={sweep_episodes!r} is not allowed: an integer >= 1")
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ConfigError(f"jobs={jobs!r} is not allowed: an integer >= 1")
     if fleet_size is not None and not (isinstance(fleet_size, int) and fleet_size >= 1):
@@ -384,7 +393,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         if not doable:
             return None
         return estimate_fleet_s(doable, calibrations[calibration_key(method, members)],
-                                sweep_n)
+                                sweep_n, sweep_episodes)
 
     started = time.perf_counter()
     calibrations = calibrate_all(first.algorithm.precision)
@@ -415,8 +424,11 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
                       f"{' and '.join(f for _, f in missing)} with the run, or retrain it in "
                       "another RESULTS folder")
                 continue
+            episodes = sweep_episodes or plan.config.episodes_per_preference
+            sweep = f"sweep {sweep_n} preferences" + (f" x {episodes} episodes" if episodes > 1
+                                                       else "")
             if plan.complete:
-                work = (f"trained; sweep {sweep_n} preferences{eum}" if not plan.swept else
+                work = (f"trained; {sweep}{eum}" if not plan.swept else
                         f"trained and swept; roll out on MOMA-AC's {published.EUM_WEIGHTS} EUM "
                         "weights")
             else:
@@ -424,8 +436,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
                 origin = (f"resume from step {plan.resume_step:,}" if plan.resume_step else
                           "from scratch")
                 work = (f"train {cfg.total_steps:,} steps ({origin}, {cfg.n_eval_preferences} "
-                        f"preferences every {cfg.eval_every:,}), then sweep {sweep_n} "
-                        f"preferences{eum}")
+                        f"preferences every {cfg.eval_every:,}), then {sweep}{eum}")
             print(f"{name} to do: {work}")
         seconds = fleet_seconds(calibrations, method, members)
         if seconds is not None:
