@@ -329,15 +329,15 @@ def test_outer_loop_preferences_is_validated():
 def test_a_checkpoint_from_before_outer_loop_preferences_still_resumes(tmp_path):
     """``outer_loop_preferences`` is a new field: a checkpoint whose settings lack it took the
     default, so a run of the previous version resumes; another value is another run."""
-    import json
-
     from e2m2.learn.checkpoint import _check_same_settings
 
     cfg = build_config("smoke", env="Analytic-2", results_dir=str(tmp_path))
     older = cfg.flat_json()
     del older["outer_loop_preferences"]
-    _check_same_settings({"config_json": json.dumps(older)}, cfg, tmp_path / "checkpoint")
+    _check_same_settings(older, cfg, tmp_path / "checkpoint")
     other = dataclasses.replace(cfg, algorithm=dataclasses.replace(
         cfg.algorithm, outer_loop_preferences=3))
-    with pytest.raises(ConfigError, match="other settings \\(outer_loop_preferences\\)"):
-        _check_same_settings({"config_json": json.dumps(older)}, other, tmp_path / "checkpoint")
+    default = cfg.algorithm.outer_loop_preferences
+    with pytest.raises(ConfigError, match=f"other settings \\(outer_loop_preferences={default} "
+                                          "there, 3 now\\)"):
+        _check_same_settings(older, other, tmp_path / "checkpoint")

@@ -5,13 +5,16 @@ never written by two processes."""
 from __future__ import annotations
 
 import fcntl
+import json
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
 
-from e2m2.config import build_config
+from e2m2.config import ConfigError, build_config
+from e2m2.launch.plan import plan_runs
+from e2m2.learn.checkpoint import check_resume_settings
 from e2m2.envs import analytic
 from e2m2.learn.loop import RunLockedError, TrainingInterrupted, train
 from e2m2.learn.policy import load_policy
@@ -131,7 +134,35 @@ def test_resuming_with_other_settings_is_refused_naming_them(tmp_path):
     with pytest.raises(TrainingInterrupted):
         train(cfg, progress=False, stop_at_step=250)
     other = _small_ant(tmp_path, actor_lr=1e-3, total_steps=900)
-    with pytest.raises(ValueError, match=r"other settings \(actor_lr, total_steps\)"):
+    with pytest.raises(ValueError, match=r"other settings \(actor_lr=0\.0003 there, 0\.001 now; "
+                                         r"total_steps=600 there, 900 now\): resume with"):
+        train(other, progress=False)
+    # the manifest records the settings, so the refusal comes before the checkpoint is read
+    # (a damaged newest file is not even looked at) and the plan gives it before any notebook
+    folder = tmp_path / "Ant-2x4" / "e2m2" / "seed3" / "checkpoint"
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["checkpoints"][0]["settings"]["precision"] == "fp32"
+    newest = folder / manifest["checkpoints"][0]["file"]
+    intact = newest.read_bytes()
+    newest.write_bytes(b"cut short")
+    with pytest.raises(ConfigError, match=r"\(precision='fp32' there, 'bf16' now\)"):
+        train(_small_ant(tmp_path, precision="bf16", allow_slow_bf16=True), progress=False)
+    before = sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob("*"))
+    with pytest.raises(ConfigError, match=r"\(total_steps=600 there, 900 now\)"):
+        plan_runs("smoke", "Ant-2x4", ["e2m2"], [3], str(tmp_path),
+                  overrides={k: v for k, v in other.flat_json().items()
+                             if k in ("start_steps", "eval_every", "n_eval_preferences",
+                                      "checkpoint_every", "log_every", "batch_size",
+                                      "buffer_size", "hidden_sizes", "critic_hidden_sizes",
+                                      "total_steps")})
+    assert sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob("*")) == before
+    newest.write_bytes(intact)
+    # a manifest written before it recorded settings: the checkpoint's own copy still refuses
+    for entry in manifest["checkpoints"]:
+        del entry["settings"]
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    check_resume_settings(folder, other)  # nothing to check without the manifest's copy
+    with pytest.raises(ConfigError, match=r"other settings \(actor_lr=0\.0003 there"):
         train(other, progress=False)
     # a different checkpoint cadence is fine: the run resumes and completes
     assert train(_small_ant(tmp_path, checkpoint_every=100), progress=False).status == "resumed"

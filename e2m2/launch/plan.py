@@ -111,8 +111,9 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
     """The state of every (method, seed) run, the seeds grouped into fleets of
     ``fleet_size`` (None: one fleet per method), at ``precision`` and ``total_steps`` (None:
     the profile's) and with any other config fields of ``overrides``; validates the names and
-    values, and that the runs left to train share their set's protocol
-    (:func:`e2m2.runs.check_joins_set`) (ConfigError)."""
+    values, that the runs left to train share their set's protocol
+    (:func:`e2m2.runs.check_joins_set`) and that a fleet that resumes does so with its
+    checkpoint's settings (:func:`e2m2.learn.checkpoint.check_resume_settings`) (ConfigError)."""
     extra: dict[str, Any] = dict(overrides or {})
     if precision is not None:
         extra["precision"] = precision
@@ -139,6 +140,13 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
             # the incomplete runs train (and checkpoint) as one fleet, as train_fleet does
             fleet = fleet_dir([c.run_dir() for c in left], [c.seed for c in left]) if left \
                 else None
+            if fleet is not None and fleet.has_checkpoint():
+                # a resume with other settings (PRECISION=, TOTAL_STEPS=) stops here, not after
+                # the notebook has built the fleet and started reading its checkpoint
+                from e2m2.learn.checkpoint import check_resume_settings
+                from e2m2.learn.loop import fleet_settings
+
+                check_resume_settings(fleet.checkpoint_dir, fleet_settings(left))
             for cfg in cfgs:
                 run = RunDir(cfg.run_dir())
                 complete = run.is_complete()

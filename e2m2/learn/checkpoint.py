@@ -45,7 +45,9 @@ damaged)."""
 
 MANIFEST = CHECKPOINT_MANIFEST
 """The checkpoint folder's index: ``{"format", "checkpoints": [{"file", "step", "bytes",
-"sha256"}, ...]}``, newest first."""
+"sha256", "settings"}, ...]}``, newest first. ``settings`` (the flat config the checkpoint was
+made with; absent in manifests written before it) lets a resume with other settings be refused
+before gigabytes of checkpoint are read, and ``make plan`` refuse it before any notebook."""
 
 
 class CheckpointError(ConfigError):
@@ -201,7 +203,7 @@ def save_checkpoint(folder: str | Path, cfg: RunConfig | Mapping[str, Any],
                                               "checkpoints": previous[:KEPT_CHECKPOINTS]})
     atomic_torch_save(payload, path)
     entry = {"file": path.name, "step": int(step), "bytes": path.stat().st_size,
-             "sha256": _sha256(path)}
+             "sha256": _sha256(path), "settings": _settings(cfg)}
     kept = [entry, *previous][:KEPT_CHECKPOINTS]
     atomic_write_json(folder / MANIFEST, {"format": CHECKPOINT_FORMAT, "checkpoints": kept})
     names = {e["file"] for e in kept}
@@ -240,13 +242,15 @@ def load_checkpoint(folder: str | Path, cfg: RunConfig | Mapping[str, Any],
     folder = Path(folder)
     problems = []
     for entry in _manifest_entries(folder):
+        if isinstance(entry.get("settings"), Mapping):  # refused before the file is read
+            _check_same_settings(entry["settings"], cfg, folder)
         path = folder / entry["file"]
         try:
             saved = _read_verified(path, entry)
         except (OSError, ValueError) as err:
             problems.append(f"{path} ({err})")
             continue
-        _check_same_settings(saved, cfg, folder)
+        _check_same_settings(json.loads(saved["config_json"]), cfg, folder)
         try:
             for name, part in parts.items():
                 part.load_state_dict(_to_numpy(saved[name]))
@@ -273,14 +277,28 @@ def _field_defaults() -> dict[str, Any]:
     return json.loads(json.dumps(defaults))
 
 
+def check_resume_settings(folder: str | Path, cfg: RunConfig | Mapping[str, Any]) -> None:
+    """Refuse (ConfigError, naming each setting with both values) to resume the checkpoints of
+    ``folder`` with settings ``cfg`` (a run's config, or a fleet's settings) other than those
+    its newest checkpoint was made with, as recorded in the manifest; reads no checkpoint
+    file. A manifest written before the settings were recorded passes: loading checks it."""
+    for entry in _manifest_entries(Path(folder))[:1]:
+        if isinstance(entry.get("settings"), Mapping):
+            _check_same_settings(entry["settings"], cfg, Path(folder))
+
+
 def _check_same_settings(saved: Mapping[str, Any], cfg: RunConfig | Mapping[str, Any],
                          folder: Path) -> None:
-    before, now = _comparable(json.loads(saved["config_json"])), _comparable(_settings(cfg))
+    """``saved``: the flat settings a checkpoint was made with."""
+    before, now = _comparable(saved), _comparable(_settings(cfg))
     # a field added to the config after the checkpoint was written (outer_loop_preferences)
     # took its default there: a run of an earlier version resumes if it still has it
     defaults = _field_defaults()
     before.update({k: defaults[k] for k in now.keys() - before.keys() if k in defaults})
     changed = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
     if changed:
+        values = "; ".join(f"{k}={before.get(k)!r} there, {now.get(k)!r} now" for k in changed)
         raise ConfigError(f"{folder.parent} holds a checkpoint made with other settings "
-                          f"({', '.join(changed)}); use another results_dir or delete it")
+                          f"({values}): resume with the checkpoint's settings, train into "
+                          "another results_dir, or delete the checkpoint and its runs to start "
+                          "over")
