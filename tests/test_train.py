@@ -13,9 +13,9 @@ import pytest
 import torch
 
 from e2m2.config import ConfigError, build_config
+from e2m2.envs import analytic
 from e2m2.launch.plan import plan_runs
 from e2m2.learn.checkpoint import check_resume_settings
-from e2m2.envs import analytic
 from e2m2.learn.loop import RunLockedError, TrainingInterrupted, train
 from e2m2.learn.policy import load_policy
 from e2m2.metrics import expected_utility
