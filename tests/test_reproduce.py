@@ -6,6 +6,7 @@ The pipeline takes about 1-2 minutes on two cores (``make -j2``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import time
@@ -238,6 +239,34 @@ def test_plan_takes_makes_sweep_preferences_and_episodes(tmp_path, capsys):
     with pytest.raises(ConfigError, match=r"^sweep_episodes=0 is not allowed: an integer >= 1$"):
         plan.print_plan("smoke", "Ant-2x4", ["e2m2"], [0], str(tmp_path), sweep_episodes=0)
     assert capsys.readouterr().out == ""
+
+
+def test_plan_says_the_disk_the_checkpoints_need_and_warns_when_it_is_not_free(
+        tmp_path, capsys, monkeypatch):
+    """Near the end a fleet holds its kept checkpoints and writes one more, each with full
+    replay rings: Analytic-2 rows are 84 bytes, so a fleet of 2 runs x 600 rows needs
+    3 x 100,800 bytes, less what its checkpoint files take already."""
+    tiny = dict(total_steps=600, start_steps=300, eval_every=300, n_eval_preferences=3,
+                batch_size=32, buffer_size=600, checkpoint_every=200, log_every=100)
+    plans = plan.plan_runs("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path),
+                           overrides=tiny)
+    assert plan.checkpoint_disk_bytes(plans) == 3 * 2 * 600 * 84 == 302_400
+    checkpoint = tmp_path / "Analytic-2" / "e2m2" / "fleet-seeds-0-1" / "checkpoint"
+    checkpoint.mkdir(parents=True)
+    (checkpoint / "step-200.pt").write_bytes(b"x" * 2_400)
+    assert plan.checkpoint_disk_bytes(plans) == 300_000
+    done = [dataclasses.replace(p, complete=True) for p in plans]
+    assert plan.checkpoint_disk_bytes(done) == 0
+    assert plan.free_disk_bytes(tmp_path / "not" / "made") == plan.free_disk_bytes(tmp_path)
+    monkeypatch.setattr(plan, "free_disk_bytes", lambda path: 100_000)
+    plan.print_plan("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path))
+    out = capsys.readouterr().out
+    # the smoke profile's own sizes: well under 0.1 GB, more than the 100,000 bytes free
+    assert "disk: the checkpoints still need up to ~0.0 GB" in out
+    assert f"warning: {tmp_path} has 0.0 GB free but the checkpoints need ~0.0 GB" in out
+    monkeypatch.setattr(plan, "free_disk_bytes", lambda path: 10**12)
+    plan.print_plan("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path))
+    assert "warning" not in capsys.readouterr().out
 
 
 def test_plan_flags_a_shipped_run_without_its_sweep(tmp_path, capsys):

@@ -280,6 +280,42 @@ def estimate_run_s(plan: RunPlan, calibration: Calibration, sweep_preferences: i
     return estimate_fleet_s([plan], calibration, sweep_preferences, sweep_episodes)
 
 
+def checkpoint_disk_bytes(plans: Sequence[RunPlan]) -> int:
+    """Disk space the checkpoints of the runs left to train still need at their peak, near the
+    end of training: per fleet, its full replay rings (:func:`e2m2.learn.loop.
+    fleet_replay_bytes`, what a checkpoint mostly holds) in each of the kept checkpoints and
+    the one being written (:data:`e2m2.learn.checkpoint.KEPT_CHECKPOINTS` + 1), less what its
+    checkpoint files take already."""
+    from e2m2.learn.checkpoint import KEPT_CHECKPOINTS
+    from e2m2.learn.loop import fleet_replay_bytes, scenario_dims
+
+    fleets: dict[tuple[str, tuple[int, ...]], list[RunPlan]] = {}
+    for plan in plans:
+        if not plan.complete:
+            fleets.setdefault((plan.method, plan.fleet), []).append(plan)
+    dims: dict[tuple[str, Any], Any] = {}
+    needed = 0
+    for members in fleets.values():
+        cfgs = [p.config for p in members]
+        key = (cfgs[0].env, cfgs[0].observations)
+        if key not in dims:
+            dims[key] = scenario_dims(cfgs[0])
+        held = fleet_dir([c.run_dir() for c in cfgs], [c.seed for c in cfgs]).checkpoint_files()
+        needed += max(0, (KEPT_CHECKPOINTS + 1) * fleet_replay_bytes(cfgs, dims[key])
+                      - sum(f.stat().st_size for f in held))
+    return needed
+
+
+def free_disk_bytes(path: str | Path) -> int:
+    """Free bytes on the file system that holds ``path`` (or its nearest existing parent)."""
+    import shutil
+
+    here = Path(path).absolute()
+    while not here.exists():
+        here = here.parent
+    return shutil.disk_usage(here).free
+
+
 def fleets_of(seeds: Sequence[int], fleet_size: int | None) -> list[list[int]]:
     """The seeds in fleets of ``fleet_size`` (None: one fleet), as ``make reproduce`` groups
     them."""
@@ -455,6 +491,16 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
 
     print(f"  figures + summary        {_figures_state(results_dir, profile, plans)} "
           f"({Path(results_dir) / FIGURES_DIR}, {SUMMARY_CSV}, {SUMMARY_MD})")
+
+    disk, free = checkpoint_disk_bytes(plans), free_disk_bytes(results_dir)
+    if disk:
+        print(f"  disk: the checkpoints still need up to ~{disk / 1e9:.1f} GB near the end of "
+              "training (full replay rings in each fleet's kept checkpoints and the one being "
+              f"written); {free / 1e9:.1f} GB free under {results_dir}")
+        if disk > free:
+            print(f"warning: {results_dir} has {free / 1e9:.1f} GB free but the checkpoints "
+                  f"need ~{disk / 1e9:.1f} GB: free space or train into another RESULTS=; a "
+                  "full disk stops a run at a checkpoint (the previous one stays usable)")
 
     figures_s = NOTEBOOK_START_S + 5.0
     if not estimates:
