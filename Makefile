@@ -153,7 +153,7 @@ reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) $(EUM_FILES) $(ROUTING_FILES) $
 else
 reproduce: | $(STAMP) $(KERNEL)
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick, suite or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
-	$(PY) -m e2m2 launch --backend $(RUNNER) --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) --sweep-preferences $(SWEEP_PREFERENCES) --sweep-episodes $(SWEEP_EPISODES) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(ALLOW_SLOW_BF16),--allow-slow-bf16) $(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS)) $(LAUNCH_ARGS)
+	$(PY) -m e2m2 launch --backend $(RUNNER) --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(ALLOW_SLOW_BF16),--allow-slow-bf16) $(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS)) --sweep-preferences $(SWEEP_PREFERENCES) --sweep-episodes $(SWEEP_EPISODES) $(LAUNCH_ARGS)
 	@mkdir -p $(EXECUTED)
 	$(if $(ROUTING_FILES),$(ROUTING_CMD))
 	$(if $(SHIFT_FILES),$(SHIFT_CMD))
@@ -161,7 +161,7 @@ endif
 
 plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
 	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
-	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) --sweep-preferences $(SWEEP_PREFERENCES) --sweep-episodes $(SWEEP_EPISODES) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(ALLOW_SLOW_BF16),--allow-slow-bf16)
+	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(ALLOW_SLOW_BF16),--allow-slow-bf16) --sweep-preferences $(SWEEP_PREFERENCES) --sweep-episodes $(SWEEP_EPISODES)
 
 # Each method's seeds train as fleets of FLEET_SIZE runs (default: all of them, one fleet per
 # method, so `make -j2` keeps one fleet per core); FLEET_SIZE=1 trains run by run. A fleet is

@@ -257,16 +257,57 @@ def test_plan_says_the_disk_the_checkpoints_need_and_warns_when_it_is_not_free(
     assert plan.checkpoint_disk_bytes(plans) == 300_000
     done = [dataclasses.replace(p, complete=True) for p in plans]
     assert plan.checkpoint_disk_bytes(done) == 0
-    assert plan.free_disk_bytes(tmp_path / "not" / "made") == plan.free_disk_bytes(tmp_path)
-    monkeypatch.setattr(plan, "free_disk_bytes", lambda path: 100_000)
-    plan.print_plan("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path))
+    import shutil
+
+    asked = []
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: asked.append(path) or
+                        shutil._ntuple_diskusage(10**9, 0, 100_000))
+    assert plan.free_disk_bytes(tmp_path / "not" / "made") == 100_000
+    assert asked == [tmp_path]  # the nearest folder that exists
+    plan.print_plan("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path), sweep_episodes=1)
     out = capsys.readouterr().out
-    # the smoke profile's own sizes: well under 0.1 GB, more than the 100,000 bytes free
-    assert "disk: the checkpoints still need up to ~0.0 GB" in out
-    assert f"warning: {tmp_path} has 0.0 GB free but the checkpoints need ~0.0 GB" in out
+    # the smoke profile's own sizes: 2 runs x 3 x capacity x 84 bytes - 2,400 > 100 kB free
+    need = plan.checkpoint_disk_bytes(plan.plan_runs("smoke", "Analytic-2", ["e2m2"], [0, 1],
+                                                     str(tmp_path)))
+    assert need > 100_000
+    assert f"disk: the checkpoints still need up to ~{plan.format_bytes(need)} near" in out
+    assert (f"warning: {tmp_path} has 100 kB free but the checkpoints need "
+            f"~{plan.format_bytes(need)}: free space") in out
     monkeypatch.setattr(plan, "free_disk_bytes", lambda path: 10**12)
     plan.print_plan("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path))
     assert "warning" not in capsys.readouterr().out
+    assert [plan.format_bytes(x) for x in (35.9e9, 302_400, 999_999, 512)] == [
+        "35.9 GB", "302 kB", "1000 kB", "512 B"]
+
+
+def test_plan_resumes_a_fleet_with_its_checkpoints_settings_and_refuses_others(tmp_path):
+    """A fleet's checkpoint is made with the fleet's settings (seed: the list of seeds): the
+    plan lets the same fleet resume (with or without ALLOW_SLOW_BF16, which changes no number)
+    and stops another precision in one line naming both values, writing nothing."""
+    from e2m2.learn.loop import TrainingInterrupted, train_fleet
+
+    tiny = dict(total_steps=600, start_steps=300, eval_every=300, n_eval_preferences=3,
+                batch_size=32, buffer_size=600, hidden_sizes=(16, 16),
+                critic_hidden_sizes=(16, 16), checkpoint_every=200, log_every=100)
+    cfgs = [build_config("smoke", env="Analytic-2", method="e2m2", seed=s,
+                         results_dir=str(tmp_path), **tiny) for s in (0, 1)]
+    with pytest.raises(TrainingInterrupted):
+        train_fleet(cfgs, progress=False, stop_at_step=250)
+    for extra in ({}, {"allow_slow_bf16": True}):
+        plans = plan.plan_runs("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path),
+                               overrides={**tiny, **extra})
+        assert [p.resume_step for p in plans] == [250, 250]  # the interrupted checkpoint
+    before = sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob("*"))
+    with pytest.raises(ConfigError, match=r"other settings \(precision='fp32' there, 'bf16' "
+                                          r"now\): resume with the checkpoint's settings"):
+        plan.plan_runs("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path),
+                       precision="bf16", overrides={**tiny, "allow_slow_bf16": True})
+    assert sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob("*")) == before
+    # a fleet killed while writing its runs' run.json files resumes whole, as training does
+    runs.write_run_json(cfgs[0].run_dir(), {"method": "e2m2"})
+    plans = plan.plan_runs("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path),
+                           overrides=tiny)
+    assert [(p.complete, p.resume_step) for p in plans] == [(False, 250), (False, 250)]
 
 
 def test_plan_flags_a_shipped_run_without_its_sweep(tmp_path, capsys):

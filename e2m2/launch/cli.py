@@ -400,8 +400,8 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     parser.add_argument("--sweep-preferences", type=int, default=None,
                         help="preferences of each final sweep (default: the profile's)")
     parser.add_argument("--sweep-episodes", type=int, default=None,
-                        help="episodes per preference of each final sweep (default: each "
-                             "run's own)")
+                        help="episodes per preference of each final sweep (default: the "
+                             "profile's)")
     parser.add_argument("--jobs", type=int, default=2,
                         help="also estimate make -jJOBS (default: 2)")
     return parser

@@ -137,19 +137,23 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
             # make runs the plan before any notebook: a run that cannot join its set stops
             # here, before papermill writes an executed notebook into the set
             check_joins_set(left)
-            # the incomplete runs train (and checkpoint) as one fleet, as train_fleet does
-            fleet = fleet_dir([c.run_dir() for c in left], [c.seed for c in left]) if left \
-                else None
+            # the incomplete runs train (and checkpoint) as one fleet, as train_fleet does; a
+            # fleet killed while writing its runs' run.json files resumes whole
+            whole = len(cfgs) > 1 and fleet_dir([c.run_dir() for c in cfgs],
+                                                [c.seed for c in cfgs]).has_checkpoint()
+            training = cfgs if whole else left
+            fleet = fleet_dir([c.run_dir() for c in training],
+                              [c.seed for c in training]) if training else None
             if fleet is not None and fleet.has_checkpoint():
                 # a resume with other settings (PRECISION=, TOTAL_STEPS=) stops here, not after
                 # the notebook has built the fleet and started reading its checkpoint
                 from e2m2.learn.checkpoint import check_resume_settings
                 from e2m2.learn.loop import fleet_settings
 
-                check_resume_settings(fleet.checkpoint_dir, fleet_settings(left))
+                check_resume_settings(fleet.checkpoint_dir, fleet_settings(training))
             for cfg in cfgs:
                 run = RunDir(cfg.run_dir())
-                complete = run.is_complete()
+                complete = run.is_complete() and not whole
                 resume = 0
                 if not complete and fleet is not None and fleet.has_checkpoint():
                     resume = _resume_step(fleet, run)
@@ -335,6 +339,16 @@ def _episode_limit(env: str) -> int:
     return get_scenario(env).max_episode_steps
 
 
+def format_bytes(size: float) -> str:
+    """``35.9 GB``, ``302 kB``, ``512 B`` (decimal units; tenths of a GB)."""
+    if size >= 1e9:
+        return f"{size / 1e9:.1f} GB"
+    for unit, scale in (("MB", 1e6), ("kB", 1e3)):
+        if size >= scale:
+            return f"{size / scale:.0f} {unit}"
+    return f"{size:.0f} B"
+
+
 def format_duration(seconds: float) -> str:
     """``45 s``, ``12 min``, ``3.4 h``."""
     if seconds < 90:
@@ -376,7 +390,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         total_steps: training steps per run (``make``'s TOTAL_STEPS); None = the profile's.
         allow_slow_bf16: plan bf16 on a CPU without native bf16 (``make``'s ALLOW_SLOW_BF16).
         sweep_episodes: episodes per preference of each final sweep (``make``'s
-            SWEEP_EPISODES); None = each run's own.
+            SWEEP_EPISODES); None = the profile's (each run's own).
 
     Raises:
         ConfigError: an unknown profile, env, method, a bad seed or count, runs to train
@@ -494,12 +508,12 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
 
     disk, free = checkpoint_disk_bytes(plans), free_disk_bytes(results_dir)
     if disk:
-        print(f"  disk: the checkpoints still need up to ~{disk / 1e9:.1f} GB near the end of "
+        print(f"  disk: the checkpoints still need up to ~{format_bytes(disk)} near the end of "
               "training (full replay rings in each fleet's kept checkpoints and the one being "
-              f"written); {free / 1e9:.1f} GB free under {results_dir}")
+              f"written); {format_bytes(free)} free under {results_dir}")
         if disk > free:
-            print(f"warning: {results_dir} has {free / 1e9:.1f} GB free but the checkpoints "
-                  f"need ~{disk / 1e9:.1f} GB: free space or train into another RESULTS=; a "
+            print(f"warning: {results_dir} has {format_bytes(free)} free but the checkpoints "
+                  f"need ~{format_bytes(disk)}: free space or train into another RESULTS=; a "
                   "full disk stops a run at a checkpoint (the previous one stays usable)")
 
     figures_s = NOTEBOOK_START_S + 5.0
