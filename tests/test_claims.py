@@ -56,6 +56,44 @@ def test_gap_early_and_persistent_and_faster():
     assert claims.claim_faster(mixed, 2)["verdict"] == "cannot tell with 2 seeds"
 
 
+def _speed_and_end(steps_c, steps_b, final_c, final_b):
+    """A learning table of 5 + 5 runs: steps to 50% (half of the 90%), 90%, AUC, final HV."""
+    table = pd.DataFrame({"method": ["e2m2"] * len(steps_c) + ["moma-td3"] * len(steps_b),
+                          "steps_to_90pct": steps_c + steps_b,
+                          "final_hypervolume": final_c + final_b})
+    return table.assign(steps_to_50pct=table["steps_to_90pct"] / 2,
+                        auc=table["final_hypervolume"] / 2)
+
+
+def test_faster_and_higher_on_hand_decided_cases():
+    sooner, later = [100e3, 150e3, 200e3, 250e3, 280e3], [300e3, 350e3, 400e3, 450e3, 500e3]
+    high, low = [6.0, 7.0, 8.0, 9.0, 10.0], [1.0, 2.0, 3.0, 4.0, 5.0]
+    both = claims.faster_and_higher(_speed_and_end(sooner, later, high, low), 5)
+    assert (both["faster_verdict"], both["higher_verdict"], both["answer"]) == (
+        "holds", "holds", "both")
+    # complete separation of 5 against 5: P = 1 [1, 1], exact two-sided p = 2 / 252
+    assert both["higher"] == "final HV +166.7% (means); P(E2M2 higher) 1.00 [1.00, 1.00], " \
+        "rank test p = 0.01"
+    assert both["steps"] == ("50% of the gain 98k vs 200k; 90% 196k vs 400k; time-averaged HV "
+                             "4.00e0 vs 1.50e0")
+    assert claims.faster_and_higher(_speed_and_end(sooner, later, low, high), 5)["answer"] == \
+        "learns faster only (ends lower)"
+    assert claims.faster_and_higher(_speed_and_end(later, sooner, high, low), 5)["answer"] == \
+        "ends higher only (learns slower)"
+    assert claims.faster_and_higher(_speed_and_end(later, sooner, low, high), 5)["answer"] == \
+        "neither (slower and lower)"
+    mixed_end = [6.0, 2.0, 8.0, 4.0, 10.0]
+    one = claims.faster_and_higher(_speed_and_end(sooner, later, mixed_end, low), 5)
+    assert one["higher_verdict"] == "cannot tell with 5 seeds"
+    assert one["answer"] == "learns faster; the other cannot be told with 5 seeds"
+    # 3 against 3 ordered one way: the rank test's smallest p is 0.1, so nothing is shown,
+    # and the answer gives the means' directions
+    three = claims.faster_and_higher(_speed_and_end(sooner[:3], later[:3], low[:3],
+                                                    high[:3]), 3)
+    assert three["answer"] == "neither can be told with 3 seeds (E2M2's means: sooner, lower)"
+    assert claims.ends_higher(_speed_and_end([], later, [], low), 5)["why"] == "one method only"
+
+
 def test_rank_test_p_is_the_exact_mann_whitney_p():
     # complete separation: 2 of the C(6, 3) = 20 orderings are as extreme (two-sided), 2 of
     # C(10, 5) = 252 at 5 against 5

@@ -508,3 +508,24 @@ def test_the_eum_gap_takes_moma_acs_50_weights_where_the_runs_have_them():
     partial = published_markdown([("suite", protocol, summary)], grid, weights.iloc[:2])
     assert "| 2,242 ± 329 (2 seeds) | 2,700 ± 500 | 4.45e+06 ± 3.00e+05 | +276 (t = +1.1) (2 " \
         "seeds) |" in partial
+
+
+def test_the_sets_say_whether_e2m2_learns_faster_and_ends_higher(tiny_set):
+    """A row per (set, env) with both methods, from the runs' own metrics: the final HV
+    difference of the means as the last evaluation gives it, and with one seed per method
+    nothing can be shown."""
+    from e2m2.analysis.sets import faster_higher_markdown, faster_higher_rows
+    from e2m2.runs import load_results
+
+    [row] = faster_higher_rows(tiny_set, "tiny")
+    metrics, _ = load_results(tiny_set, complete_only=True)
+    final = metrics.sort_values("step").groupby("method")["hypervolume"].last()
+    change = final["e2m2"] / final["moma-td3"] - 1
+    assert (row["set"], row["env"], row["seeds"]) == ("tiny", "Analytic-2", "1 and 1")
+    assert row["higher"].startswith(f"final HV {change:+.1%} (means); P(E2M2 higher) ")
+    assert row["higher_verdict"] == row["faster_verdict"] == "cannot tell with 1 seeds"
+    assert row["answer"].startswith("neither can be told with 1 seeds")
+    text = faster_higher_markdown([row])
+    assert text.startswith("\n## Learns faster, ends higher?\n")
+    assert f"| `tiny` | Analytic-2 | 1 and 1 | {row['steps']} |" in text
+    assert faster_higher_markdown([]) == ""

@@ -155,6 +155,81 @@ def claim_faster(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
                                                           else "below") + " 1/2"}
 
 
+def ends_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
+    """Does E2M2 end higher: P(E2M2 > MOMA-TD3) of each run's final hypervolume (last
+    training evaluation) with its bootstrap interval, and the rank test."""
+    cand, base = _values(learning, CANDIDATE, "final_hypervolume"), _values(
+        learning, BASELINE, "final_hypervolume")
+    if cand.size == 0 or base.size == 0:
+        return {"measured": "n/a", "verdict": _unclear(n_seeds), "why": "one method only"}
+    poi = fewseeds.improvement_probability_interval([cand], [base])
+    measured = (f"final HV {cand.mean() / base.mean() - 1:+.1%} (means); P(E2M2 higher) "
+                f"{_interval(*poi)}, rank test p = {_p(rank_test_p(cand, base))}")
+    verdict = _from_probability(poi, cand, base)
+    if verdict is None:
+        return {"measured": measured, "verdict": _unclear(n_seeds),
+                "why": "the seeds do not separate: the interval of P(E2M2 higher) includes "
+                       "1/2 or the rank test's p >= 0.05"}
+    return {"measured": measured, "verdict": verdict,
+            "why": "the interval of P(E2M2 higher) is " + ("above" if verdict == HOLDS
+                                                          else "below") + " 1/2"}
+
+
+def faster_and_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
+    """Whether E2M2 learns faster (:func:`claim_faster`: steps to 90% of the final gain) and
+    whether it ends higher (:func:`ends_higher`), and the two together: ``faster``, ``higher``
+    (each ``measured`` and ``verdict``), ``steps`` (the mean steps to 50% and 90% of the
+    final gain and the time-averaged HV per method) and ``answer``: "both", "learns faster
+    only", "ends higher only", "neither" (each shown, or its opposite shown), or what
+    cannot be told with these seeds."""
+    faster, higher = claim_faster(learning, n_seeds), ends_higher(learning, n_seeds)
+
+    def mean_of(method: str, column: str) -> float:
+        values = _values(learning, method, column)
+        return float(values.mean()) if values.size else math.nan
+
+    def kilo(value: float) -> str:
+        return f"{value / 1000:,.0f}k" if math.isfinite(value) else "n/a"
+
+    def scientific(value: float) -> str:
+        return f"{value:.2e}".replace("e+0", "e").replace("e+", "e")
+
+    steps = "; ".join(
+        f"{label} {kilo(mean_of(CANDIDATE, column))} vs {kilo(mean_of(BASELINE, column))}"
+        for label, column in (("50% of the gain", "steps_to_50pct"),
+                              ("90%", "steps_to_90pct"))) + (
+        f"; time-averaged HV {scientific(mean_of(CANDIDATE, 'auc'))} vs "
+        f"{scientific(mean_of(BASELINE, 'auc'))}")
+    sooner = mean_of(CANDIDATE, "steps_to_90pct") - mean_of(BASELINE, "steps_to_90pct")
+    above = mean_of(CANDIDATE, "final_hypervolume") - mean_of(BASELINE, "final_hypervolume")
+    directions = []
+    if math.isfinite(sooner):
+        directions.append("sooner" if sooner < 0 else "later" if sooner > 0 else "as soon")
+    if math.isfinite(above):
+        directions.append("higher" if above > 0 else "lower" if above < 0 else "as high")
+    means = ", ".join(directions)
+    known = {faster["verdict"], higher["verdict"]} <= {HOLDS, FAILS}
+    if faster["verdict"] == HOLDS and higher["verdict"] == HOLDS:
+        answer = "both"
+    elif known:
+        answer = {(HOLDS, FAILS): "learns faster only (ends lower)",
+                  (FAILS, HOLDS): "ends higher only (learns slower)",
+                  (FAILS, FAILS): "neither (slower and lower)"}[
+            (faster["verdict"], higher["verdict"])]
+    elif HOLDS in (faster["verdict"], higher["verdict"]):
+        shown = "learns faster" if faster["verdict"] == HOLDS else "ends higher"
+        answer = f"{shown}; the other cannot be told with {n_seeds} seeds"
+    elif FAILS in (faster["verdict"], higher["verdict"]):
+        shown = "learns slower" if faster["verdict"] == FAILS else "ends lower"
+        answer = f"{shown}; the other cannot be told with {n_seeds} seeds"
+    else:
+        answer = f"neither can be told with {n_seeds} seeds" + (
+            f" (E2M2's means: {means})" if means else "")
+    return {"faster": faster["measured"], "faster_verdict": faster["verdict"],
+            "higher": higher["measured"], "higher_verdict": higher["verdict"],
+            "steps": steps, "answer": answer}
+
+
 def claim_front(front_row: Mapping[str, Any], base_row: Mapping[str, Any],
                 best_returns: Mapping[str, np.ndarray], objective: str,
                 n_seeds: int) -> dict[str, str]:

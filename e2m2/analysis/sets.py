@@ -2,7 +2,8 @@
 
 :func:`sets_document` tabulates every set under a results folder (a folder with a
 ``summary.md``) in MOMA-AC's format, with its protocol and commit, each set's E2M2 vs MOMA-TD3
-comparison, every set as a task (:func:`e2m2.analysis.reliability.aggregate_markdown`) and
+comparison, whether E2M2 learns faster and ends higher per set (:func:`faster_higher_markdown`),
+every set as a task (:func:`e2m2.analysis.reliability.aggregate_markdown`) and
 MOMA-AC's published MOMA-TD3 beside the suite's rows (:func:`published_markdown`);
 :func:`write_sets_document` writes it with the sets' performance profile. Never imports torch.
 """
@@ -17,7 +18,7 @@ from typing import Any
 
 import pandas as pd
 
-from e2m2.analysis import plots, plots_reliability, published, reliability
+from e2m2.analysis import claims, plots, plots_reliability, published, reliability
 from e2m2.analysis.report import (
     FIGURES_DIR,
     MOMA_METRICS,
@@ -30,7 +31,7 @@ from e2m2.analysis.report import (
 from e2m2.analysis.stats import relative_change, sample_std
 from e2m2.config import PROFILE_SEEDS, PROFILE_SWEEP_PREFERENCES, ConfigError
 from e2m2.io import atomic_write_text
-from e2m2.methods import BASELINE, METHOD_SPECS, method_style
+from e2m2.methods import BASELINE, CANDIDATE, METHOD_SPECS, method_style
 from e2m2.runs import (
     CONFIG_FILE,
     RUN_FILE,
@@ -80,6 +81,47 @@ def sets_task_scores(results_dir: str | os.PathLike) -> dict[str, dict[str, Any]
         for env, scores in reliability.task_scores(metrics).items():
             tasks[f"{folder.relative_to(root).as_posix()}/{env}"] = scores
     return tasks
+
+
+def faster_higher_rows(folder: str | os.PathLike, name: str) -> list[dict[str, str]]:
+    """Per env of the set at ``folder`` that ran both E2M2 and the matched MOMA-TD3, from its
+    complete runs: whether E2M2 learns faster and whether it ends higher
+    (:func:`e2m2.analysis.claims.faster_and_higher`), with ``set``, ``env`` and ``seeds``."""
+    metrics, evaluations = load_results(folder, complete_only=True)
+    rows = []
+    for env, env_metrics in metrics.groupby("env", sort=True):
+        counts = env_metrics.groupby("method")["seed"].nunique()
+        if CANDIDATE not in counts or BASELINE not in counts:
+            continue
+        learning, _, _ = reliability.set_learning(
+            env_metrics, evaluations[evaluations["env"] == env])
+        n_seeds = int(min(counts[CANDIDATE], counts[BASELINE]))
+        rows.append({"set": name, "env": str(env),
+                     "seeds": f"{counts[CANDIDATE]} and {counts[BASELINE]}",
+                     **claims.faster_and_higher(learning, n_seeds)})
+    return rows
+
+
+def faster_higher_markdown(rows: Sequence[Mapping[str, str]]) -> str:
+    """The section "Learns faster, ends higher?" of ``results/README.md``: a row per (set,
+    env) of :func:`faster_higher_rows`; empty without rows."""
+    if not rows:
+        return ""
+    lines = ["| set | env | seeds (E2M2 and MOMA-TD3) | mean steps to 50% / 90% of the final "
+             "gain, time-averaged HV (E2M2 vs MOMA-TD3) | learns faster? | ends higher? | "
+             "so |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| `{r['set']}` | {r['env']} | {r['seeds']} | {r['steps']} | "
+              f"**{r['faster_verdict']}**: {r['faster']} | **{r['higher_verdict']}**: "
+              f"{r['higher']} | {r['answer']} |" for r in rows]
+    return ("\n## Learns faster, ends higher?\n\nPer set and env that ran both methods, from "
+            "its complete runs: \"learns faster\" holds when E2M2 needs fewer steps to 90% of "
+            "each run's final gain over its first evaluation, \"ends higher\" when its final "
+            "hypervolume (last training evaluation) is higher; each holds, or its opposite is "
+            "shown, only when the 95% bootstrap interval of P(E2M2 better) excludes 1/2 and a "
+            "two-sided Mann-Whitney test gives p < 0.05 (3 seeds per method can never reach "
+            "that: its smallest p is 0.1). The steps to 50% and the time-averaged HV (the "
+            "area under the curve over the steps) are given beside them.\n\n"
+            + "\n".join(lines) + "\n")
 
 
 # --- MOMA-AC's published MOMA-TD3 beside this project's suite sets ------------------------------
@@ -477,6 +519,7 @@ def sets_document(results_dir: str | os.PathLike) -> str:
               *(label for _, label in MOMA_METRICS)]
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
     protocols, comparisons, suite_sets, grids, weight_frames = [], [], [], [], []
+    faster_higher: list[dict[str, str]] = []
     for folder in sets:
         commit = set_provenance(folder)
         name = folder.relative_to(root).as_posix()
@@ -509,6 +552,7 @@ def sets_document(results_dir: str | os.PathLike) -> str:
             text = comparison_markdown(summary)
             if text:
                 comparisons.append(f"### `{name}`\n\n{text.replace('### ', '#### ')}")
+        faster_higher += faster_higher_rows(folder, name)
     document = ("# Shipped results\n\nEvery set under `results/` (a folder with a "
                 "`summary.md`), written by `python -m e2m2 sets`. Final metrics at the last "
                 "training evaluation, mean ± std over seeds (MOMA-AC's format; HV in "
@@ -517,6 +561,7 @@ def sets_document(results_dir: str | os.PathLike) -> str:
     if comparisons:
         document += "\n## E2M2 against the parameter-matched MOMA-TD3\n\n" + "\n".join(
             comparisons)
+    document += faster_higher_markdown(faster_higher)
     aggregate = reliability.aggregate_markdown(sets_task_scores(root))
     if aggregate:
         document += (aggregate + f"\n![Performance profile of every set as a task]"
