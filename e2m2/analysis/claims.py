@@ -145,14 +145,21 @@ def claim_faster(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
     measured = (f"steps to 90% of the final gain: E2M2 {cand.mean() / 1000:,.0f}k, MOMA-TD3 "
                 f"{base.mean() / 1000:,.0f}k (means over the {cand.size} and {base.size} "
                 f"seeds that gained); P(E2M2 sooner) {_interval(*poi)}")
-    verdict = _from_probability(poi, -cand, -base)
+    return _probability_claim(poi, -cand, -base, measured, "sooner", n_seeds)
+
+
+def _probability_claim(poi: tuple[float, float, float], x: np.ndarray, y: np.ndarray,
+                       measured: str, better: str, n_seeds: int) -> dict[str, str]:
+    """A claim decided by P(X > Y) (:func:`_from_probability`), ``better`` naming what X > Y
+    means for E2M2 ("sooner", "higher")."""
+    verdict = _from_probability(poi, x, y)
     if verdict is None:
         return {"measured": measured, "verdict": _unclear(n_seeds),
-                "why": "the seeds do not separate: the interval of P(E2M2 sooner) includes "
+                "why": f"the seeds do not separate: the interval of P(E2M2 {better}) includes "
                        "1/2 or the rank test's p >= 0.05"}
     return {"measured": measured, "verdict": verdict,
-            "why": "the interval of P(E2M2 sooner) is " + ("above" if verdict == HOLDS
-                                                          else "below") + " 1/2"}
+            "why": f"the interval of P(E2M2 {better}) is " + ("above" if verdict == HOLDS
+                                                             else "below") + " 1/2"}
 
 
 def ends_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
@@ -165,14 +172,7 @@ def ends_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
     poi = fewseeds.improvement_probability_interval([cand], [base])
     measured = (f"final HV {cand.mean() / base.mean() - 1:+.1%} (means); P(E2M2 higher) "
                 f"{_interval(*poi)}, rank test p = {_p(rank_test_p(cand, base))}")
-    verdict = _from_probability(poi, cand, base)
-    if verdict is None:
-        return {"measured": measured, "verdict": _unclear(n_seeds),
-                "why": "the seeds do not separate: the interval of P(E2M2 higher) includes "
-                       "1/2 or the rank test's p >= 0.05"}
-    return {"measured": measured, "verdict": verdict,
-            "why": "the interval of P(E2M2 higher) is " + ("above" if verdict == HOLDS
-                                                          else "below") + " 1/2"}
+    return _probability_claim(poi, cand, base, measured, "higher", n_seeds)
 
 
 def faster_and_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
