@@ -287,6 +287,11 @@ def test_make_figures_writes_images_and_the_summary(tmp_path):
     assert "## Few seeds: robust statistics, take-off and speed of learning" in text
     assert "## What the final fronts are made of" in text
     assert "Figure 2 shows seed 0: the smallest seed every method ran" in text
+    # mean final HV 10 against 6; 2 seeds per method cannot pass the rank test (p >= 1/3)
+    assert ("**Does E2M2 learn faster, and does it end higher?** Neither can be told with 2 "
+            "seeds") in text
+    assert "Ends higher: cannot tell with 2 seeds (final HV +66.7% (means); P(E2M2 higher) " \
+        in text
     assert not list(root.rglob(".*.tmp"))  # atomic writes leave no temporary files
 
     # the files are reproducible: drawing again gives the same bytes

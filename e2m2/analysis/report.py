@@ -435,10 +435,13 @@ def _claims_section(root: Path, env: str, summary: pd.DataFrame, front_summary: 
     best_returns = {m: best.loc[m].to_numpy(dtype=float) for m in (CANDIDATE, BASELINE)}
     weights_file = root / f"routing_{env}_weights.csv"
     weights = pd.read_csv(weights_file) if weights_file.is_file() else None
+    env_learning = learning[learning["env"] == env]
     table = claims.claims_table(summary[summary["env"] == env],
                                 front_summary[front_summary["env"] == env], curves,
-                                learning[learning["env"] == env], best_returns, objective,
-                                weights)
+                                env_learning, best_returns, objective, weights)
+    counts = env_learning.groupby("method")["seed"].nunique()
+    both = claims.faster_and_higher(env_learning, int(min(counts[CANDIDATE],
+                                                          counts[BASELINE])))
     return ("\n## The paper's claims against this set\n\n"
             "Verdicts: holds / does not hold only where a test separates the methods at these "
             "seeds (Welch p < 0.05, or a probability of improvement whose 95% interval excludes "
@@ -446,7 +449,11 @@ def _claims_section(root: Path, env: str, summary: pd.DataFrame, front_summary: 
             "reach); otherwise cannot tell. HV: last training evaluation; fronts: "
             + ("the final policies' sweeps" if front_summary is not summary
                else "the last training evaluation") + ".\n\n"
-            + claims.claims_markdown(table, env))
+            + claims.claims_markdown(table, env)
+            + f"\n**Does E2M2 learn faster, and does it end higher?** "
+              f"{both['answer'][0].upper()}{both['answer'][1:]}. Learns "
+              f"faster: {both['faster_verdict']} ({both['faster']}). Ends higher: "
+              f"{both['higher_verdict']} ({both['higher']}). Beside them: {both['steps']}.\n")
 
 
 def _set_name(root: str | os.PathLike) -> str:
