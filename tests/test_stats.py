@@ -523,8 +523,8 @@ def test_the_sets_say_whether_e2m2_learns_faster_and_ends_higher(tiny_set):
     change = final["e2m2"] / final["moma-td3"] - 1
     assert (row["set"], row["env"], row["seeds"]) == ("tiny", "Analytic-2", "1 and 1")
     assert row["higher"].startswith(f"final HV {change:+.1%} (means); P(E2M2 higher) ")
-    assert row["higher_verdict"] == row["faster_verdict"] == "cannot tell with 1 seeds"
-    assert row["answer"].startswith("neither can be told with 1 seeds")
+    assert row["higher_verdict"] == row["faster_verdict"] == "cannot tell with 1 seed"
+    assert row["answer"].startswith("neither can be told with 1 seed")
     text = faster_higher_markdown([row])
     assert text.startswith("\n## Learns faster, ends higher?\n")
     assert f"| `tiny` | Analytic-2 | 1 and 1 | {row['steps']} |" in text

@@ -31,8 +31,12 @@ EARLY_SHARE = 0.25
 """The gap "emerges early" when E2M2's mean leads from this share of the budget on."""
 
 
+def _seeds(n_seeds: int) -> str:
+    return f"{n_seeds} seed" + ("" if n_seeds == 1 else "s")
+
+
 def _unclear(n_seeds: int) -> str:
-    return f"{UNCLEAR} with {n_seeds} seeds"
+    return f"{UNCLEAR} with {_seeds(n_seeds)}"
 
 
 def rank_test_p(x: np.ndarray, y: np.ndarray) -> float:
@@ -218,12 +222,12 @@ def faster_and_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
             (faster["verdict"], higher["verdict"])]
     elif HOLDS in (faster["verdict"], higher["verdict"]):
         shown = "learns faster" if faster["verdict"] == HOLDS else "ends higher"
-        answer = f"{shown}; the other cannot be told with {n_seeds} seeds"
+        answer = f"{shown}; the other cannot be told with {_seeds(n_seeds)}"
     elif FAILS in (faster["verdict"], higher["verdict"]):
         shown = "learns slower" if faster["verdict"] == FAILS else "ends lower"
-        answer = f"{shown}; the other cannot be told with {n_seeds} seeds"
+        answer = f"{shown}; the other cannot be told with {_seeds(n_seeds)}"
     else:
-        answer = f"neither can be told with {n_seeds} seeds" + (
+        answer = f"neither can be told with {_seeds(n_seeds)}" + (
             f" (E2M2's means: {means})" if means else "")
     return {"faster": faster["measured"], "faster_verdict": faster["verdict"],
             "higher": higher["measured"], "higher_verdict": higher["verdict"],
