@@ -517,8 +517,8 @@ def test_the_sets_say_whether_e2m2_learns_faster_and_ends_higher(tiny_set):
     from e2m2.analysis.sets import faster_higher_markdown, faster_higher_rows
     from e2m2.runs import load_results
 
-    [row] = faster_higher_rows(tiny_set, "tiny")
-    metrics, _ = load_results(tiny_set, complete_only=True)
+    metrics, evaluations = load_results(tiny_set, complete_only=True)
+    [row] = faster_higher_rows(metrics, evaluations, "tiny")
     final = metrics.sort_values("step").groupby("method")["hypervolume"].last()
     change = final["e2m2"] / final["moma-td3"] - 1
     assert (row["set"], row["env"], row["seeds"]) == ("tiny", "Analytic-2", "1 and 1")

@@ -83,11 +83,12 @@ def sets_task_scores(results_dir: str | os.PathLike) -> dict[str, dict[str, Any]
     return tasks
 
 
-def faster_higher_rows(folder: str | os.PathLike, name: str) -> list[dict[str, str]]:
-    """Per env of the set at ``folder`` that ran both E2M2 and the matched MOMA-TD3, from its
-    complete runs: whether E2M2 learns faster and whether it ends higher
+def faster_higher_rows(metrics: pd.DataFrame, evaluations: pd.DataFrame,
+                       name: str) -> list[dict[str, str]]:
+    """Per env of the set ``name`` that ran both E2M2 and the matched MOMA-TD3, from its
+    complete runs' ``metrics`` and ``evaluations`` (:func:`e2m2.runs.load_results`): whether
+    E2M2 learns faster and whether it ends higher
     (:func:`e2m2.analysis.claims.faster_and_higher`), with ``set``, ``env`` and ``seeds``."""
-    metrics, evaluations = load_results(folder, complete_only=True)
     rows = []
     for env, env_metrics in metrics.groupby("env", sort=True):
         counts = env_metrics.groupby("method")["seed"].nunique()
@@ -543,16 +544,16 @@ def sets_document(results_dir: str | os.PathLike) -> str:
             f"observations, evaluation on {protocol['preferences']} preferences x "
             f"{protocol['episodes']} episode(s), reference point {protocol['reference_point']}, "
             f"trained from commit `{commit[:10]}` (clean)")
+        metrics, evaluations = load_results(folder, complete_only=True)
         if protocol["profile"] == published.PROFILE:
             suite_sets.append((name, protocol, summary))
-            _, evaluations = load_results(folder, complete_only=True)
             grids.append(grid_eum(evaluations).assign(set=name))
             weight_frames.append(weights_eum(folder).assign(set=name))
         if "hypervolume_paired_diff_mean" in summary.columns:
             text = comparison_markdown(summary)
             if text:
                 comparisons.append(f"### `{name}`\n\n{text.replace('### ', '#### ')}")
-        faster_higher += faster_higher_rows(folder, name)
+        faster_higher += faster_higher_rows(metrics, evaluations, name)
     document = ("# Shipped results\n\nEvery set under `results/` (a folder with a "
                 "`summary.md`), written by `python -m e2m2 sets`. Final metrics at the last "
                 "training evaluation, mean ± std over seeds (MOMA-AC's format; HV in "

@@ -278,12 +278,6 @@ def estimate_fleet_s(plans: Sequence[RunPlan], calibration: Calibration,
     return seconds
 
 
-def estimate_run_s(plan: RunPlan, calibration: Calibration, sweep_preferences: int,
-                   sweep_episodes: int | None = None) -> float:
-    """Seconds left for one run trained alone: :func:`estimate_fleet_s` of a fleet of one."""
-    return estimate_fleet_s([plan], calibration, sweep_preferences, sweep_episodes)
-
-
 def checkpoint_disk_bytes(plans: Sequence[RunPlan]) -> int:
     """Disk space the checkpoints of the runs left to train still need at their peak, near the
     end of training: per fleet, its full replay rings (:func:`e2m2.learn.loop.
