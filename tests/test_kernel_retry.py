@@ -1,10 +1,17 @@
-"""The papermill wrapper runs a command again only when its kernel failed to start."""
+"""The papermill wrapper runs a command again only when its kernel failed to start, and turns
+Ctrl-C or SIGTERM into one interrupt of the kernel, so that a training cell checkpoints."""
 
 from __future__ import annotations
 
+import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
+
+import pytest
 
 from e2m2.launch import kernel_retry
 
@@ -82,3 +89,98 @@ def test_a_missing_command_is_one_clear_line():
                           check=False)
     assert done.returncode == 127
     assert done.stderr.strip() == "kernel_retry: '/nonexistent/papermill' not found"
+
+
+CHECKPOINT_SECONDS = 7
+"""How long the stand-in training cell below takes to "write its checkpoint" once stopped:
+longer than papermill's own shutdown of a kernel (SIGINT, SIGTERM at 2.5 s, SIGKILL at 5 s)."""
+
+
+def _stand_in_training_notebook(path: Path, folder: Path) -> None:
+    """A notebook whose one cell behaves as a training cell: it waits for SIGINT or SIGTERM,
+    writes a "checkpoint" for :data:`CHECKPOINT_SECONDS`, records the signals it got, then
+    fails as ``TrainingInterrupted`` does."""
+    import nbformat
+
+    code = f"""
+import json, os, signal, time
+from pathlib import Path
+folder = Path({str(folder)!r})
+got = []
+for s in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(s, lambda signum, frame: got.append(signum))
+(folder / "started").write_text(str(os.getpid()))
+while not got:
+    time.sleep(0.02)
+time.sleep({CHECKPOINT_SECONDS})
+(folder / "checkpoint.json").write_text(json.dumps(got))
+raise RuntimeError("interrupted; checkpoint written")
+"""
+    notebook = nbformat.v4.new_notebook()
+    notebook.cells = [nbformat.v4.new_code_cell(code)]
+    notebook.metadata["kernelspec"] = {"name": "e2m2", "display_name": "Python (e2m2)",
+                                       "language": "python"}
+    nbformat.write(notebook, path)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the kernel in /proc")
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_lets_a_training_kernel_finish_its_checkpoint(tmp_path, signum):
+    notebook = tmp_path / "train.ipynb"
+    _stand_in_training_notebook(notebook, tmp_path)
+    papermill = Path(sys.executable).with_name("papermill")
+    command = [sys.executable, "-m", "e2m2.launch.kernel_retry", "--", str(papermill), "-k",
+               "e2m2", str(notebook), str(tmp_path / "out.ipynb")]
+    # its own process group, as make's under a terminal: the signal goes to the whole group
+    process = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not (tmp_path / "started").exists():
+        assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+        time.sleep(0.05)
+    kernel = int((tmp_path / "started").read_text())
+    os.killpg(process.pid, signum)
+    started = time.monotonic()
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == kernel_retry.STOPPED_STATUS, err[-3000:]
+    assert time.monotonic() - started >= CHECKPOINT_SECONDS  # it waited for the kernel
+    # the kernel got one SIGINT (the relay's), never papermill's SIGTERM or SIGKILL
+    assert json.loads((tmp_path / "checkpoint.json").read_text()) == [signal.SIGINT], err
+    assert f"{signal.Signals(signum).name}: interrupting the kernel (pid {kernel})" in err
+    assert err.count("interrupting the kernel") == 1 and "try 2" not in err  # not run again
+    assert "interrupted; checkpoint written" in err  # papermill recorded the failed cell
+
+
+def test_a_stop_before_the_kernel_is_up_kills_the_command_and_is_not_retried(tmp_path):
+    counter = tmp_path / "runs"
+    slow = [sys.executable, "-c", f"import pathlib, time\npathlib.Path({str(counter)!r})"
+            ".write_text('run\\n')\nprint('started', flush=True)\ntime.sleep(60)"]
+    process = subprocess.Popen([sys.executable, "-m", "e2m2.launch.kernel_retry", "--", *slow],
+                               cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, start_new_session=True)
+    assert process.stdout.readline().strip() == "started"
+    os.killpg(process.pid, signal.SIGINT)
+    err = process.communicate(timeout=30)[1]
+    assert process.returncode == kernel_retry.STOPPED_STATUS, err
+    assert "SIGINT: no kernel is running yet; stopping the command" in err
+    assert runs_of(counter) == 1
+
+
+def test_kernel_pids_reads_the_children_that_run_a_kernel(tmp_path):
+    def process(pid: int, parent: int, command: str) -> None:
+        folder = tmp_path / str(pid)
+        folder.mkdir()
+        # a process name with a space and a parenthesis, as /proc/PID/stat may hold
+        (folder / "stat").write_text(f"{pid} (py thon) x) S {parent} {pid} {pid} 0 -1\n")
+        (folder / "cmdline").write_bytes(command.replace(" ", "\0").encode() + b"\0")
+
+    process(10, 1, "papermill -k e2m2 a.ipynb b.ipynb")
+    process(11, 10, "python -Xfrozen_modules=off -m ipykernel_launcher -f /tmp/k.json")
+    process(12, 10, "python -c pass")  # papermill's other child: not a kernel
+    process(13, 11, "python -m ipykernel_launcher -f /tmp/j.json")  # a grandchild
+    process(14, 10, "python -m ipykernel_launcher -f /tmp/l.json")
+    (tmp_path / "self").mkdir()
+    assert kernel_retry.kernel_pids(10, proc=tmp_path) == [11, 14]
+    assert kernel_retry.kernel_pids(11, proc=tmp_path) == [13]
+    assert kernel_retry.kernel_pids(99, proc=tmp_path) == []
+    assert kernel_retry.kernel_pids(10, proc=tmp_path / "none") == []

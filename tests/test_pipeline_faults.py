@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import time
@@ -14,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from e2m2.runs import RunDir
+from e2m2.runs import RunDir, checkpoint_step
 
 pytestmark = pytest.mark.slow
 
@@ -76,6 +77,34 @@ def test_a_killed_kernel_stops_make_and_the_next_make_resumes_the_run(tmp_path):
     assert config["resumed_from_step"] >= 1500  # continued from the checkpoint, not from 0
     assert run.is_complete() and run.has_sweep()
     assert (tmp_path / "figures" / "figure1_hypervolume.png").stat().st_size > 1000
+
+
+def test_ctrl_c_on_make_checkpoints_the_training_run_and_the_next_make_resumes_it(tmp_path):
+    """Ctrl-C (SIGINT to make's process group, as a terminal sends it) reaches the kernel as
+    one interrupt: the run writes its checkpoint at the step it reached, and make stops."""
+    run = RunDir(tmp_path / "Ant-2x4" / "e2m2" / "seed0")
+    make = subprocess.Popen(_make_command(tmp_path, *ONE_RUN), env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 300
+    while not run.has_checkpoint():  # the first periodic checkpoint (step 1,500 of 3,000)
+        assert make.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
+        time.sleep(0.05)
+    os.killpg(make.pid, signal.SIGINT)
+    output = make.communicate(timeout=300)[0]
+    assert make.returncode != 0, output[-3000:]
+    assert "SIGINT: interrupting the kernel" in output, output[-3000:]
+    stopped = re.search(r"interrupted at step (\d+); checkpoint written", output)
+    assert stopped, output[-3000:]
+    step = int(stopped.group(1))
+    assert step >= 1500 and not run.run_json.exists()
+    assert checkpoint_step(run.checkpoint_files()[0].name) == step  # the interrupt's, whole
+
+    again = subprocess.run(_make_command(tmp_path, *ONE_RUN), env=_env(), capture_output=True,
+                           text=True, timeout=600, check=False)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    assert json.loads(run.config.read_text())["resumed_from_step"] == step
+    assert run.is_complete() and run.has_sweep()
 
 
 def test_two_reproductions_at_once_train_each_run_once(tmp_path):
