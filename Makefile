@@ -31,7 +31,7 @@ SWEEP_EPISODES ?= $(or $(PROFILE_EPISODES),1)
 # 02_preference_sweep; 0 renders none
 RENDER_STEPS ?= $(if $(filter smoke,$(PROFILE)),50,300)
 
-.PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan figures analysis-notebooks sets verify routing shift device-wheels
+.PHONY: help setup test test-slow lint lab bench lock clean-venv reproduce plan stop figures analysis-notebooks sets verify routing shift device-wheels
 # a recipe that fails removes the target it was making (never a half-made result)
 .DELETE_ON_ERROR:
 
@@ -276,6 +276,10 @@ shift: $(SHIFT_FILES) ## 05_preference_shift for ENV_NAME of the set RESULTS (SH
 
 sets: | $(STAMP) ## one table of every shipped set (a folder with summary.md) under RESULTS (default: results) -> RESULTS/README.md
 	$(PY) -m e2m2 sets --results-dir $(SETS_ROOT)
+
+# STOP_ARGS=--one-at-a-time writes the checkpoints one after the other
+stop: | $(STAMP) ## stop what trains below RESULTS (any runner here: make, JupyterLab, the CLI), each process after its checkpoint, and say the step each fleet reached
+	$(PY) -m e2m2 stop --results-dir $(RESULTS) $(STOP_ARGS)
 
 verify: | $(STAMP) ## sweep every shipped policy of RESULTS (one set, or every set below it; default: results) again here and compare with the stored sweeps -> local/<set>/verify.csv
 	$(PY) -m e2m2 verify --results-dir $(SETS_ROOT)

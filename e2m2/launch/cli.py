@@ -346,6 +346,26 @@ def cmd_moma_ac_eum(args: argparse.Namespace) -> int:
                        lambda folder: write_eum_sweeps(folder, progress=not args.no_progress))
 
 
+def cmd_stop(args: argparse.Namespace) -> int:
+    """Stop every process that trains below ``--results-dir`` after its checkpoint
+    (:func:`e2m2.launch.stop.stop_training`); exit 1 when one outlives ``--timeout``."""
+    from e2m2.launch.stop import stop_training
+
+    if not os.path.isdir(args.results_dir):
+        raise BadInput(f"--results-dir={args.results_dir!r} is not allowed: no such folder")
+    if not args.timeout > 0:
+        raise BadInput(f"--timeout={args.timeout!r} is not allowed: seconds, more than 0")
+    try:
+        stopped = stop_training(args.results_dir, one_at_a_time=args.one_at_a_time,
+                                timeout=args.timeout)
+    except TimeoutError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_ERROR
+    if not stopped:
+        print(f"nothing trains below {args.results_dir} on this machine")
+    return EXIT_OK
+
+
 def cmd_sets(args: argparse.Namespace) -> int:
     from e2m2.analysis.sets import write_sets_document
 
@@ -649,6 +669,18 @@ def build_parser() -> argparse.ArgumentParser:
                                     "-> <results-dir>/README.md")
     p.add_argument("--results-dir", default="results")
     p.set_defaults(func=cmd_sets)
+
+    p = sub.add_parser("stop", help="stop every process that trains below --results-dir, each "
+                                    "after writing its checkpoint, and say the step each "
+                                    "fleet reached (the same command resumes it)")
+    p.add_argument("--results-dir", required=True, help="a set's folder, or any folder above "
+                                                        "its runs")
+    p.add_argument("--one-at-a-time", action="store_true",
+                   help="wait for each process's checkpoint before stopping the next (where "
+                        "memory or disk cannot take them at once)")
+    p.add_argument("--timeout", type=float, default=900.0, metavar="SECONDS",
+                   help="give up waiting on a process after this long (default: %(default)s)")
+    p.set_defaults(func=cmd_stop)
 
     p = sub.add_parser("verify", help="sweep every shipped policy of a set again on this "
                                       "machine and compare with the stored sweeps (exit 1 "

@@ -42,10 +42,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from e2m2.launch.errors import EXIT_INTERRUPTED
+
 KERNEL_START_FAILURE = "Kernel died before replying to kernel_info"
 """What papermill (nbclient) prints when the kernel exited before it answered; no cell ran."""
 DEFAULT_TRIES = 3
-STOPPED_STATUS = 130
+STOPPED_STATUS = EXIT_INTERRUPTED
 """The exit status after a Ctrl-C or SIGTERM stopped the command (as an interrupted
 ``python -m e2m2 train``)."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)

@@ -57,7 +57,7 @@ One module per job; each imports only from those above it::
                 whether a live process trains it now (flock_holder, from /proc/locks)
     load.py     runs as frames: read_run, load_results
     folders.py  where runs and sets live: shipped_sets, set_provenance, reader_copy, reader_run,
-                check_profile, set_folder, fleet_dir
+                check_profile, set_folder, fleet_dir, folder_seed
 
 It re-exports every name its users import (``__all__``): ``from e2m2.runs import X`` needs no
 module name. The helpers that only its own modules share (``weight_and_return_columns``,
@@ -77,6 +77,7 @@ from e2m2.runs.folders import (
     check_joins_set,
     check_profile,
     fleet_dir,
+    folder_seed,
     reader_copy,
     reader_run,
     set_folder,
@@ -161,5 +162,5 @@ __all__ = [
     "read_results_json", "read_config", "read_run", "load_results", "SET_REPORT", "shipped_sets",
     "set_provenance", "READER_DIR", "READER_DIR_VARIABLE", "REPOSITORY_ROOT", "reader_copy",
     "reader_run", "check_profile", "set_folder", "SET_PROTOCOL_FIELDS", "check_joins_set",
-    "FLEET_PREFIX", "fleet_dir", "RunDir", "PROC_LOCKS", "flock_holder",
+    "FLEET_PREFIX", "fleet_dir", "folder_seed", "RunDir", "PROC_LOCKS", "flock_holder",
 ]

@@ -162,8 +162,13 @@ runs of one protocol. ``profile`` is shared by the whole set (the readers take i
 runs' configs)."""
 
 
+def folder_seed(name: str) -> int | None:
+    """The seed a run folder's name gives (``seed<k>``: k); None for any other name."""
+    return int(name[4:]) if name.startswith("seed") and name[4:].isdigit() else None
+
+
 def _is_seed_folder(name: str) -> bool:
-    return name.startswith("seed") and name[4:].isdigit()
+    return folder_seed(name) is not None
 
 
 def check_joins_set(configs: Sequence[Any]) -> None:
