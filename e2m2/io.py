@@ -173,6 +173,27 @@ def proc_kib_field(path: str, key: str) -> int | None:
     return None
 
 
+PROC_LOCKS = "/proc/locks"
+"""Linux's table of the file locks held now (``man 5 proc``)."""
+
+
+def flock_holders(table: str) -> dict[tuple[int, int, int], int]:
+    """Who holds each ``flock`` in ``table``, the text of :data:`PROC_LOCKS`: (device major,
+    minor, inode) -> pid, from lines like ``1: FLOCK  ADVISORY  WRITE 27142 fe:00:5589259 0 EOF``
+    (device as hex major:minor). Waiters (``1: -> FLOCK ...``) and POSIX locks do not count."""
+    holders = {}
+    for line in table.splitlines():
+        fields = line.split()
+        if len(fields) < 6 or fields[1] != "FLOCK":
+            continue
+        try:
+            major, minor, inode = fields[5].split(":")
+            holders[(int(major, 16), int(minor, 16), int(inode))] = int(fields[4])
+        except ValueError:
+            continue
+    return holders
+
+
 def cpu_model() -> str | None:
     """This CPU's model name (``/proc/cpuinfo``; else ``platform.processor()``), or None."""
     try:

@@ -109,7 +109,8 @@ folder = Path({str(folder)!r})
 got = []
 for s in (signal.SIGINT, signal.SIGTERM):
     signal.signal(s, lambda signum, frame: got.append(signum))
-(folder / "started").write_text(str(os.getpid()))
+(folder / "started.tmp").write_text(str(os.getpid()))
+(folder / "started.tmp").rename(folder / "started")  # whole when it appears
 while not got:
     time.sleep(0.02)
 time.sleep({CHECKPOINT_SECONDS})
@@ -131,9 +132,11 @@ def test_ctrl_c_or_sigterm_lets_a_training_kernel_finish_its_checkpoint(tmp_path
     papermill = Path(sys.executable).with_name("papermill")
     command = [sys.executable, "-m", "e2m2.launch.kernel_retry", "--", str(papermill), "-k",
                "e2m2", str(notebook), str(tmp_path / "out.ipynb")]
-    # its own process group, as make's under a terminal: the signal goes to the whole group
+    # its own process group, as make's under a terminal: the signal goes to the whole group;
+    # SIGINT as a terminal leaves it, whatever this test runner was started with
     process = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+                               stderr=subprocess.PIPE, text=True, start_new_session=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while not (tmp_path / "started").exists():
         assert process.poll() is None and time.monotonic() < deadline, process.communicate()
@@ -157,7 +160,8 @@ def test_a_stop_before_the_kernel_is_up_kills_the_command_and_is_not_retried(tmp
             ".write_text('run\\n')\nprint('started', flush=True)\ntime.sleep(60)"]
     process = subprocess.Popen([sys.executable, "-m", "e2m2.launch.kernel_retry", "--", *slow],
                                cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True, start_new_session=True)
+                               text=True, start_new_session=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert process.stdout.readline().strip() == "started"
     os.killpg(process.pid, signal.SIGINT)
     err = process.communicate(timeout=30)[1]
@@ -184,3 +188,38 @@ def test_kernel_pids_reads_the_children_that_run_a_kernel(tmp_path):
     assert kernel_retry.kernel_pids(11, proc=tmp_path) == [13]
     assert kernel_retry.kernel_pids(99, proc=tmp_path) == []
     assert kernel_retry.kernel_pids(10, proc=tmp_path / "none") == []
+
+
+def test_a_stop_while_the_command_is_being_started_is_relayed_once_it_is(monkeypatch):
+    class SignalledWhileStarting(subprocess.Popen):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            os.kill(os.getpid(), signal.SIGTERM)  # before run_once knows the process
+
+    monkeypatch.setattr(kernel_retry.subprocess, "Popen", SignalledWhileStarting)
+    started = time.monotonic()
+    status = kernel_retry.run_with_retries([sys.executable, "-c", "import time; time.sleep(30)"],
+                                           relay_stops=True)
+    assert status == kernel_retry.STOPPED_STATUS and time.monotonic() - started < 20
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the relay is gone after it
+
+
+def test_once_the_kernel_has_ended_papermill_is_left_to_write_the_notebook(capfd):
+    relay = kernel_retry._StopRelay()
+    with subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"]) as process:
+        relay.process, relay.kernel_was_up = process, True  # a papermill without a kernel now
+        relay(signal.SIGINT, None)
+        assert process.poll() is None  # not killed
+        process.kill()
+    assert relay.signal == signal.SIGINT
+    assert "SIGINT: the kernel has ended; papermill writes the notebook" in capfd.readouterr().err
+
+
+def test_a_signal_ignored_at_the_start_stays_ignored():
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        assert kernel_retry._StopRelay().signals == (signal.SIGTERM,)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        assert kernel_retry._StopRelay().signals == (signal.SIGINT, signal.SIGTERM)
+    finally:
+        signal.signal(signal.SIGINT, previous)

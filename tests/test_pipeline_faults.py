@@ -79,21 +79,27 @@ def test_a_killed_kernel_stops_make_and_the_next_make_resumes_the_run(tmp_path):
     assert (tmp_path / "figures" / "figure1_hypervolume.png").stat().st_size > 1000
 
 
-def test_ctrl_c_on_make_checkpoints_the_training_run_and_the_next_make_resumes_it(tmp_path):
-    """Ctrl-C (SIGINT to make's process group, as a terminal sends it) reaches the kernel as
-    one interrupt: the run writes its checkpoint at the step it reached, and make stops."""
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_on_make_checkpoints_the_run_and_the_next_make_resumes_it(tmp_path,
+                                                                                   signum):
+    """Ctrl-C (SIGINT to make's process group, as a terminal sends it) or SIGTERM to the group
+    reaches the kernel as one interrupt: the run writes its checkpoint at the step it reached,
+    and make stops only then. (A smoke run's checkpoint takes less than papermill's 5 s, so
+    this held before kernel_retry relayed signals too, for SIGINT; tests/test_kernel_retry.py
+    has a checkpoint that takes longer.)"""
     run = RunDir(tmp_path / "Ant-2x4" / "e2m2" / "seed0")
     make = subprocess.Popen(_make_command(tmp_path, *ONE_RUN), env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 300
     while not run.has_checkpoint():  # the first periodic checkpoint (step 1,500 of 3,000)
         assert make.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
         time.sleep(0.05)
-    os.killpg(make.pid, signal.SIGINT)
+    os.killpg(make.pid, signum)
     output = make.communicate(timeout=300)[0]
     assert make.returncode != 0, output[-3000:]
-    assert "SIGINT: interrupting the kernel" in output, output[-3000:]
+    assert f"{signal.Signals(signum).name}: interrupting the kernel" in output, output[-3000:]
     stopped = re.search(r"interrupted at step (\d+); checkpoint written", output)
     assert stopped, output[-3000:]
     step = int(stopped.group(1))

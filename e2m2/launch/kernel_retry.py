@@ -13,23 +13,34 @@ use`` and papermill stops with "Kernel died before replying to kernel_info" (pap
 #511, jupyter_client issue #154). Nothing of the notebook ran, so running the command again is
 safe; any other failure is the notebook's own and is passed on unchanged.
 
-**Ctrl-C and SIGTERM.** Left to papermill, a Ctrl-C (or a SIGTERM to make's process group)
-ends the kernel within 5 s: papermill shuts it down with jupyter_client's sequence, SIGINT,
-SIGTERM 2.5 s later and SIGKILL at 5 s (``KernelManager.shutdown_wait_time``), and a kernel
-whose papermill has died exits within a second (ipykernel's parent poller). A training fleet
-stopped by SIGINT or SIGTERM writes its checkpoint first (:mod:`e2m2.learn.loop`), which takes
-longer than that for a large fleet (25-30 s for a paper fleet of 5 at 470k steps), so the
-checkpoint was cut off and the steps since the last periodic one were lost. Here (on Linux,
-where ``/proc`` names the kernel) papermill starts with SIGINT and SIGTERM ignored, and this
-process turns each one it receives into one SIGINT to the kernel: what Jupyter's "interrupt
-kernel" sends. A training cell then checkpoints and stops, any other cell stops with
+**Ctrl-C and SIGTERM.** Left to papermill, a Ctrl-C (or a SIGTERM to the process group) ends
+the kernel within 5 s: papermill shuts it down with jupyter_client's sequence, SIGINT, SIGTERM
+2.5 s later and SIGKILL at 5 s (``KernelManager.shutdown_wait_time``), and a kernel whose
+papermill has died exits within a second (ipykernel's parent poller). A training fleet stopped
+by SIGINT or SIGTERM writes its checkpoint first (:mod:`e2m2.learn.loop`), which takes longer
+than that for a large fleet (25-30 s for a paper fleet of 5 at 470k steps), so the checkpoint
+was cut off and the steps since the last periodic one were lost. Here (on Linux, where
+``/proc`` names the kernel) papermill starts with SIGINT and SIGTERM ignored, and this process
+turns each one it receives into one SIGINT to the kernel's pid (the signal of Jupyter's
+"interrupt kernel"). A training cell then checkpoints and stops, any other cell stops with
 KeyboardInterrupt, papermill writes the executed notebook and exits, and this command exits
-with 130 (as ``python -m e2m2 train`` does when interrupted); it is not run again. A second
-Ctrl-C while the checkpoint is written changes nothing (Ctrl-\\ stops everything at once,
-without a checkpoint); one that lands between two cells is lost, as in Jupyter, and the next
-Ctrl-C stops the cell that follows. Before the kernel is up the command is killed (it has run
-nothing). Elsewhere (no ``/proc``) papermill gets the signals itself, as before. The kernel
-inherits SIGTERM ignored; papermill's shutdown of it still ends with SIGKILL.
+with 130 (as ``python -m e2m2 train`` does when interrupted); it is not run again.
+
+- A second Ctrl-C while the checkpoint is written changes nothing; Ctrl-\\ stops everything
+  at once, without a checkpoint.
+- ipykernel ignores SIGINT while it starts and between two cells, as in Jupyter: a stop that
+  lands there is lost (the line printed says so), and the next one stops the cell that runs.
+  ``python -m e2m2 stop`` has no such gap: it signals the process that holds the runs' locks,
+  which is training.
+- Before the kernel is up the command is killed (it has run nothing); once the kernel has
+  ended, papermill is left to finish writing the executed notebook.
+- A signal ignored when this starts (a shell starts a script's background jobs with SIGINT
+  ignored) stays ignored, for papermill too, as before.
+- Elsewhere (no ``/proc``) papermill gets the signals itself, as before.
+- The kernel inherits SIGTERM ignored; papermill's shutdown of it still ends with SIGKILL.
+
+``make``'s recipes start this under ``trap : TERM`` so that bash waits for it on SIGTERM
+instead of dying at once (it then runs ``:``); bash already waits on SIGINT.
 """
 
 from __future__ import annotations
@@ -39,7 +50,7 @@ import os
 import signal
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from e2m2.launch.errors import EXIT_INTERRUPTED
@@ -51,6 +62,8 @@ STOPPED_STATUS = EXIT_INTERRUPTED
 """The exit status after a Ctrl-C or SIGTERM stopped the command (as an interrupted
 ``python -m e2m2 train``)."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+KERNEL_UP = "Executing notebook with kernel"
+"""What papermill prints once its kernel has answered, before the first cell."""
 KERNEL_PROGRAM = "ipykernel_launcher"
 """What a Jupyter kernel's command line holds (``python -m ipykernel_launcher -f ...``)."""
 PROC = Path("/proc")
@@ -75,23 +88,38 @@ def kernel_pids(parent: int, proc: Path = PROC) -> list[int]:
 
 
 class _StopRelay:
-    """While a command runs: each Ctrl-C or SIGTERM becomes one SIGINT to its kernels (or, before
-    a kernel is up, a SIGKILL to the command, which has run nothing yet)."""
+    """While a command runs: each Ctrl-C or SIGTERM becomes one SIGINT to its kernels; before a
+    kernel is up, the command (which has run nothing) is killed; once its kernel has come and
+    gone, papermill is left to finish writing the executed notebook."""
 
     def __init__(self) -> None:
+        self.signals = self._relayed_signals()
         self.signal: int | None = None
         self.process: subprocess.Popen | None = None
+        self.kernel_was_up = False
+        """Set by the stderr relay at papermill's :data:`KERNEL_UP` line."""
+
+    @staticmethod
+    def _relayed_signals() -> tuple[int, ...]:
+        """Those of :data:`STOP_SIGNALS` not ignored now: a shell starts a script's background
+        jobs with SIGINT ignored, and they keep it so (as papermill did before)."""
+        return tuple(s for s in STOP_SIGNALS if signal.getsignal(s) is not signal.SIG_IGN)
 
     def __call__(self, signum: int, frame: object) -> None:
         self.signal = self.signal or signum
+        self.relay(signum)
+
+    def relay(self, signum: int) -> None:
         process = self.process
-        if process is None or process.poll() is not None:
-            return
-        kernels = kernel_pids(process.pid)
+        if process is None or process.returncode is not None:
+            return  # not started yet (run_once relays it once it is) or ended
         name = signal.Signals(signum).name
+        kernels = kernel_pids(process.pid)
+        if not kernels and self.kernel_was_up:
+            _say(f"kernel_retry: {name}: the kernel has ended; papermill writes the notebook")
+            return
         if not kernels:
-            print(f"kernel_retry: {name}: no kernel is running yet; stopping the command",
-                  file=sys.stderr, flush=True)
+            _say(f"kernel_retry: {name}: no kernel is running yet; stopping the command")
             process.kill()
             return
         for pid in kernels:
@@ -99,9 +127,17 @@ class _StopRelay:
                 os.kill(pid, signal.SIGINT)
             except ProcessLookupError:
                 continue
-        print(f"kernel_retry: {name}: interrupting the kernel (pid "
-              f"{', '.join(map(str, kernels))}); a training run writes its checkpoint, then "
-              f"stops (Ctrl-\\ stops at once, without it)", file=sys.stderr, flush=True)
+        _say(f"kernel_retry: {name}: interrupting the kernel (pid "
+             f"{', '.join(map(str, kernels))}); a training run writes its checkpoint, then "
+             f"stops (a kernel that is starting, or between two cells, ignores it: send it "
+             f"again; Ctrl-\\ stops at once, without a checkpoint)")
+
+
+def _say(line: str) -> None:
+    """One line to stderr from a signal handler: a plain write, never print, which can be
+    inside a write of the same stream when the signal comes (``RuntimeError: reentrant
+    call``)."""
+    os.write(sys.stderr.fileno(), (line + "\n").encode())
 
 
 def _relays_stops() -> bool:
@@ -109,32 +145,38 @@ def _relays_stops() -> bool:
     return (PROC / "self" / "stat").exists()
 
 
-def _ignore_stop_signals() -> None:
-    """In the command's process, before it runs: Ctrl-C and SIGTERM ignored, so that only the
-    relay's SIGINT reaches its kernel and papermill stays to record the cell."""
-    for signum in STOP_SIGNALS:
-        signal.signal(signum, signal.SIG_IGN)
+def _ignoring(signals: Sequence[int]) -> Callable[[], None]:
+    """What the command's process runs before it starts: ``signals`` ignored, so that only
+    the relay's SIGINT reaches its kernel and papermill stays to record the cell."""
+    def ignore() -> None:
+        for signum in signals:
+            signal.signal(signum, signal.SIG_IGN)
+    return ignore
 
 
 def run_once(command: Sequence[str], relay: _StopRelay | None = None) -> tuple[int, bool]:
     """Run ``command`` with its stderr relayed to ours; return its exit status and whether
-    its kernel failed to start. With ``relay``, the command ignores Ctrl-C and SIGTERM and
-    ``relay`` (installed for both) passes them on to its kernel."""
+    its kernel failed to start. With ``relay``, the command ignores the signals ``relay``
+    takes (Ctrl-C and SIGTERM, unless ignored here already) and ``relay`` passes them on to
+    its kernel."""
     failed_start = False
-    previous = {}
-    if relay is not None:
-        previous = {s: signal.signal(s, relay) for s in STOP_SIGNALS}
+    signals = relay.signals if relay is not None else ()
+    previous = {s: signal.signal(s, relay) for s in signals}
     try:
         with subprocess.Popen(list(command), stderr=subprocess.PIPE, text=True,
                               errors="replace", bufsize=1,
-                              preexec_fn=_ignore_stop_signals if relay else None) as process:
+                              preexec_fn=_ignoring(signals) if signals else None) as process:
             if relay is not None:
                 relay.process = process
+                if relay.signal is not None:  # it came while the command was being started
+                    relay.relay(relay.signal)
             assert process.stderr is not None
             for line in process.stderr:
                 sys.stderr.write(line)
                 sys.stderr.flush()
                 failed_start = failed_start or KERNEL_START_FAILURE in line
+                if relay is not None and KERNEL_UP in line:
+                    relay.kernel_was_up = True
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)

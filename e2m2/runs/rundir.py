@@ -12,6 +12,7 @@ from typing import Any
 import pandas as pd
 
 from e2m2.config import flat_fields
+from e2m2.io import PROC_LOCKS, flock_holders
 from e2m2.runs.migrate import train_log_from_wide, wide_train_log_header
 from e2m2.runs.read import (
     check_same_run,
@@ -57,27 +58,12 @@ from e2m2.runs.schema import (
 )
 from e2m2.runs.write import ordered_columns, record_sweep, write_config, write_csv, write_run_json
 
-PROC_LOCKS = "/proc/locks"
-"""Linux's table of the file locks held now (``man 5 proc``)."""
-
 
 def flock_holder(table: str, device: int, inode: int) -> int | None:
     """The pid that holds a ``flock`` on the file (``device``, ``inode``) in ``table``, the
-    text of ``/proc/locks`` (lines like ``1: FLOCK  ADVISORY  WRITE 27142 fe:00:5589259 0 EOF``,
-    device as hex major:minor); None when none does. Waiters (``1: -> FLOCK ...``) and POSIX
-    locks do not count: a run's lock is a ``flock``."""
-    wanted = (os.major(device), os.minor(device), inode)
-    for line in table.splitlines():
-        fields = line.split()
-        if len(fields) < 6 or fields[1] != "FLOCK":
-            continue
-        try:
-            major, minor, ino = fields[5].split(":")
-            if (int(major, 16), int(minor, 16), int(ino)) == wanted:
-                return int(fields[4])
-        except ValueError:
-            continue
-    return None
+    text of ``/proc/locks`` (:func:`e2m2.io.flock_holders`); None when none does. A run's lock
+    is a ``flock``."""
+    return flock_holders(table).get((os.major(device), os.minor(device), inode))
 
 
 class RunDir:
