@@ -144,6 +144,11 @@ FLAG_CASES = [
     (["plan", "--profile", "smoke"], "jobs", "type", "abc"),
     (["plan", "--profile", "smoke"], "jobs", "range", "0"),
     (["plan", "--profile", "smoke"], "jobs", "empty", ""),
+    # stop
+    (["stop"], "results-dir", "range", "no/such/folder"), (["stop"], "results-dir", "empty", ""),
+    (["stop"], "timeout", "type", "abc"), (["stop"], "timeout", "range", "0"),
+    (["stop"], "timeout", "range", "-5"), (["stop"], "timeout", "range", "nan"),
+    (["stop"], "timeout", "empty", ""),
 ]
 
 
