@@ -363,6 +363,15 @@ def test_flock_holder_reads_the_holder_of_a_flock_from_proc_locks():
     table += "4: FLOCK  ADVISORY  WRITE 55 fe:01:77 0 EOF\n"
     assert runs.flock_holder(table, device, 77) == 55
     assert runs.flock_holder("", device, 77) is None
+    # btrfs: /proc/locks names another device than stat gives; the pid written in the file
+    # then tells its holder among those of the same inode
+    btrfs = os.makedev(0x00, 0x2D)
+    assert runs.flock_holder(table, btrfs, 77) is None
+    assert runs.flock_holder(table, btrfs, 77, written_pid=22) == 22
+    assert runs.flock_holder(table, btrfs, 77, written_pid=55) == 55
+    assert runs.flock_holder(table, btrfs, 77, written_pid=44) is None  # a waiter
+    assert runs.flock_holder(table, btrfs, 77, written_pid=33) is None  # another inode
+    assert runs.flock_holder(table, device, 77, written_pid=22) == 55  # the device decides
 
 
 @pytest.mark.skipif(not Path(runs.PROC_LOCKS).is_file(), reason="no /proc/locks (not Linux)")

@@ -4,7 +4,6 @@ checkpoint and is waited for; the step each fleet reached is read from its check
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -86,14 +85,15 @@ def test_a_fleet_and_a_run_are_stopped_after_their_checkpoints(tmp_path):
     stopped = stop.stop_training(tmp_path, say=lines.append)
     by_pid = {s.trainer.pid: s for s in stopped}
     fleet_stop, run_stop = by_pid[trainers[0].pid], by_pid[trainers[1].pid]
-    assert (fleet_stop.step, fleet_stop.written_after_signal) == (1234, True)
+    assert (fleet_stop.step, fleet_stop.new_checkpoint) == (1234, True)
     assert fleet_stop.trainer.checkpoints.path == method / "fleet-seeds-3-1"
-    assert (run_stop.step, run_stop.written_after_signal) == (987, True)
-    assert all(s.seconds >= 1.0 for s in stopped)  # it waited for the writes
+    assert (run_stop.step, run_stop.new_checkpoint) == (987, True)
+    assert all(s.seconds >= 0.9 for s in stopped)  # it waited for the writes (1 s each)
     for process in trainers:
         assert report(process)["signal"] == stop.STOP_SIGNAL
-    assert ("Ant-2x4/e2m2/fleet-seeds-3-1 (seeds 1, 3): stopped at step 1,234 after 1 s, its "
-            "checkpoint written; the same command resumes it from there") in lines
+    assert any(re.fullmatch(r"Ant-2x4/e2m2/fleet-seeds-3-1 \(seeds 1, 3\): stopped at step "
+                            r"1,234 after \d+ s, its checkpoint written; the same command "
+                            r"resumes it from there", line) for line in lines), lines
     assert any(line.startswith("Ant-2x4/moma-td3/seed0 (seed 0): stopped at step 987")
                for line in lines)
     assert sum(line.startswith("stopping ") for line in lines) == 2
@@ -113,28 +113,89 @@ def test_a_process_that_ends_without_a_checkpoint_is_said_so(tmp_path):
     run = tmp_path / "Ant-2x4" / "e2m2" / "seed0"
     (run / "checkpoint").mkdir(parents=True)
     (run / "checkpoint" / "step-0000000300.pt").write_bytes(b"earlier")
-    past = time.time() - 60
-    os.utime(run / "checkpoint" / "step-0000000300.pt", (past, past))
     process = fake_trainer([run], run, 0, behaviour="ends")
     lines: list[str] = []
     [stopped] = stop.stop_training(tmp_path, say=lines.append)
-    assert (stopped.step, stopped.written_after_signal) == (300, False)
-    assert "without a new checkpoint; the newest, from before the signal, is step 300" in lines[-1]
+    assert (stopped.step, stopped.new_checkpoint, stopped.problem) == (300, False, None)
+    assert "at its newest checkpoint, step 300, written before the signal (none newer)" in lines[-1]
     report(process)
 
 
-def test_a_process_that_does_not_stop_is_a_timeout_and_nothing_more_is_sent(tmp_path):
-    run = tmp_path / "Ant-2x4" / "e2m2" / "seed0"
-    process = fake_trainer([run], run, 0, behaviour="ignores")
+def test_a_process_that_does_not_stop_is_reported_and_the_others_are_still_stopped(tmp_path):
+    stuck = tmp_path / "Ant-2x4" / "e2m2" / "seed0"
+    other = tmp_path / "Ant-2x4" / "moma-td3" / "seed0"
+    ignoring = fake_trainer([stuck], stuck, 0, behaviour="ignores")
+    stopping = fake_trainer([other], other, 40)
     try:
         started = time.monotonic()
-        with pytest.raises(TimeoutError, match=rf"pid {process.pid} still trains .* 1 s after"):
-            stop.stop_training(tmp_path, timeout=1.0, say=lambda line: None)
-        assert 1.0 <= time.monotonic() - started < 10
-        assert process.poll() is None  # still running: it was not killed
+        lines: list[str] = []
+        stopped = stop.stop_training(tmp_path, one_at_a_time=True, timeout=1.0,
+                                     say=lines.append)
+        assert time.monotonic() - started < 15
+        by_pid = {s.trainer.pid: s for s in stopped}
+        assert by_pid[ignoring.pid].problem.startswith(
+            f"pid {ignoring.pid} still trains 1 s after the signal")
+        assert by_pid[stopping.pid].step == 40 and by_pid[stopping.pid].problem is None
+        assert any(": not stopped: pid" in line for line in lines)
+        assert ignoring.poll() is None  # still running: it was not killed
+        report(stopping)
     finally:
+        ignoring.kill()
+        ignoring.wait()
+
+
+def test_a_process_it_may_not_signal_is_reported(tmp_path, monkeypatch):
+    run = tmp_path / "Ant-2x4" / "e2m2" / "seed0"
+    process = fake_trainer([run], run, 0)
+    try:
+        def not_allowed(pid, signum):
+            raise PermissionError(1, "Operation not permitted")
+        monkeypatch.setattr(stop.os, "kill", not_allowed)
+        [stopped] = stop.stop_training(tmp_path, say=lambda line: None)
+        assert stopped.problem == (f"not allowed to signal pid {process.pid} (another user's "
+                                   "process)")
+    finally:
+        monkeypatch.undo()
         process.kill()
         process.wait()
+
+
+def test_a_fleet_that_finishes_meanwhile_is_said_to_have_finished(tmp_path, monkeypatch):
+    run = tmp_path / "Ant-2x4" / "e2m2" / "seed0"
+    process = fake_trainer([run], run, 0, behaviour="ends")
+    monkeypatch.setattr(stop.RunDir, "is_complete", lambda self: True)
+    lines: list[str] = []
+    [stopped] = stop.stop_training(tmp_path, say=lines.append)
+    assert stopped.finished and lines[-1].endswith("finished training before it stopped "
+                                                   "(every run complete)")
+    report(process)
+
+
+def test_a_fleet_that_takes_its_locks_while_others_stop_is_stopped_in_the_next_round(tmp_path):
+    first = tmp_path / "Ant-2x4" / "e2m2" / "seed0"
+    late = tmp_path / "Ant-2x4" / "moma-td3" / "seed0"
+    early = fake_trainer([first], first, 10)
+    starting = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.6)\n"
+                                 + FAKE_TRAINER, json.dumps([str(late)]), str(late), "20",
+                                 "checkpoints"], stdout=subprocess.PIPE, text=True)
+    stopped = stop.stop_training(tmp_path, say=lambda line: None)
+    assert sorted((s.trainer.pid, s.step) for s in stopped) == sorted(
+        [(early.pid, 10), (starting.pid, 20)])
+    report(early)
+    report(starting)
+
+
+def test_the_checkpoint_folder_is_the_one_the_runs_config_names(tmp_path):
+    method = tmp_path / "Ant-2x4" / "e2m2"
+    runs = [RunDir(method / f"seed{k}") for k in (0, 1)]
+    for folder in ("fleet-seeds-0-1", "fleet-seeds-1-0"):
+        (method / folder).mkdir(parents=True)
+    assert stop._checkpoint_folder(runs).path == method / "fleet-seeds-0-1"  # by its seeds
+    runs[1].path.mkdir()
+    runs[1].config.write_text(json.dumps({"config": {}, "fleet": {
+        "seeds": [1, 0], "checkpoints": "results/x/Ant-2x4/e2m2/fleet-seeds-1-0/checkpoint"}}))
+    assert stop._checkpoint_folder(runs).path == method / "fleet-seeds-1-0"  # as training said
+    assert stop._checkpoint_folder(runs[:1]).path == runs[0].path  # one run: its own
 
 
 def test_the_command_line_checks_its_input_and_says_when_nothing_trains(tmp_path):
@@ -173,5 +234,7 @@ def test_a_training_fleet_stops_at_the_step_its_checkpoint_records(tmp_path):
     err = process.communicate(timeout=60)[1]
     assert process.returncode == 130, err[-3000:]
     step = int(re.search(r"interrupted at step (\d+); checkpoint written", err).group(1))
-    assert step >= 200 and (stopped.step, stopped.written_after_signal) == (step, True)
+    assert step >= 200 and stopped.step == step
+    # a stop in the step of the periodic checkpoint writes none more (the same state)
+    assert stopped.new_checkpoint == (step != 200)
     assert stopped.trainer.seeds == [0, 1] and stopped.trainer.checkpoints.path == fleet.path

@@ -348,22 +348,18 @@ def cmd_moma_ac_eum(args: argparse.Namespace) -> int:
 
 def cmd_stop(args: argparse.Namespace) -> int:
     """Stop every process that trains below ``--results-dir`` after its checkpoint
-    (:func:`e2m2.launch.stop.stop_training`); exit 1 when one outlives ``--timeout``."""
+    (:func:`e2m2.launch.stop.stop_training`); exit 1 when one could not be stopped."""
     from e2m2.launch.stop import stop_training
 
     if not os.path.isdir(args.results_dir):
         raise BadInput(f"--results-dir={args.results_dir!r} is not allowed: no such folder")
     if not args.timeout > 0:
         raise BadInput(f"--timeout={args.timeout!r} is not allowed: seconds, more than 0")
-    try:
-        stopped = stop_training(args.results_dir, one_at_a_time=args.one_at_a_time,
-                                timeout=args.timeout)
-    except TimeoutError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return EXIT_ERROR
+    stopped = stop_training(args.results_dir, one_at_a_time=args.one_at_a_time,
+                            timeout=args.timeout)
     if not stopped:
         print(f"nothing trains below {args.results_dir} on this machine")
-    return EXIT_OK
+    return EXIT_ERROR if any(s.problem is not None for s in stopped) else EXIT_OK
 
 
 def cmd_sets(args: argparse.Namespace) -> int:
@@ -679,7 +675,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wait for each process's checkpoint before stopping the next (where "
                         "memory or disk cannot take them at once)")
     p.add_argument("--timeout", type=float, default=900.0, metavar="SECONDS",
-                   help="give up waiting on a process after this long (default: %(default)s)")
+                   help="give up waiting on a process after this long, sending it nothing more, "
+                        "and exit 1 at the end (default: %(default)s)")
     p.set_defaults(func=cmd_stop)
 
     p = sub.add_parser("verify", help="sweep every shipped policy of a set again on this "

@@ -59,11 +59,22 @@ from e2m2.runs.schema import (
 from e2m2.runs.write import ordered_columns, record_sweep, write_config, write_csv, write_run_json
 
 
-def flock_holder(table: str, device: int, inode: int) -> int | None:
+def flock_holder(table: str, device: int, inode: int, written_pid: int | None = None
+                 ) -> int | None:
     """The pid that holds a ``flock`` on the file (``device``, ``inode``) in ``table``, the
     text of ``/proc/locks`` (:func:`e2m2.io.flock_holders`); None when none does. A run's lock
-    is a ``flock``."""
-    return flock_holders(table).get((os.major(device), os.minor(device), inode))
+    is a ``flock``.
+
+    On btrfs (a subvolume) and some overlay mounts ``/proc/locks`` names the superblock's
+    device, which ``stat`` does not give (lsof issue #152, util-linux issue #2349): there a
+    holder of the same inode on another device counts when it is ``written_pid``, the pid the
+    holder wrote into the file (:func:`e2m2.learn.loop.run_lock` writes its own)."""
+    holders = flock_holders(table)
+    pid = holders.get((os.major(device), os.minor(device), inode))
+    if pid is not None:
+        return pid
+    same_inode = {holder for (_, _, held), holder in holders.items() if held == inode}
+    return written_pid if written_pid in same_inode else None
 
 
 class RunDir:
@@ -133,17 +144,21 @@ class RunDir:
         return (folder / CHECKPOINT_MANIFEST).is_file() or any(
             checkpoint_step(p.name) is not None for p in folder.glob("step-*.pt"))
 
-    def training_pid(self) -> int | None:
+    def training_pid(self, table: str | None = None) -> int | None:
         """The pid of the live process that holds the run's ``.lock`` (training writes it
-        now), read from ``/proc/locks`` without taking the lock (taking it, even for a moment,
-        could make a fleet that is starting stop as locked); None when no process holds it or
-        where there is no ``/proc/locks`` (not Linux)."""
+        now), read from ``/proc/locks`` (or ``table``, its text read once for many runs)
+        without taking the lock (taking it, even for a moment, could make a fleet that is
+        starting stop as locked); None when no process holds it or where there is no
+        ``/proc/locks`` (not Linux)."""
         try:
             stat = os.stat(self.lock)
-            table = Path(PROC_LOCKS).read_text()
+            if table is None:
+                table = Path(PROC_LOCKS).read_text()
+            written = self.lock.read_text(errors="replace").strip()
         except OSError:
             return None
-        return flock_holder(table, stat.st_dev, stat.st_ino)
+        return flock_holder(table, stat.st_dev, stat.st_ino,
+                            int(written) if written.isdigit() else None)
 
     def checkpoint_files(self) -> list[Path]:
         """The checkpoint files present, newest (largest step) first."""
