@@ -351,10 +351,7 @@ def cmd_stop(args: argparse.Namespace) -> int:
     (:func:`e2m2.launch.stop.stop_training`); exit 1 when one could not be stopped."""
     from e2m2.launch.stop import stop_training
 
-    if not os.path.isdir(args.results_dir):
-        raise BadInput(f"--results-dir={args.results_dir!r} is not allowed: no such folder")
-    if not args.timeout > 0:
-        raise BadInput(f"--timeout={args.timeout!r} is not allowed: seconds, more than 0")
+    # stop_training checks --timeout and --results-dir (ConfigError: exit 2, one line)
     stopped = stop_training(args.results_dir, one_at_a_time=args.one_at_a_time,
                             timeout=args.timeout)
     if not stopped:

@@ -130,9 +130,9 @@ def live_trainers(root: str | Path) -> list[Trainer]:
     Raises:
         ConfigError: ``root`` is not a folder.
     """
-    root = Path(root)
-    if not root.is_dir():
+    if not os.path.isdir(root):  # the string itself: Path("") would be "."
         raise ConfigError(f"--results-dir={str(root)!r} is not allowed: no such folder")
+    root = Path(root)
     table = _lock_table()
     by_pid: dict[int, list[RunDir]] = {}
     for lock in sorted(root.rglob(LOCK_FILE)):
