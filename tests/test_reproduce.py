@@ -545,3 +545,111 @@ def test_the_plan_prices_each_final_rollout_by_its_preferences_and_episodes(tmp_
     assert plan.workable(swept) and not plan.workable(dataclasses.replace(swept, eum_to_do=False))
     swept.run.policy.unlink()
     assert not plan.workable(swept)
+
+
+def test_make_j_places_the_fleets_in_makes_order_each_on_the_first_free_core():
+    assert plan.jobs_wall_s([3, 1, 1, 1], 2) == 3  # the short ones share the second core
+    assert plan.jobs_wall_s([1, 1, 1, 3], 2) == 4  # the long one starts last, alone
+    assert plan.jobs_wall_s([5], 2) == 5
+    assert plan.jobs_wall_s([2, 2], 4) == 2
+    assert plan.jobs_wall_s([1, 2, 3], 1) == 6
+
+
+def test_the_balanced_regrouping_is_the_fastest_fleet_size_and_order_and_only_if_it_gains():
+    """Three seeds of a method "a" of 1 unit per run and of a method "b" of 3 units per run
+    (IND MO-TD3 and MA-TD3 alike) on two cores. One fleet per method takes 9 in either order.
+    In the order a, b: fleets of 2 ([2, 1, 6, 3]: the 6 starts at 1) and fleets of 1 end at
+    7. With b first: fleets of 2 ([6, 3, 2, 1]) and of 1 end at 6, and the larger fleets are
+    kept."""
+    asked = []
+
+    def fleets(size: int) -> list[tuple[str, float]]:
+        asked.append(size)
+        return [(method, float(sum(group))) for method, per_run in (("a", 1), ("b", 3))
+                for group in plan.fleets_of([per_run] * 3, size)]
+
+    assert [s for _, s in fleets(2)] == [2, 1, 6, 3]
+    assert plan.jobs_wall_s([2, 1, 6, 3], 2) == plan.jobs_wall_s([1, 1, 1, 3, 3, 3], 2) == 7
+    assert plan.jobs_wall_s([3, 3, 3, 1, 1, 1], 2) == plan.jobs_wall_s([6, 3, 2, 1], 2) == 6
+    asked.clear()
+    best = plan.balanced_regrouping(3, [("a", 3.0), ("b", 9.0)], 2, fleets)
+    assert best == plan.Regrouping(2, ("b", "a"), (6.0, 3.0, 2.0, 1.0)) and best.wall_s(2) == 6
+    assert asked == [2, 1]
+    # METHODS already "b a": the same fleets of 2, in the order given
+    assert plan.balanced_regrouping(3, [("b", 9.0), ("a", 3.0)], 2, fleets) == best
+    # fleets of 1, "a" first ([1, 1, 1, 3, 3, 3] end at 7): "b" first ends at 6, which is not
+    # at most 85% of 7, so no advice
+    assert plan.balanced_regrouping(1, [(m, s) for m, s in fleets(1)], 2, fleets) is None
+    # smaller fleets that are slower per run (bf16 on small stacks) gain nothing
+    assert plan.balanced_regrouping(2, [("a", 2.0), ("b", 2.0)], 2,
+                                    lambda size: [("a", 3.0)] * 2 + [("b", 3.0)] * 2) is None
+
+
+def test_the_update_calibration_takes_the_fastest_block():
+    """6 calls in 3 blocks of 2, taking 4, 2 and 3 clock units: 1 per call."""
+    ticks, calls = iter([0, 4, 10, 12, 20, 23]), []
+    assert plan.fastest_block_s(lambda: calls.append(1), 6, 3, lambda: next(ticks)) == 1.0
+    assert len(calls) == 6
+
+
+def test_plan_advises_smaller_fleets_when_make_j_would_leave_a_core_idle(
+        tmp_path, capsys, monkeypatch):
+    """A fleet of two seeds on make -j2 keeps one core idle; at the same cost per run, fleets
+    of 1 take about half as long: the plan calibrates them and says FLEET_SIZE=1. Two methods
+    of one fleet each fill both cores, and nothing more is calibrated; a fleet that has
+    started keeps its size."""
+    calibrated = []
+
+    def fake_calibrate(cfg, runs=1):
+        calibrated.append((cfg.method, runs))
+        return plan.Calibration(1e-3 * runs, 1e-3 * runs, 1e-2 * runs, 1e-5)
+
+    monkeypatch.setattr(plan, "calibrate", fake_calibrate)
+    plan.print_plan("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path), jobs=2)
+    out = capsys.readouterr().out
+    # (then, on a CPU with native bf16, the fleet of 2 again in bf16 for the line beside it)
+    assert calibrated[:2] == [("e2m2", 2), ("e2m2", 1)]
+    assert set(calibrated[2:]) <= {("e2m2", 2)}
+    advice = [line for line in out.splitlines() if line.startswith("Balance:")]
+    assert len(advice) == 1, out
+    assert ("in all as its fleets end at different times; with FLEET_SIZE=1 (2 fleet(s) or "
+            "run(s)) it would take") in advice[0]
+    plans = plan.plan_runs("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path))
+    one = [plan.estimate_fleet_s([p], fake_calibrate(p.config),
+                                   PROFILE_SWEEP_PREFERENCES["smoke"]) for p in plan.plan_runs(
+        "smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path), fleet_size=1)]
+    assert f"would take ~{plan.format_duration(max(one) + plan.NOTEBOOK_START_S + 5)}," \
+        in advice[0]
+
+    calibrated.clear()
+    plan.print_plan("smoke", "Analytic-2", ["e2m2", "moma-td3"], [0, 1], str(tmp_path), jobs=2)
+    assert "Balance:" not in capsys.readouterr().out
+    assert calibrated[:2] == [("e2m2", 2), ("moma-td3", 2)]
+    assert set(calibrated[2:]) <= {("e2m2", 2), ("moma-td3", 2)}
+    plan.print_plan("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path), jobs=1)
+    assert "Balance:" not in capsys.readouterr().out
+    plan.print_plan("smoke", "Analytic-2", ["e2m2"], [0, 1], str(tmp_path), jobs=2,
+                    fleet_size=1)
+    assert "Balance:" not in capsys.readouterr().out
+
+    # moma-td3 5 x e2m2's cost per run, three seeds: one fleet each ends at ~15 units; fleets
+    # of 2 with moma-td3's first ([10, 5, 2, 1]) at ~10, as runs of 1 in that order do
+    def uneven_calibrate(cfg, runs=1):
+        per_run = 5 if cfg.method == "moma-td3" else 1
+        return plan.Calibration(0.0, 0.0, 0.1 * per_run * runs, 1e-7)
+
+    monkeypatch.setattr(plan, "calibrate", uneven_calibrate)
+    plan.print_plan("smoke", "Analytic-2", ["e2m2", "moma-td3"], [0, 1, 2], str(tmp_path),
+                    jobs=2)
+    assert ('with FLEET_SIZE=2 METHODS="moma-td3 e2m2" (4 fleet(s) or run(s), make starting '
+            "them in METHODS' order) it would take") in capsys.readouterr().out
+
+    seconds = [plan.estimate_fleet_s(plans, fake_calibrate(plans[0].config, 2),
+                                       PROFILE_SWEEP_PREFERENCES["smoke"])]
+    assert plan.can_regroup(plans, 2, seconds)
+    assert not plan.can_regroup([dataclasses.replace(p, resume_step=300) for p in plans], 2,
+                                seconds)
+    assert not plan.can_regroup([dataclasses.replace(p, training_pid=123) for p in plans], 2,
+                                seconds)
+    assert not plan.can_regroup([dataclasses.replace(p, complete=True) for p in plans], 2,
+                                seconds)

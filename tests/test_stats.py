@@ -443,10 +443,13 @@ def test_sets_document_puts_the_published_moma_td3_beside_the_suite_sets(tmp_pat
             "preferences) | +1.00e+06 (t = +5.4) |") in text
     assert ("| E2M2 | `suite` (500,000 steps, bf16) | 3 | 500,000 | "
             f"{not_swept} | 2,500 ± 100 | 5.00e+06 ± 2.00e+05 | - | - |") in text
-    assert ("| IND MO-TD3 | not trained yet: `make -j2 reproduce PROFILE=suite "
-            "ENV_NAME=HalfCheetah-2x3 METHODS=ind-mo-td3 RESULTS=results/baselines` |") in text
-    assert ("| E2M2 | not trained yet: `make -j2 reproduce PROFILE=suite ENV_NAME=Walker2d-2x3 "
-            "METHODS=e2m2 RESULTS=results/suite-walker2d` |") in text
+    # one make per missing set folder, both cores busy: MA-TD3 (5 sub-policies a seed) first,
+    # the baselines in runs of one seed
+    baselines = ('not trained yet: `make -j2 reproduce PROFILE=suite ENV_NAME=HalfCheetah-2x3 '
+                 'METHODS="ma-td3 ind-mo-td3" FLEET_SIZE=1 RESULTS=results/baselines` |')
+    assert f"| IND MO-TD3 | {baselines}" in text and f"| Outer-loop MA-TD3 | {baselines}" in text
+    assert ('| E2M2 | not trained yet: `make -j2 reproduce PROFILE=suite ENV_NAME=Walker2d-2x3 '
+            'METHODS="moma-td3 e2m2" RESULTS=results/suite-walker2d` |') in text
     assert text.count("not trained yet") == 2 + 3 * 4
     assert ("EUM on our 100 preferences is 1.51 x the published one (t = +5.2), its HV 1.29 x "
             "(t = +5.4)") in text
@@ -529,3 +532,18 @@ def test_the_sets_say_whether_e2m2_learns_faster_and_ends_higher(tiny_set):
     assert text.startswith("\n## Learns faster, ends higher?\n")
     assert f"| `tiny` | Analytic-2 | 1 and 1 | {row['steps']} |" in text
     assert faster_higher_markdown([]) == ""
+
+
+def test_the_command_for_a_missing_set_folder_trains_its_methods_in_one_make():
+    from e2m2.analysis.published import train_command
+
+    assert train_command("Hopper-3x1", ["e2m2"]) == (
+        "make -j2 reproduce PROFILE=suite ENV_NAME=Hopper-3x1 METHODS=e2m2 "
+        "RESULTS=results/suite-hopper")
+    assert train_command("Hopper-3x1", ["ind-mo-td3", "ma-td3"]) == (
+        'make -j2 reproduce PROFILE=suite ENV_NAME=Hopper-3x1 METHODS="ma-td3 ind-mo-td3" '
+        "FLEET_SIZE=1 RESULTS=results/suite-hopper-baselines")
+    with pytest.raises(ValueError, match=r"methods=\['e2m2', 'ma-td3'\] are not allowed "
+                       "together: they train into results/suite-hopper, "
+                       "results/suite-hopper-baselines, one set folder each"):
+        train_command("Hopper-3x1", ["e2m2", "ma-td3"])

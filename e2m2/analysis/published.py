@@ -16,6 +16,7 @@ and number of agents).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from e2m2.methods import BASELINE, CANDIDATE, METHOD_SPECS
@@ -83,8 +84,37 @@ BASELINES_FOLDERS = {env: "results/baselines" if env == "HalfCheetah-2x3" else f
 """The set folder of each scenario's IND MO-TD3 and MA-TD3 runs: a set of their own (a set is
 trained from one commit, so a method is never added to a set trained earlier)."""
 
+TRAIN_FIRST = tuple(spec.name for spec in METHOD_SPECS.values() if spec.outer_loop)
+"""Methods that the command training a set folder names first in METHODS (make starts fleets
+in that order): an outer-loop run stacks 5 sub-policies per seed, so its fleets take the
+longest and go first, and the shorter ones fill the other core behind them."""
+BASELINES_FLEET_SIZE = 1
+"""FLEET_SIZE of the command that trains a scenario's IND MO-TD3 and MA-TD3. Each of their
+seeds is already a stack of sub-runs (one per agent; one per fixed preference of the grid). As
+one fleet per method, MA-TD3's 3 seeds took ~9.9-10.7 h against ~3.7-4.4 h for IND MO-TD3's,
+a core idle the rest of the time; as runs of one seed, MA-TD3's first, ~7.6 h in all, and in
+fleets of 2 ~8.3-8.5 h (``make plan``, HalfCheetah-2x3, bf16, ``make -j2``, a 2-core AMD EPYC
+with AVX512-BF16 that trained two other fleets meanwhile)."""
+
 
 def results_folder(env: str, method: str) -> str:
     """Where the command that trains ``method`` on ``env`` writes (:data:`RESULTS_FOLDERS`,
     :data:`BASELINES_FOLDERS`)."""
     return (RESULTS_FOLDERS if method in (BASELINE, CANDIDATE) else BASELINES_FOLDERS)[env]
+
+
+def train_command(env: str, methods: Sequence[str]) -> str:
+    """The ``make`` command that trains ``methods`` (of one set folder, :func:`results_folder`)
+    on ``env`` under this profile, both cores busy: one make for all of them, outer-loop
+    methods first (:data:`TRAIN_FIRST`), the baselines in runs of one seed
+    (:data:`BASELINES_FLEET_SIZE`)."""
+    folders = {results_folder(env, method) for method in methods}
+    if len(folders) != 1:
+        raise ValueError(f"methods={list(methods)!r} are not allowed together: they train into "
+                         f"{', '.join(sorted(folders)) or 'no folder'}, one set folder each")
+    (folder,) = folders
+    ordered = sorted(methods, key=lambda method: method not in TRAIN_FIRST)
+    names = ordered[0] if len(ordered) == 1 else '"' + " ".join(ordered) + '"'
+    fleet = (f" FLEET_SIZE={BASELINES_FLEET_SIZE}" if folder == BASELINES_FOLDERS[env] else "")
+    return (f"make -j2 reproduce PROFILE={PROFILE} ENV_NAME={env} METHODS={names}{fleet} "
+            f"RESULTS={folder}")

@@ -217,11 +217,6 @@ def _welch_against_published(row: Mapping[str, Any], entry: published.Published,
     return f"{text} (t = {t:+.1f})" if math.isfinite(t) else text
 
 
-def _train_command(env: str, method: str) -> str:
-    return (f"`make -j2 reproduce PROFILE=suite ENV_NAME={env} METHODS={method} "
-            f"RESULTS={published.results_folder(env, method)}`")
-
-
 def published_markdown(suite_sets: Sequence[tuple[str, Mapping[str, Any], pd.DataFrame]],
                        grid: pd.DataFrame | None = None,
                        weights: pd.DataFrame | None = None) -> str:
@@ -265,12 +260,12 @@ def published_markdown(suite_sets: Sequence[tuple[str, Mapping[str, Any], pd.Dat
         holders = [(name, protocol, summary[summary["env"] == entry.env])
                    for name, protocol, summary in suite_sets
                    if (summary["env"] == entry.env).any()]
+        missing = [method for method in published.COMPARED_METHODS
+                   if not any((rows["method"] == method).any() for _, _, rows in holders)]
         for method in published.COMPARED_METHODS:
             label = method_style(method).label
-            found = False
             for name, protocol, rows in holders:
                 for row in rows[rows["method"] == method].to_dict("records"):
-                    found = True
                     steps = (f"{int(protocol['steps']):,} steps" if protocol.get("steps")
                              else "?")
                     on_weights = _weights_row(weights, name, entry.env, method)
@@ -290,9 +285,11 @@ def published_markdown(suite_sets: Sequence[tuple[str, Mapping[str, Any], pd.Dat
                         mean_pm_std(float(row["hypervolume_mean"]),
                                      float(row["hypervolume_std"]), scientific=True),
                         *gaps]) + " |")
-            if not found:
-                lines.append(f"| {label} | not trained yet: "
-                             f"{_train_command(entry.env, method)} | - | - | - | - | - | "
+            if method in missing:  # one command for the missing methods of its set folder
+                folder = published.results_folder(entry.env, method)
+                command = published.train_command(entry.env, [
+                    m for m in missing if published.results_folder(entry.env, m) == folder])
+                lines.append(f"| {label} | not trained yet: `{command}` | - | - | - | - | - | "
                              "- | - |")
         lines += ["", _scenario_verdict(entry, holders, grid, weights), ""]
     lines += _published_notes(suite_sets, grid, weights)

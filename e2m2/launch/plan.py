@@ -8,11 +8,19 @@ default all of them), so the calibration times fleets:
 
 - per method and fleet size, at the profile's network sizes and precision: ~300 fleet steps
   (half random warm-up, half acting with the untrained actor, each stored in the replay) and
-  ~60 fleet updates at the profile's batch size, one torch thread (as training runs);
+  ~60 fleet updates at the profile's batch size, one torch thread (as training runs), the
+  fastest of 6 blocks of 10 counting (other load only ever slows a block down);
 - one batched evaluation step over the profile's evaluation sweep, scaled to a full sweep on
   the assumption that every episode runs to the time limit (an upper bound: a policy that
   falls ends its episodes early);
 - a fixed start-up cost per notebook (kernel start and imports).
+
+The wall time of ``make -j<jobs>`` places the fleets in make's order, each on the first free
+core (:func:`jobs_wall_s`). When that leaves cores idle as the fleets end at different times
+and no fleet has started yet, the plan also calibrates smaller fleets and advises the
+``FLEET_SIZE`` and order of ``METHODS`` that finish soonest (:func:`balanced_regrouping`):
+e.g. MOMA-AC's outer-loop MA-TD3 stacks 5 sub-policies per seed, so its fleet of 3 seeds takes
+more than twice as long as IND MO-TD3's (2 agents per seed) beside it.
 
 Nothing is written. The calibration takes a few seconds and is skipped when nothing is left
 to train or sweep.
@@ -21,8 +29,9 @@ to train or sweep.
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -53,6 +62,14 @@ CALIBRATION_ENV_STEPS = 300
 """Environment steps timed per method (half random actions, half the untrained actor)."""
 CALIBRATION_UPDATES = 60
 """Learner updates timed per method (after 3 untimed ones)."""
+CALIBRATION_UPDATE_BLOCKS = 6
+"""The timed updates run in this many blocks (of an even number of updates, so that each holds
+as many actor steps), and the fastest block's rate is the update's (:func:`fastest_block_s`):
+what else runs on the machine only adds CPU time (shared caches and memory bandwidth). Measured
+with two paper fleets of 5 training beside the calibration on a 2-core AMD EPYC (bf16): a paper
+E2M2 fleet of 5 came out at 25-30 fleet steps/s from the mean of all 60 updates and 33-42 from
+the fastest block (3 calibrations each, evaluations left out), against the ~34 per second
+(evaluations included) that such a fleet trains at on a core of its own."""
 CALIBRATION_EVAL_STEPS = 10
 """Batched evaluation steps timed per method (all sweep copies at once)."""
 
@@ -209,10 +226,8 @@ def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
         counts[kind] += 1
     for _ in range(3):  # untimed: first calls allocate
         learner.update(replay.sample(algo.batch_size))
-    start = cpu_clock()
-    for _ in range(CALIBRATION_UPDATES):
-        learner.update(replay.sample(algo.batch_size))
-    update_s = (cpu_clock() - start) / CALIBRATION_UPDATES
+    update_s = fastest_block_s(lambda: learner.update(replay.sample(algo.batch_size)),
+                               CALIBRATION_UPDATES, CALIBRATION_UPDATE_BLOCKS, cpu_clock)
 
     evaluator = parts.evaluator  # the sweep's env, each copy at its preference
     sweep_env, copies = evaluator.env, evaluator.env.num_envs
@@ -225,6 +240,20 @@ def calibrate(cfg: RunConfig, runs: int = 1) -> Calibration:
     eval_copy_step_s = (cpu_clock() - start) / (CALIBRATION_EVAL_STEPS * copies)
     return Calibration(durations["random"] / counts["random"],
                        durations["policy"] / counts["policy"], update_s, eval_copy_step_s)
+
+
+def fastest_block_s(call: Callable[[], object], calls: int, blocks: int,
+                    clock: Callable[[], float]) -> float:
+    """Seconds per call of ``call``: ``calls`` calls timed by ``clock`` in ``blocks`` blocks of
+    equal length, the fastest block's mean."""
+    per_block = calls // blocks
+    fastest = float("inf")
+    for _ in range(blocks):
+        start = clock()
+        for _ in range(per_block):
+            call()
+        fastest = min(fastest, (clock() - start) / per_block)
+    return fastest
 
 
 def evaluation_steps(cfg: RunConfig, after_step: int) -> int:
@@ -338,6 +367,86 @@ def free_disk_bytes(path: str | Path) -> int:
     return shutil.disk_usage(here).free
 
 
+def _groups(plans: Sequence[RunPlan]) -> dict[tuple[str, tuple[int, ...]], list[RunPlan]]:
+    """The plans by (method, the seeds of their fleet), in the plans' order."""
+    groups: dict[tuple[str, tuple[int, ...]], list[RunPlan]] = {}
+    for plan in plans:
+        groups.setdefault((plan.method, plan.fleet), []).append(plan)
+    return groups
+
+
+def jobs_wall_s(seconds: Sequence[float], jobs: int) -> float:
+    """The wall time of fleets that take ``seconds`` each (in the plan's order, make's: method
+    by method, each method's fleets in seed order) under ``make -j<jobs>``: each fleet, with
+    its sweeps, starts in that order on the first free core (a fleet is single-threaded)."""
+    free_at = [0.0] * min(jobs, len(seconds))
+    for fleet_s in seconds:
+        heapq.heappush(free_at, heapq.heappop(free_at) + fleet_s)
+    return max(free_at)
+
+
+REGROUP_GAIN = 0.85
+"""Another fleet size or order of the methods is advised only when its ``make -j`` wall time is
+at most this share of the current one: the calibrations behind both estimates vary by 10-25%
+on a loaded machine."""
+
+
+def can_regroup(plans: Sequence[RunPlan], jobs: int, seconds: Sequence[float]) -> bool:
+    """Other fleets could shorten ``make -j<jobs>`` (cores would idle, by more than the
+    calibrations' noise, as the fleets end at different times) and the seeds can still be
+    regrouped: nothing left to train has a checkpoint or a process training it (they would not
+    join fleets of another size)."""
+    training = [p for p in plans if not p.complete]
+    return (jobs > 1 and bool(training) and bool(seconds)
+            and sum(seconds) / jobs < REGROUP_GAIN * jobs_wall_s(seconds, jobs)
+            and all(p.resume_step == 0 and p.training_pid is None for p in training))
+
+
+@dataclass(frozen=True)
+class Regrouping:
+    """Another way for ``make -j`` to train the same runs: the seeds in fleets of
+    ``fleet_size``, the methods started in ``methods``' order (make's: METHODS)."""
+
+    fleet_size: int
+    methods: tuple[str, ...]
+    seconds: tuple[float, ...]
+    """Each fleet's seconds (with its sweeps), in the order make starts them."""
+
+    def wall_s(self, jobs: int) -> float:
+        return jobs_wall_s(self.seconds, jobs)
+
+
+def balanced_regrouping(current_size: int, current: Sequence[tuple[str, float]], jobs: int,
+                        fleet_seconds: Callable[[int], Sequence[tuple[str, float]]]
+                        ) -> Regrouping | None:
+    """The fleet size (``current_size`` or smaller) and order of the methods under which
+    ``make -j<jobs>`` finishes soonest, when that takes at most :data:`REGROUP_GAIN` of the
+    current wall time; None when nothing is that much faster.
+
+    ``current`` and ``fleet_seconds(size)`` give each fleet's ``(method, seconds)`` in make's
+    order. Each size is tried in the methods' order and with the method whose fleets take
+    longest in all first (the fleets that would end last alone start first); of equally fast
+    ways the larger fleets, then the order given, are kept."""
+    given = tuple(dict.fromkeys(method for method, _ in current))
+    now = jobs_wall_s([s for _, s in current], jobs)
+    best: Regrouping | None = None
+    for size in range(current_size, 0, -1):
+        fleets = list(current if size == current_size else fleet_seconds(size))
+        if not fleets:
+            continue
+        total = {m: sum(s for method, s in fleets if method == m) for m in given}
+        for order in dict.fromkeys((given, tuple(sorted(given, key=lambda m: -total[m])))):
+            if (size, order) == (current_size, given):
+                continue
+            candidate = Regrouping(size, order, tuple(
+                s for m in order for method, s in fleets if method == m))
+            if best is None or candidate.wall_s(jobs) < best.wall_s(jobs):
+                best = candidate
+    if best is None or best.wall_s(jobs) > REGROUP_GAIN * now:
+        return None
+    return best
+
+
 def fleets_of(seeds: Sequence[int], fleet_size: int | None) -> list[list[int]]:
     """The seeds in fleets of ``fleet_size`` (None: one fleet), as ``make reproduce`` groups
     them."""
@@ -438,9 +547,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     print(f"make reproduce: profile {profile}, env {env}, methods {' '.join(methods)}, "
           f"seeds {' '.join(str(s) for s in seeds)} -> {results_dir}")
 
-    groups: dict[tuple[str, tuple[int, ...]], list[RunPlan]] = {}
-    for plan in plans:
-        groups.setdefault((plan.method, plan.fleet), []).append(plan)
+    groups = _groups(plans)
 
     native = bf16_support(first.device)
     print(f"  machine: {cpu_model() or 'unknown CPU'}, torch capability {cpu_capability()}, "
@@ -557,13 +664,51 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         return
     def wall(seconds: list[float]) -> tuple[float, float]:
         """One at a time, and with ``make -j<jobs>`` (fleets are single-threaded)."""
-        return (sum(seconds) + figures_s,
-                max(sum(seconds) / jobs, max(seconds)) + figures_s)
+        return sum(seconds) + figures_s, jobs_wall_s(seconds, jobs) + figures_s
 
     serial, parallel = wall(estimates)
     print(f"Estimated time: ~{format_duration(serial)} one at a time; "
           f"~{format_duration(parallel)} with make -j{jobs} ({len(estimates)} fleet(s) or "
           f"run(s) left) in {first.algorithm.precision}.")
+    if can_regroup(plans, jobs, estimates):
+        def regrouped_fleet_seconds(size: int) -> list[tuple[str, float]]:
+            """Every fleet's (method, seconds) with the seeds in fleets of ``size``, in make's
+            order, calibrated as the estimate above (each new method and fleet size once)."""
+            try:
+                regrouped = plan_runs(profile, env, methods, seeds, results_dir, size,
+                                      precision, total_steps,
+                                      {"allow_slow_bf16": True} if allow_slow_bf16 else None)
+            except ConfigError:  # e.g. an old checkpoint of that grouping, made otherwise
+                return []
+            fleets = []
+            for (method, _), members in _groups(regrouped).items():
+                key = calibration_key(method, members)
+                if key not in calibrations and any(workable(p) for p in members):
+                    calibrations[key] = calibrate(members[0].config, key[1])
+                if (fleet := fleet_seconds(calibrations, method, members)) is not None:
+                    fleets.append((method, fleet))
+            return fleets
+
+        current = [(method, fleet) for (method, _), members in groups.items()
+                   if (fleet := fleet_seconds(calibrations, method, members)) is not None]
+        current_size = max(len(fleet) or 1 for _, fleet in groups)
+        better = balanced_regrouping(current_size, current, jobs, regrouped_fleet_seconds)
+        if better is not None:
+            # the methods with nothing left keep their places after the reordered ones
+            reordered = better.methods != tuple(dict.fromkeys(m for m, _ in current))
+            order = [*better.methods, *(m for m in dict.fromkeys(methods)
+                                        if m not in better.methods)]
+            settings = " ".join(
+                ([f"FLEET_SIZE={better.fleet_size}"] if better.fleet_size != current_size
+                 else []) + ([f'METHODS="{" ".join(order)}"'] if reordered else []))
+            idle = jobs * jobs_wall_s(estimates, jobs) - sum(estimates)
+            print(f"Balance: make -j{jobs} would keep cores idle for ~{format_duration(idle)} "
+                  f"in all as its fleets end at different times; with {settings} "
+                  f"({len(better.seconds)} fleet(s) or run(s)"
+                  + (", make starting them in METHODS' order" if reordered else "")
+                  + f") it would take ~{format_duration(better.wall_s(jobs) + figures_s)}, "
+                  f"calibrated the same way: pass {settings} to make plan and make reproduce "
+                  "before any of these fleets has started.")
     if native and first.algorithm.precision == "fp32":  # what this machine's bf16 would buy
         bf16 = calibrate_all("bf16")
         serial_bf16, parallel_bf16 = wall([
@@ -572,7 +717,8 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
         print(f"With PRECISION=bf16 ({native} on this CPU): ~{format_duration(serial_bf16)} "
               f"one at a time; ~{format_duration(parallel_bf16)} with make -j{jobs}.")
     print(f"Assumptions: calibrated just now on this machine in {calibration_s:.1f} s "
-          f"({CALIBRATION_ENV_STEPS} fleet steps and {CALIBRATION_UPDATES} fleet updates per "
+          f"({CALIBRATION_ENV_STEPS} fleet steps and {CALIBRATION_UPDATES} fleet updates, the "
+          f"fastest of {CALIBRATION_UPDATE_BLOCKS} blocks counting, per "
           f"method and fleet size at the profile's network sizes and precision, one torch "
           f"thread per fleet, timed in CPU seconds: a core of its own per fleet, so other "
           f"load on the machine does not enter the estimate but makes the run slower); "
