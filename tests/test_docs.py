@@ -101,3 +101,21 @@ def test_citation_cff_has_the_required_keys_and_the_package_version() -> None:
         assert reference.get("type") and reference.get("title"), reference
         assert reference.get("authors") and all(
             cff_person_is_named(author) for author in reference["authors"]), reference
+
+
+def test_the_reliability_page_counts_the_input_battery_it_names() -> None:
+    """docs/reliability.md gives the number of cases of tests/test_cli_inputs.py: as many as
+    pytest collects there."""
+    import subprocess
+    import sys
+
+    row = re.search(r"\| (\d+) \(`tests/test_cli_inputs\.py`\) \|",
+                    (DOCS_DIR / "reliability.md").read_text())
+    assert row, "docs/reliability.md has no row counting tests/test_cli_inputs.py"
+    collected = subprocess.run(
+        [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",
+         str(REPO / "tests" / "test_cli_inputs.py")],
+        capture_output=True, text=True, check=True, cwd=REPO).stdout
+    count = re.search(r"^(\d+) tests? collected", collected, re.MULTILINE)
+    assert count, collected[-500:]
+    assert int(row.group(1)) == int(count.group(1))
