@@ -553,6 +553,7 @@ def test_make_j_places_the_fleets_in_makes_order_each_on_the_first_free_core():
     assert plan.jobs_wall_s([5], 2) == 5
     assert plan.jobs_wall_s([2, 2], 4) == 2
     assert plan.jobs_wall_s([1, 2, 3], 1) == 6
+    assert plan.jobs_wall_s([], 2) == 0
 
 
 def test_the_balanced_regrouping_is_the_fastest_fleet_size_and_order_and_only_if_it_gains():
@@ -580,6 +581,15 @@ def test_the_balanced_regrouping_is_the_fastest_fleet_size_and_order_and_only_if
     # fleets of 1, "a" first ([1, 1, 1, 3, 3, 3] end at 7): "b" first ends at 6, which is not
     # at most 85% of 7, so no advice
     assert plan.balanced_regrouping(1, [(m, s) for m, s in fleets(1)], 2, fleets) is None
+    # four seeds of one method: fleets of 3 end at 9, of 2 at 5, of 1 at 4.86, 3% sooner,
+    # which the calibrations cannot tell: the fleets of 2 are advised
+    by_size = {3: [9.0, 3.0], 2: [5.0, 5.0], 1: [2.43] * 4}
+    assert plan.balanced_regrouping(
+        4, [("a", 12.0)], 2, lambda size: [("a", s) for s in by_size[size]]) == \
+        plan.Regrouping(2, ("a",), (5.0, 5.0))
+    by_size[1] = [2.0] * 4  # 4, 20% sooner than 5: the runs of one seed
+    assert plan.balanced_regrouping(
+        4, [("a", 12.0)], 2, lambda size: [("a", s) for s in by_size[size]]).fleet_size == 1
     # smaller fleets that are slower per run (bf16 on small stacks) gain nothing
     assert plan.balanced_regrouping(2, [("a", 2.0), ("b", 2.0)], 2,
                                     lambda size: [("a", 3.0)] * 2 + [("b", 3.0)] * 2) is None
@@ -590,6 +600,9 @@ def test_the_update_calibration_takes_the_fastest_block():
     ticks, calls = iter([0, 4, 10, 12, 20, 23]), []
     assert plan.fastest_block_s(lambda: calls.append(1), 6, 3, lambda: next(ticks)) == 1.0
     assert len(calls) == 6
+    for calls, blocks in ((5, 3), (2, 3), (6, 0)):
+        with pytest.raises(ValueError, match=f"calls={calls} in blocks={blocks} is not allowed"):
+            plan.fastest_block_s(lambda: None, calls, blocks, lambda: 0.0)
 
 
 def test_plan_advises_smaller_fleets_when_make_j_would_leave_a_core_idle(
@@ -633,7 +646,8 @@ def test_plan_advises_smaller_fleets_when_make_j_would_leave_a_core_idle(
     assert "Balance:" not in capsys.readouterr().out
 
     # moma-td3 5 x e2m2's cost per run, three seeds: one fleet each ends at ~15 units; fleets
-    # of 2 with moma-td3's first ([10, 5, 2, 1]) at ~10, as runs of 1 in that order do
+    # of 2 with moma-td3's first ([10, 5, 2, 1]) at ~10, and runs of 1 in that order within 5%
+    # of it (one more notebook start), so the larger fleets are advised
     def uneven_calibrate(cfg, runs=1):
         per_run = 5 if cfg.method == "moma-td3" else 1
         return plan.Calibration(0.0, 0.0, 0.1 * per_run * runs, 1e-7)

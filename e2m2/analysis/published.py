@@ -87,14 +87,16 @@ trained from one commit, so a method is never added to a set trained earlier).""
 TRAIN_FIRST = tuple(spec.name for spec in METHOD_SPECS.values() if spec.outer_loop)
 """Methods that the command training a set folder names first in METHODS (make starts fleets
 in that order): an outer-loop run stacks 5 sub-policies per seed, so its fleets take the
-longest and go first, and the shorter ones fill the other core behind them."""
+longest (on HalfCheetah-2x3 more than twice IND MO-TD3's, which stacks one sub-run per agent)
+and go first, and the shorter ones fill the other core behind them."""
 BASELINES_FLEET_SIZE = 1
-"""FLEET_SIZE of the command that trains a scenario's IND MO-TD3 and MA-TD3. Each of their
-seeds is already a stack of sub-runs (one per agent; one per fixed preference of the grid). As
-one fleet per method, MA-TD3's 3 seeds took ~9.9-10.7 h against ~3.7-4.4 h for IND MO-TD3's,
-a core idle the rest of the time; as runs of one seed, MA-TD3's first, ~7.6 h in all, and in
-fleets of 2 ~8.3-8.5 h (``make plan``, HalfCheetah-2x3, bf16, ``make -j2``, a 2-core AMD EPYC
-with AVX512-BF16 that trained two other fleets meanwhile)."""
+"""FLEET_SIZE of the command that trains a scenario's IND MO-TD3 and MA-TD3: each of their
+seeds is already a stack of sub-runs (one per agent; one per fixed preference of the grid).
+``make plan`` on HalfCheetah-2x3 (``make -j2``, a 2-core AMD EPYC with AVX512-BF16 that trained
+two other fleets meanwhile, so each estimate moves by 10-25% between calls) estimated one fleet
+per method at ~9.9-10.7 h in bf16 (~20.4 h in fp32), MA-TD3's fleet alone on a core at the end;
+runs of one seed, MA-TD3's first, at ~7.5-7.6 h in bf16 (~14.4 h in fp32), fleets of 2 at
+~8.3-8.5 h in bf16 (~13.4 h in fp32): within the noise of each other."""
 
 
 def results_folder(env: str, method: str) -> str:

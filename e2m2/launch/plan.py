@@ -246,6 +246,9 @@ def fastest_block_s(call: Callable[[], object], calls: int, blocks: int,
                     clock: Callable[[], float]) -> float:
     """Seconds per call of ``call``: ``calls`` calls timed by ``clock`` in ``blocks`` blocks of
     equal length, the fastest block's mean."""
+    if blocks < 1 or calls < blocks or calls % blocks:
+        raise ValueError(f"calls={calls} in blocks={blocks} is not allowed: at least one block, "
+                         "and the calls a whole number of times the blocks")
     per_block = calls // blocks
     fastest = float("inf")
     for _ in range(blocks):
@@ -378,7 +381,14 @@ def _groups(plans: Sequence[RunPlan]) -> dict[tuple[str, tuple[int, ...]], list[
 def jobs_wall_s(seconds: Sequence[float], jobs: int) -> float:
     """The wall time of fleets that take ``seconds`` each (in the plan's order, make's: method
     by method, each method's fleets in seed order) under ``make -j<jobs>``: each fleet, with
-    its sweeps, starts in that order on the first free core (a fleet is single-threaded)."""
+    its sweeps, starts in that order on the first free core (a fleet is single-threaded).
+
+    An approximation in two ways: make runs each run's sweep and EUM rollouts as jobs of their
+    own, once every fleet has started (minutes against a fleet's hours under the paper and
+    suite profiles), and GNU make before 4.3 (no grouped targets) may start a fleet once per
+    run, each copy after the first waiting on the runs' locks and then finding them done."""
+    if not seconds:
+        return 0.0
     free_at = [0.0] * min(jobs, len(seconds))
     for fleet_s in seconds:
         heapq.heappush(free_at, heapq.heappop(free_at) + fleet_s)
@@ -389,6 +399,12 @@ REGROUP_GAIN = 0.85
 """Another fleet size or order of the methods is advised only when its ``make -j`` wall time is
 at most this share of the current one: the calibrations behind both estimates vary by 10-25%
 on a loaded machine."""
+
+
+REGROUP_TIE = 0.05
+"""Ways to regroup whose ``make -j`` wall times are within this share of the fastest count as
+equally fast: of those the plan advises the largest fleets (fewer notebooks and checkpoints,
+and a larger stack costs no more per run), then the methods' order as given."""
 
 
 def can_regroup(plans: Sequence[RunPlan], jobs: int, seconds: Sequence[float]) -> bool:
@@ -425,26 +441,29 @@ def balanced_regrouping(current_size: int, current: Sequence[tuple[str, float]],
 
     ``current`` and ``fleet_seconds(size)`` give each fleet's ``(method, seconds)`` in make's
     order. Each size is tried in the methods' order and with the method whose fleets take
-    longest in all first (the fleets that would end last alone start first); of equally fast
-    ways the larger fleets, then the order given, are kept."""
+    longest in all first (the fleets that would end last alone start first); of ways within
+    :data:`REGROUP_TIE` of the fastest the larger fleets, then the order given, are kept."""
     given = tuple(dict.fromkeys(method for method, _ in current))
     now = jobs_wall_s([s for _, s in current], jobs)
-    best: Regrouping | None = None
+    candidates: list[Regrouping] = []  # larger fleets first, each size in the given order first
     for size in range(current_size, 0, -1):
         fleets = list(current if size == current_size else fleet_seconds(size))
         if not fleets:
             continue
         total = {m: sum(s for method, s in fleets if method == m) for m in given}
         for order in dict.fromkeys((given, tuple(sorted(given, key=lambda m: -total[m])))):
-            if (size, order) == (current_size, given):
-                continue
-            candidate = Regrouping(size, order, tuple(
-                s for m in order for method, s in fleets if method == m))
-            if best is None or candidate.wall_s(jobs) < best.wall_s(jobs):
-                best = candidate
-    if best is None or best.wall_s(jobs) > REGROUP_GAIN * now:
+            if (size, order) != (current_size, given):
+                candidates.append(Regrouping(size, order, tuple(
+                    s for m in order for method, s in fleets if method == m)))
+    if not candidates:
         return None
-    return best
+    fastest = min(candidate.wall_s(jobs) for candidate in candidates)
+    if fastest > REGROUP_GAIN * now:
+        return None
+    # the first (largest fleets, the given order) of those as fast within the tolerance: the
+    # calibrations cannot tell them apart
+    return next(candidate for candidate in candidates
+                if candidate.wall_s(jobs) <= (1 + REGROUP_TIE) * fastest)
 
 
 def fleets_of(seeds: Sequence[int], fleet_size: int | None) -> list[list[int]]:
@@ -678,7 +697,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
                 regrouped = plan_runs(profile, env, methods, seeds, results_dir, size,
                                       precision, total_steps,
                                       {"allow_slow_bf16": True} if allow_slow_bf16 else None)
-            except ConfigError:  # e.g. an old checkpoint of that grouping, made otherwise
+            except Exception:  # advice only: e.g. an old checkpoint of that grouping
                 return []
             fleets = []
             for (method, _), members in _groups(regrouped).items():
@@ -691,8 +710,10 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
 
         current = [(method, fleet) for (method, _), members in groups.items()
                    if (fleet := fleet_seconds(calibrations, method, members)) is not None]
-        current_size = max(len(fleet) or 1 for _, fleet in groups)
+        current_size = max(len(fleet) for _, fleet in groups)
+        started = time.perf_counter()
         better = balanced_regrouping(current_size, current, jobs, regrouped_fleet_seconds)
+        calibration_s += time.perf_counter() - started
         if better is not None:
             # the methods with nothing left keep their places after the reordered ones
             reordered = better.methods != tuple(dict.fromkeys(m for m, _ in current))
@@ -707,8 +728,8 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
                   f"({len(better.seconds)} fleet(s) or run(s)"
                   + (", make starting them in METHODS' order" if reordered else "")
                   + f") it would take ~{format_duration(better.wall_s(jobs) + figures_s)}, "
-                  f"calibrated the same way: pass {settings} to make plan and make reproduce "
-                  "before any of these fleets has started.")
+                  f"calibrated the same way: give make {settings} (a fleet keeps its seeds "
+                  "once it has started).")
     if native and first.algorithm.precision == "fp32":  # what this machine's bf16 would buy
         bf16 = calibrate_all("bf16")
         serial_bf16, parallel_bf16 = wall([
