@@ -190,12 +190,19 @@ fleet_runs  = $(foreach s,$(subst -, ,$(2)),$(RUN_ROOT)/$(1)/seed$(s)/run.json)
 # .DELETE_ON_ERROR spares run.json: the training writes it itself, last, once the run is complete;
 # a cell that fails after it (a plot) or a Ctrl-C there must not make the next make retrain it
 .PRECIOUS: $(RUN_FILES) $(RUN_ROOT)/%/run.json
+# GNU make >= 4.3 runs a fleet's recipe once for all its run.json files (a grouped target, &:).
+# An older make (macOS ships 3.81) would start it once per run, and with -j the copies would
+# hold job slots waiting on the runs' locks while other fleets wait: there each run.json after
+# the fleet's first waits for the first (order-only) and trains only if it is still missing.
+# GROUPED_TARGETS= (empty) takes that path on any make (the tests do).
+GROUPED_TARGETS ?= $(filter grouped-target,$(.FEATURES))
 define fleet_rule
-$(call fleet_runs,$(1),$(2)) $(if $(filter grouped-target,$(.FEATURES)),&:,:) | plan $(STAMP) $(KERNEL)
+$(call fleet_runs,$(1),$(2)) $(if $(GROUPED_TARGETS),&:,:) | plan $(STAMP) $(KERNEL)
 	@mkdir -p $(EXECUTED)
 	@$(foreach f,$(call fleet_runs,$(1),$(2)),test -f $(f) || rm -f $(dir $(f))sweep.csv $(dir $(f))eum_sweep.csv;)
-	$(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(1)_seeds$(2).ipynb -p method $(1) -p seeds "$(subst -, ,$(2))" -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) $(TRAIN_OVERRIDES) || exit 1
+	$(if $(GROUPED_TARGETS),,test -f $$@ || {) $(PAPERMILL) notebooks/01_train.ipynb $(EXECUTED)/01_train_$(1)_seeds$(2).ipynb -p method $(1) -p seeds "$(subst -, ,$(2))" -p profile $(PROFILE) -p results_dir $(RESULTS) -p env $(ENV_NAME) $(TRAIN_OVERRIDES) || exit 1 $(if $(GROUPED_TARGETS),,; })
 	@$(foreach f,$(call fleet_runs,$(1),$(2)),test -f $(f) || { echo "01_train finished without writing $(f)" >&2; exit 1; };)
+$(if $(GROUPED_TARGETS),,$(if $(word 2,$(call fleet_runs,$(1),$(2))),$(wordlist 2,$(words $(call fleet_runs,$(1),$(2))),$(call fleet_runs,$(1),$(2))): | $(firstword $(call fleet_runs,$(1),$(2)))))
 endef
 $(foreach m,$(METHODS),$(foreach f,$(FLEETS),$(eval $(call fleet_rule,$(m),$(f)))))
 
@@ -225,7 +232,7 @@ $(RUN_ROOT)/%/eum_sweep.csv: | $(RUN_ROOT)/%/run.json $(STAMP)
 $(ZERO_FILE): | $(SWEEP_FILES) $(STAMP)
 	$(PY) -m e2m2 zero-torque --results-dir $(RESULTS) --no-progress
 
-ifneq ($(filter grouped-target,$(.FEATURES)),)
+ifneq ($(GROUPED_TARGETS),)
 $(FIGURE_FILES) $(SUMMARY_FILES) &: $(RUN_FILES) $(SWEEP_FILES) $(ZERO_FILE) | plan $(STAMP) $(KERNEL)
 	$(draw_figures)
 else
@@ -250,7 +257,7 @@ define shift_recipe
 @mkdir -p $(EXECUTED)
 $(SHIFT_CMD)
 endef
-ifneq ($(filter grouped-target,$(.FEATURES)),)
+ifneq ($(GROUPED_TARGETS),)
 ifneq ($(ROUTING_FILES),)
 $(ROUTING_FILES) &: $(ROUTING_RUNS) | plan $(STAMP) $(KERNEL)
 	$(routing_recipe)

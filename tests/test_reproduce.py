@@ -667,3 +667,58 @@ def test_plan_advises_smaller_fleets_when_make_j_would_leave_a_core_idle(
                                 seconds)
     assert not plan.can_regroup([dataclasses.replace(p, complete=True) for p in plans], 2,
                                 seconds)
+
+
+def test_a_make_without_grouped_targets_runs_each_fleet_once_after_its_first_run():
+    """GNU make < 4.3 has no grouped targets (GROUPED_TARGETS= takes its path here): a fleet's
+    other run.json files wait for its first (order-only) and train only if still missing, so
+    `make -j2` does not start a fleet twice while the other method's fleet waits."""
+    import re
+
+    version = re.search(r"GNU Make (\d+)\.(\d+)", _make("--version").stdout)
+    native = version is not None and tuple(map(int, version.groups())) >= (4, 3)
+    for grouped in (() if native else ("GROUPED_TARGETS=",), ("GROUPED_TARGETS=",)):
+        dry = _make("-n", "-j2", "reproduce", "PROFILE=smoke", "SEEDS=0 1",
+                    "RESULTS=/nonexistent-e2m2-results", *grouped)
+        assert dry.returncode == 0, dry.stderr[-2000:]
+        starts = [line for line in dry.stdout.splitlines() if "notebooks/01_train.ipynb" in line]
+        assert len(starts) == (4 if grouped else 2), starts
+        if grouped:  # the second run of each fleet: only if the first did not write it
+            assert all(line.startswith(f"test -f /nonexistent-e2m2-results/Ant-2x4/{m}/seed1/"
+                                       "run.json || { trap : TERM;")
+                       for m, line in zip(METHODS, starts[1::2], strict=True)), starts
+        # make's database: seed1's run.json waits for seed0's only without grouped targets
+        database = _make("-n", "-p", "reproduce", "PROFILE=smoke", "SEEDS=0 1",
+                         "RESULTS=/nonexistent-e2m2-results", *grouped).stdout
+        for method in METHODS:
+            rule = next(line for line in database.splitlines() if line.startswith(
+                f"/nonexistent-e2m2-results/Ant-2x4/{method}/seed1/run.json:"))
+            waits = rule.endswith(f" /nonexistent-e2m2-results/Ant-2x4/{method}/seed0/run.json")
+            assert waits == bool(grouped), rule
+
+
+@pytest.mark.slow
+def test_a_make_without_grouped_targets_trains_two_fleets_at_once_each_once(tmp_path):
+    """The whole smoke pipeline of two seeds as a make without grouped targets runs it: each
+    fleet's notebook starts once, the two fleets train at the same time, every file is made."""
+    import json
+    import re
+
+    done = _make("-j2", "reproduce", "PROFILE=smoke", "SEEDS=0 1", f"RESULTS={tmp_path}",
+                 "GROUPED_TARGETS=")
+    assert done.returncode == 0, (done.stdout[-3000:], done.stderr[-3000:])
+    inputs = len(re.findall(r"Input Notebook:\s+notebooks/01_train\.ipynb",
+                            done.stdout + done.stderr))
+    assert inputs == 2, (done.stdout[-3000:], done.stderr[-3000:])
+    spans = []
+    for method in METHODS:
+        notebook = json.loads((tmp_path / "executed" /
+                               f"01_train_{method}_seeds0-1.ipynb").read_text())
+        meta = notebook["metadata"]["papermill"]
+        spans.append((meta["start_time"], meta["end_time"]))
+    (start_a, end_a), (start_b, end_b) = spans
+    assert start_a < end_b and start_b < end_a, spans  # they overlap
+    for method in METHODS:
+        for seed in (0, 1):
+            assert (_run_dir(tmp_path, method, seed) / "sweep.csv").is_file()
+    assert (tmp_path / "summary.md").is_file()

@@ -383,10 +383,9 @@ def jobs_wall_s(seconds: Sequence[float], jobs: int) -> float:
     by method, each method's fleets in seed order) under ``make -j<jobs>``: each fleet, with
     its sweeps, starts in that order on the first free core (a fleet is single-threaded).
 
-    An approximation in two ways: make runs each run's sweep and EUM rollouts as jobs of their
-    own, once every fleet has started (minutes against a fleet's hours under the paper and
-    suite profiles), and GNU make before 4.3 (no grouped targets) may start a fleet once per
-    run, each copy after the first waiting on the runs' locks and then finding them done."""
+    An approximation: make runs each run's sweep and EUM rollouts as jobs of their own, once
+    every fleet has started (minutes against a fleet's hours under the paper and suite
+    profiles)."""
     if not seconds:
         return 0.0
     free_at = [0.0] * min(jobs, len(seconds))
