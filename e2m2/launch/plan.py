@@ -600,7 +600,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
     calibrations = calibrate_all(first.algorithm.precision)
     calibration_s = time.perf_counter() - started
 
-    estimates = []
+    fleets_left: list[tuple[str, float]] = []  # (method, seconds), in make's order
     width = max(len(p.method) for p in plans)
     for (method, fleet), members in groups.items():
         training = [p for p in members if not p.complete]
@@ -646,7 +646,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
                   "started now waits for it")
         seconds = fleet_seconds(calibrations, method, members)
         if seconds is not None:
-            estimates.append(seconds)
+            fleets_left.append((method, seconds))
             what = f"fleet of {len(training)}" if len(training) > 1 else "run"
             print(f"  {'':<{width}}  ~{format_duration(seconds)} for this {what}")
     from e2m2.analysis.report import FIGURES_DIR, SUMMARY_CSV, SUMMARY_MD
@@ -677,6 +677,7 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
                   "full disk stops a run at a checkpoint (the previous one stays usable)")
 
     figures_s = NOTEBOOK_START_S + 5.0
+    estimates = [seconds for _, seconds in fleets_left]
     if not estimates:
         print(f"Nothing to train or sweep; figures take ~{format_duration(figures_s)}.")
         return
@@ -707,15 +708,13 @@ def print_plan(profile: str, env: str, methods: list[str], seeds: list[int], res
                     fleets.append((method, fleet))
             return fleets
 
-        current = [(method, fleet) for (method, _), members in groups.items()
-                   if (fleet := fleet_seconds(calibrations, method, members)) is not None]
         current_size = max(len(fleet) for _, fleet in groups)
         started = time.perf_counter()
-        better = balanced_regrouping(current_size, current, jobs, regrouped_fleet_seconds)
+        better = balanced_regrouping(current_size, fleets_left, jobs, regrouped_fleet_seconds)
         calibration_s += time.perf_counter() - started
         if better is not None:
             # the methods with nothing left keep their places after the reordered ones
-            reordered = better.methods != tuple(dict.fromkeys(m for m, _ in current))
+            reordered = better.methods != tuple(dict.fromkeys(m for m, _ in fleets_left))
             order = [*better.methods, *(m for m in dict.fromkeys(methods)
                                         if m not in better.methods)]
             settings = " ".join(
