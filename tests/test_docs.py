@@ -1,7 +1,8 @@
 """The documents a reader finds first: README.md, CHANGELOG.md, docs/*.md and CITATION.cff.
 
 Every relative link and image in the Markdown documents points to a file of the repository,
-every page under docs/ is linked from the README, and CITATION.cff carries the keys that the
+every page under docs/ is linked from the README, every figure of a set names that set and
+its figure number in its alt text, and CITATION.cff carries the keys that the
 Citation File Format 1.2.0 requires, with the package's own version.
 """
 
@@ -78,6 +79,49 @@ def test_every_docs_page_is_linked_from_the_readme() -> None:
     assert pages, "docs/ holds no page"
     unlinked = [page.name for page in pages if page.resolve() not in linked]
     assert not unlinked, f"docs pages the README does not link: {unlinked}"
+
+
+# ![alt](.../results/<set>/figures/figure<k>_...): a figure that a set's analysis draws
+SET_FIGURE = re.compile(r"!\[([^\]]*)\]\(\s*<?[^)\s>]*?results/([^)\s>]+?)/figures/"
+                        r"(?:figure(\d+)_)?[^)\s>/]+>?\s*\)")
+
+
+def figure_alt_mismatches(markdown: str) -> list[str]:
+    """Each image of a set's figure whose alt text does not name the set as `<set>`, or names
+    another figure number than its file's: the alt text is what a screen reader, a broken
+    image and a search read, and it is written by hand beside a path that can change."""
+    problems = []
+    for alt, set_name, number in SET_FIGURE.findall(FENCED_CODE.sub("", markdown)):
+        if f"`{set_name}`" not in alt:
+            problems.append(f"the alt text {alt!r} does not name its set `{set_name}`")
+        named = re.search(r"\bFigure (\d+)\b", alt)
+        if number and named and named.group(1) != number:
+            problems.append(f"the alt text {alt!r} names Figure {named.group(1)}, "
+                            f"its file is figure{number}")
+    return problems
+
+
+def test_a_figure_whose_alt_text_names_another_set_or_figure_is_named() -> None:
+    text = ("![Figure 1 of `ant-1m` (Ant-2x4)](results/ant-1m/figures/figure1_hv.png)\n"
+            "![Figure 2 of `precision/bf16`](../results/precision/bf16/figures/figure2_f.png)\n"
+            "![Performance profile of `suite`](results/suite/figures/performance_profile.png)\n"
+            "![a rollout](results/suite/HalfCheetah-2x3/e2m2/seed0/gifs/front.gif)\n"
+            "```\n![Figure 1 of the 1M set](results/paper/figures/figure1_hv.png)\n```\n")
+    assert figure_alt_mismatches(text) == []
+    stale = ("![Figure 1 of the Ant-2x4 1M set](results/paper/figures/figure1_hv.png)\n"
+             "![Figure 1 of `paper`](results/paper/figures/figure2_fronts.png)\n"
+             "![Figure 1 of `ant-1m`](results/paper/figures/figure1_hv.png)\n")
+    assert figure_alt_mismatches(stale) == [
+        "the alt text 'Figure 1 of the Ant-2x4 1M set' does not name its set `paper`",
+        "the alt text 'Figure 1 of `paper`' names Figure 1, its file is figure2",
+        "the alt text 'Figure 1 of `ant-1m`' does not name its set `paper`",
+    ]
+
+
+@pytest.mark.parametrize("document", markdown_documents(), ids=lambda p: p.name)
+def test_every_set_figure_names_its_set_and_figure_in_its_alt_text(document: Path) -> None:
+    problems = figure_alt_mismatches(document.read_text(encoding="utf-8"))
+    assert not problems, f"{document.relative_to(REPO)}:\n" + "\n".join(problems)
 
 
 def cff_person_is_named(person: dict) -> bool:
