@@ -2,8 +2,10 @@
 
 import math
 
+import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats as scipy_stats
 
 from e2m2.analysis import claims
 
@@ -101,6 +103,43 @@ def test_rank_test_p_is_the_exact_mann_whitney_p():
     # C(10, 5) = 252 at 5 against 5
     assert claims.rank_test_p([4, 5, 6], [1, 2, 3]) == pytest.approx(0.1)
     assert claims.rank_test_p([6, 7, 8, 9, 10], [1, 2, 3, 4, 5]) == pytest.approx(2 / 252)
+
+
+def test_rank_test_p_stays_exact_with_ties():
+    """Tied seeds (steps to 90% are evaluation steps) keep the exact p: twice the share of
+    splits of the pooled runs as far out as the observed one. [2, 2, 2] against [1, 1, 1] is
+    the one split of C(6, 3) = 20 with the highest rank sum: p = 2 / 20 = 0.1 (the normal
+    approximation gives 0.047); at 3 against 4, 2 / 35 (0.025); [2, 2, 2, 3] against
+    [1, 1, 1, 1], 2 / 70 (0.018)."""
+    assert claims.rank_test_p([2, 2, 2], [1, 1, 1]) == pytest.approx(0.1)
+    assert claims.rank_test_p([2, 2, 2], [1, 1, 1, 1]) == pytest.approx(2 / 35)
+    assert claims.rank_test_p([2, 2, 2, 3], [1, 1, 1, 1]) == pytest.approx(2 / 70)
+    assert claims.rank_test_p([3, 3, 3], [3, 3, 3]) == pytest.approx(1.0)
+    assert claims.rank_test_p([2], [1, 1, 1]) == pytest.approx(0.5)  # 1 of the 4 splits
+    # scipy's exact permutation test, where it accepts the samples (two runs or more each)
+    for x, y in (([1, 2, 2, 3, 3], [2, 3, 3, 4, 5]), ([5, 5, 1, 7], [5, 2, 2]),
+                 ([0.5, 0.5, 0.5, 0.7, 0.9, 0.9], [0.5, 0.1, 0.9])):
+        exact = scipy_stats.mannwhitneyu(
+            x, y, alternative="two-sided",
+            method=scipy_stats.PermutationMethod(n_resamples=np.inf)).pvalue
+        assert claims.rank_test_p(x, y) == pytest.approx(exact)
+    # beyond EXACT_RANK_PARTITIONS splits: scipy's normal approximation
+    many, fewer = [float(v % 7) for v in range(10)], [float(v % 5) for v in range(10)]
+    assert math.comb(20, 10) > claims.EXACT_RANK_PARTITIONS
+    assert claims.rank_test_p(many, fewer) == pytest.approx(scipy_stats.mannwhitneyu(
+        many, fewer, alternative="two-sided", method="asymptotic").pvalue)
+
+
+def test_three_tied_seeds_per_method_cannot_decide_a_claim():
+    """3 seeds per method whose steps to 90% all tie within each method and all order one way:
+    the bootstrap interval of P(E2M2 sooner) is [1, 1], but no rank test of 3 against 3
+    reaches p < 0.05 (scipy's default would have said 0.047 and "holds")."""
+    tied = _learning("steps_to_90pct", [300e3] * 3, [500e3] * 3)
+    result = claims.claim_faster(tied, 3)
+    assert result["verdict"] == "cannot tell with 3 seeds"
+    assert "P(E2M2 sooner) 1.00 [1.00, 1.00]" in result["measured"]
+    five = _learning("steps_to_90pct", [300e3] * 5, [500e3] * 5)
+    assert claims.claim_faster(five, 5)["verdict"] == "holds"
 
 
 def test_smallest_rank_p_is_that_of_two_samples_that_do_not_overlap():

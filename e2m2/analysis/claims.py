@@ -11,6 +11,7 @@ Mann-Whitney p < 0.05, which 3 seeds per method can never reach and 5 can,
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -40,19 +41,41 @@ def _unclear(n_seeds: int) -> str:
     return f"{UNCLEAR} with {_seeds(n_seeds)}"
 
 
+EXACT_RANK_PARTITIONS = 50_000
+"""Up to this many ways of splitting the pooled runs into the two samples
+(``C(n_x + n_y, n_x)``: 252 for 5 against 5, 48,620 for 9 against 9), :func:`rank_test_p`
+enumerates them all; beyond it, the normal approximation is close."""
+
+
 def rank_test_p(x: np.ndarray, y: np.ndarray) -> float:
-    """Two-sided Mann-Whitney U test of ``x`` against ``y`` (exact without ties, the normal
-    approximation with them; ``scipy.stats.mannwhitneyu``); NaN with an empty sample. With 3
-    seeds per method its smallest p is 0.1: no ordering of 3 against 3 is significant."""
+    """Two-sided Mann-Whitney U test of ``x`` against ``y``; NaN with an empty sample.
+
+    Exact for a handful of seeds, ties included: the share of the splits of the pooled runs
+    into samples of these sizes whose rank sum (mid-ranks for ties) is at least as far out
+    as the observed one, on the nearer side, doubled and at most 1 (what
+    ``scipy.stats.mannwhitneyu`` gives with a ``PermutationMethod`` that enumerates every
+    split, which refuses a sample of one run), so it is never below :func:`smallest_rank_p`.
+    scipy's default switches to the normal approximation at the first tie: with 3 seeds it
+    gives p = 0.047 for [2, 2, 2] against [1, 1, 1] (exact: 0.1), and ties are common here
+    (steps to 90% of the gain are evaluation steps). Beyond :data:`EXACT_RANK_PARTITIONS`
+    splits: scipy's default (the normal approximation, tie-corrected)."""
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     if x.size == 0 or y.size == 0:
         return math.nan
-    return float(scipy_stats.mannwhitneyu(x, y, alternative="two-sided").pvalue)
+    if math.comb(x.size + y.size, x.size) > EXACT_RANK_PARTITIONS:
+        return float(scipy_stats.mannwhitneyu(x, y, alternative="two-sided").pvalue)
+    # twice the mid-ranks are integers: the rank sums compare exactly
+    doubled_ranks = np.rint(2 * scipy_stats.rankdata(np.concatenate([x, y]))).astype(np.int64)
+    splits = np.array(list(itertools.combinations(range(doubled_ranks.size), x.size)))
+    rank_sums = doubled_ranks[splits].sum(axis=1)
+    observed = doubled_ranks[:x.size].sum()
+    nearer_tail = min(np.mean(rank_sums >= observed), np.mean(rank_sums <= observed))
+    return float(min(1.0, 2 * nearer_tail))
 
 
 def smallest_rank_p(n_x: int, n_y: int) -> float:
     """The smallest two-sided p that :func:`rank_test_p` can give for samples of ``n_x`` and
-    ``n_y`` seeds (exact, no ties): that of two samples that do not overlap,
+    ``n_y`` seeds (exact; ties only raise it): that of two samples that do not overlap,
     ``2 / C(n_x + n_y, n_x)``, at most 1 (3 against 3: 0.1; 5 against 5: 2/252 = 0.0079)."""
     if n_x < 1 or n_y < 1:
         return math.nan

@@ -6,7 +6,9 @@ Agarwal et al. (2021), "Deep Reinforcement Learning at the Edge of the Statistic
 
 - the interquartile mean (IQM): the mean of the middle 50% of the runs' scores
   (``scipy.stats.trim_mean(scores, 0.25)`` over every run of every task, ``rliable``'s
-  ``aggregate_iqm``), robust to one seed that never learns and less noisy than the median;
+  ``aggregate_iqm``), less noisy than the median; it trims ``int(n / 4)`` runs from each
+  end, so with 5 runs it is the mean of the middle 3 (robust to one seed that never learns)
+  and with fewer than 4 it is the plain mean;
 - stratified bootstrap intervals: the runs of each task (a set's env) are resampled with
   replacement within that task, independently of the other tasks; the 95% interval is the
   2.5th and 97.5th percentiles of the statistic over the resamples (``rliable``'s
