@@ -121,7 +121,12 @@ EUM_FILES     := $(if $(filter suite,$(PROFILE)),$(addsuffix /eum_sweep.csv,$(RU
 # every papermill call runs through papermill_guard (its docstring: kernels that did not start,
 # and Ctrl-C or SIGTERM passed to the kernel so that training checkpoints); `trap : TERM` makes
 # bash wait for it on SIGTERM rather than die and leave it behind
-PAPERMILL     := trap : TERM; TQDM_MININTERVAL=30 $(VENV)/bin/python -m e2m2.launch.papermill_guard -- $(VENV)/bin/papermill -k e2m2 --log-output --no-progress-bar
+PAPERMILL_GUARD := trap : TERM; TQDM_MININTERVAL=30 $(VENV)/bin/python -m e2m2.launch.papermill_guard
+PAPERMILL_RUN   := $(VENV)/bin/papermill -k e2m2 --log-output --no-progress-bar
+PAPERMILL       := $(PAPERMILL_GUARD) -- $(PAPERMILL_RUN)
+# an analysis notebook $(1) executed into $(2), which its set ships: written without the run's
+# times, so that drawing a set again gives the committed bytes where nothing changed
+analysis_papermill = $(PAPERMILL_GUARD) --stable-output $(2) -- $(PAPERMILL_RUN) $(1) $(2)
 # in a pattern rule with stem <method>/seed<k>
 run_method     = $(patsubst %/,%,$(dir $*))
 run_seed       = $(patsubst seed%,%,$(notdir $*))
@@ -220,7 +225,7 @@ $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json
 
 define draw_figures
 @mkdir -p $(EXECUTED)
-$(PAPERMILL) notebooks/03_figures.ipynb $(EXECUTED)/03_figures.ipynb -p results_dir $(RESULTS) || { rm -f $(FIGURE_FILES) $(SUMMARY_FILES); exit 1; }
+$(call analysis_papermill,notebooks/03_figures.ipynb,$(EXECUTED)/03_figures.ipynb) -p results_dir $(RESULTS) || { rm -f $(FIGURE_FILES) $(SUMMARY_FILES); exit 1; }
 endef
 
 # one run's 250 rollouts (under a minute on a core); a stored file is kept; a run trained
@@ -247,8 +252,8 @@ endif
 # over training, expert ablations over ROUTING_PREFERENCES preferences x ROUTING_EPISODES); 05
 # runs the SHIFT schedule on seed SHIFT_SEED of E2M2 and MOMA-TD3 side by side. Both are part
 # of `make reproduce` when METHODS has what they read; their targets are their figures.
-ROUTING_CMD = $(PAPERMILL) notebooks/04_routing.ipynb $(EXECUTED)/04_routing_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES) || { rm -f $(ROUTING_FILES); exit 1; }
-SHIFT_CMD   = $(PAPERMILL) notebooks/05_preference_shift.ipynb $(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)" || { rm -f $(SHIFT_FILES); exit 1; }
+ROUTING_CMD = $(call analysis_papermill,notebooks/04_routing.ipynb,$(EXECUTED)/04_routing_$(ENV_NAME).ipynb) -p results_dir $(RESULTS) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES) || { rm -f $(ROUTING_FILES); exit 1; }
+SHIFT_CMD   = $(call analysis_papermill,notebooks/05_preference_shift.ipynb,$(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb) -p results_dir $(RESULTS) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)" || { rm -f $(SHIFT_FILES); exit 1; }
 define routing_recipe
 @mkdir -p $(EXECUTED)
 $(ROUTING_CMD)
@@ -299,11 +304,11 @@ verify: | $(STAMP) ## sweep every shipped policy of RESULTS (one set, or every s
 # methods' shift episodes. Each shows the set's stored results; none recomputes over them.
 analysis-notebooks: | $(STAMP) $(KERNEL) ## execute 03, 04 and 05 on a set (RESULTS= ENV_NAME=) into RESULTS/executed/ with their outputs
 	@mkdir -p $(EXECUTED)
-	$(PAPERMILL) notebooks/03_figures.ipynb $(EXECUTED)/03_figures.ipynb -p results_dir $(RESULTS)
+	$(call analysis_papermill,notebooks/03_figures.ipynb,$(EXECUTED)/03_figures.ipynb) -p results_dir $(RESULTS)
 	if [ -f $(RESULTS)/routing_$(ENV_NAME)_weights.csv ]; then $(ROUTING_SHOW); fi
 	if [ -f $(RUN_ROOT)/e2m2/seed$(SHIFT_SEED)/shift.csv ] && [ -f $(RUN_ROOT)/moma-td3/seed$(SHIFT_SEED)/shift.csv ]; then $(SHIFT_SHOW); fi
-ROUTING_SHOW = $(PAPERMILL) notebooks/04_routing.ipynb $(EXECUTED)/04_routing_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES)
-SHIFT_SHOW   = $(PAPERMILL) notebooks/05_preference_shift.ipynb $(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb -p results_dir $(RESULTS) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)"
+ROUTING_SHOW = $(call analysis_papermill,notebooks/04_routing.ipynb,$(EXECUTED)/04_routing_$(ENV_NAME).ipynb) -p results_dir $(RESULTS) -p env $(ENV_NAME) -p n_preferences $(ROUTING_PREFERENCES) -p episodes_per_preference $(ROUTING_EPISODES)
+SHIFT_SHOW   = $(call analysis_papermill,notebooks/05_preference_shift.ipynb,$(EXECUTED)/05_preference_shift_$(ENV_NAME).ipynb) -p results_dir $(RESULTS) -p env $(ENV_NAME) -p seed $(SHIFT_SEED) -p shift "$(SHIFT)"
 
 figures: | $(STAMP) $(KERNEL) ## redraw Figures 1, 2 and the summary of the set RESULTS from existing results (seconds)
 	$(draw_figures)

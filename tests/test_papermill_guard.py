@@ -80,7 +80,14 @@ def test_every_notebook_of_make_reproduce_runs_through_the_wrapper():
         lines = [line for line in done.stdout.splitlines()
                  if f"notebooks/{target}.ipynb" in line]
         assert lines, (target, done.stdout[-2000:] + done.stderr[-2000:])
-        assert all("-m e2m2.launch.papermill_guard -- " in line for line in lines), target
+        assert all("-m e2m2.launch.papermill_guard " in line for line in lines), target
+        # the analysis notebooks a set ships are written without their run times; the
+        # training and sweep notebooks are logs and keep them
+        for line in lines:
+            output = line.split(f"notebooks/{target}.ipynb ", 1)[1].split()[0]
+            stable = f"--stable-output {output} -- " in line
+            assert stable == (target in ("03_figures", "04_routing", "05_preference_shift")), (
+                target, line[:300])
 
 
 def test_a_missing_command_is_one_clear_line():
@@ -223,3 +230,81 @@ def test_a_signal_ignored_at_the_start_stays_ignored():
         assert papermill_guard._StopRelay().signals == (signal.SIGINT, signal.SIGTERM)
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def executed_notebook(started: str, cell_id: str):
+    """A notebook as papermill writes it: an injected-parameters cell with a random id, run
+    times in the notebook's and each cell's metadata, the kernel's message times."""
+    import nbformat
+
+    times = {"start_time": started, "end_time": started, "duration": 0.5}
+    cells = [nbformat.v4.new_code_cell("results_dir = 'x'", id=cell_id),
+             nbformat.v4.new_code_cell("print(1)", id="03-01")]
+    cells[0].metadata = {"tags": ["injected-parameters"],
+                         "papermill": {**times, "status": "completed", "exception": False}}
+    cells[1].metadata = {"execution": {"iopub.status.busy": started},
+                         "papermill": {**times, "status": "completed", "exception": False},
+                         "tags": []}
+    cells[1].outputs = [nbformat.v4.new_output("stream", name="stdout", text="1\n")]
+    notebook = nbformat.v4.new_notebook(cells=cells)
+    notebook.metadata["papermill"] = {**times, "parameters": {"results_dir": "x"},
+                                      "exception": None}
+    return notebook
+
+
+def test_strip_run_times_leaves_what_the_run_showed_and_nothing_that_timed_it(tmp_path):
+    import nbformat
+
+    first, second = tmp_path / "first.ipynb", tmp_path / "second.ipynb"
+    nbformat.write(executed_notebook("2026-12-20T16:16:23Z", "95bcdbd0"), first)
+    nbformat.write(executed_notebook("2026-12-21T05:31:07Z", "7d7431e1"), second)
+    assert first.read_bytes() != second.read_bytes()
+    for path in (first, second):
+        papermill_guard.strip_run_times(path)
+    assert first.read_bytes() == second.read_bytes()
+    notebook = json.loads(first.read_text())
+    assert notebook["metadata"]["papermill"] == {"parameters": {"results_dir": "x"},
+                                                 "exception": None}
+    injected, printed = notebook["cells"]
+    assert injected["id"] == "injected-parameters"
+    assert injected["metadata"] == {"tags": ["injected-parameters"],
+                                    "papermill": {"status": "completed", "exception": False}}
+    assert printed["id"] == "03-01"
+    assert printed["metadata"] == {"papermill": {"status": "completed", "exception": False},
+                                   "tags": []}
+    assert printed["outputs"] == [{"output_type": "stream", "name": "stdout", "text": ["1\n"]}]
+    before = first.read_bytes()
+    papermill_guard.strip_run_times(first)
+    assert first.read_bytes() == before
+
+
+def test_stable_output_is_stripped_only_after_the_command_succeeded(tmp_path):
+    import nbformat
+
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", "e2m2.launch.papermill_guard", *args],
+                              cwd=REPO, capture_output=True, text=True, check=False)
+
+    source, output = tmp_path / "written.ipynb", tmp_path / "executed.ipynb"
+    nbformat.write(executed_notebook("2026-12-21T05:31:07Z", "7d7431e1"), source)
+    copy = ("import shutil, sys; shutil.copy(sys.argv[1], sys.argv[2]); "
+            "sys.exit(int(sys.argv[3]))")
+    done = cli("--stable-output", str(output), "--", sys.executable, "-c", copy,
+               str(source), str(output), "0")
+    assert done.returncode == 0, done.stderr
+    assert "start_time" not in output.read_text()
+    assert json.loads(output.read_text())["cells"][0]["id"] == "injected-parameters"
+    # a failed notebook keeps its record as papermill wrote it
+    done = cli("--stable-output", str(output), "--", sys.executable, "-c", copy,
+               str(source), str(output), "1")
+    assert done.returncode == 1 and output.read_bytes() == source.read_bytes()
+    done = cli("--stable-output", str(tmp_path / "never.ipynb"), "--", sys.executable, "-c",
+               "pass")
+    assert done.returncode == 1
+    assert f"--stable-output {tmp_path / 'never.ipynb'}: the command succeeded but wrote no " \
+           "such notebook" in done.stderr
+    done = cli("--stable-output", str(tmp_path / "executed.txt"), "--", sys.executable, "-c",
+               "raise SystemExit(3)")
+    assert done.returncode == 2
+    assert f"--stable-output {tmp_path / 'executed.txt'} is not allowed: the executed " \
+           "notebook's path, ending in .ipynb" in done.stderr

@@ -1,9 +1,10 @@
-"""Run a papermill command: again when its Jupyter kernel failed to start, and stopped so that
-a training kernel writes its checkpoint when Ctrl-C or SIGTERM arrive.
+"""Run a papermill command: again when its Jupyter kernel failed to start, stopped so that a
+training kernel writes its checkpoint when Ctrl-C or SIGTERM arrive, and, for an analysis
+notebook a set ships, written without the run's times.
 
-``python -m e2m2.launch.papermill_guard [--tries N] -- papermill ARGS...`` (the Makefile's
-``$(PAPERMILL)``). The command's stderr is relayed line by line as it comes, so logs read as
-before.
+``python -m e2m2.launch.papermill_guard [--tries N] [--stable-output PATH] -- papermill
+ARGS...`` (the Makefile's ``$(PAPERMILL)``). The command's stderr is relayed line by line as
+it comes, so logs read as before.
 
 **A kernel that did not start.** A kernel's ports are picked by the papermill process (bind to
 a free port, close it, write the connection file) and bound again by the kernel a moment later;
@@ -38,6 +39,14 @@ with 130 (as ``python -m e2m2 train`` does when interrupted); it is not run agai
   ignored) stays ignored, for papermill too, as before.
 - Elsewhere (no ``/proc``) papermill gets the signals itself, as before.
 - The kernel inherits SIGTERM ignored; papermill's shutdown of it still ends with SIGKILL.
+
+**An analysis notebook shipped with its set.** ``--stable-output PATH`` names the executed
+notebook that the command writes; once the command has succeeded, the times papermill and the
+kernel record in it (each cell's start, end and duration, the whole run's, the kernel's
+message times) are taken out and the cell papermill injects for the parameters gets a fixed id
+instead of a random one (:func:`strip_run_times`). The outputs stay as they are, so drawing a
+set's analysis again gives the committed bytes when its results and the code have not changed,
+and ``git diff`` shows only what did. A failed run keeps its times.
 
 ``make``'s recipes start this under ``trap : TERM`` so that bash waits for it on SIGTERM
 instead of dying at once (it then runs ``:``); bash already waits on SIGINT.
@@ -154,6 +163,31 @@ def _ignoring(signals: Sequence[int]) -> Callable[[], None]:
     return ignore
 
 
+RUN_TIME_FIELDS = ("start_time", "end_time", "duration")
+"""The fields of papermill's metadata (the notebook's and each cell's) that time the run."""
+INJECTED_TAG = "injected-parameters"
+"""The tag of the cell papermill inserts with the parameters; also its id here."""
+
+
+def strip_run_times(path: Path) -> None:
+    """Take the run's times out of the executed notebook at ``path``, and give the cell of the
+    injected parameters the id :data:`INJECTED_TAG`: papermill's :data:`RUN_TIME_FIELDS`, the
+    kernel's ``execution`` message times, papermill's random id of that cell. Outputs,
+    parameters and each cell's status are kept; the file is written as papermill writes it
+    (``nbformat``)."""
+    import nbformat  # with papermill (the notebooks extra), not a dependency of the package
+
+    notebook = nbformat.read(path, as_version=nbformat.NO_CONVERT)
+    for metadata in (notebook.metadata, *(cell.metadata for cell in notebook.cells)):
+        for field in RUN_TIME_FIELDS:
+            metadata.get("papermill", {}).pop(field, None)
+    for cell in notebook.cells:
+        cell.metadata.pop("execution", None)
+        if INJECTED_TAG in cell.metadata.get("tags", ()) and "id" in cell:
+            cell.id = INJECTED_TAG
+    nbformat.write(notebook, path)
+
+
 def run_once(command: Sequence[str], relay: _StopRelay | None = None) -> tuple[int, bool]:
     """Run ``command`` with its stderr relayed to ours; return its exit status and whether
     its kernel failed to start. With ``relay``, the command ignores the signals ``relay``
@@ -212,6 +246,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "and SIGTERM go to its kernel, so that a training run checkpoints.")
     parser.add_argument("--tries", type=int, default=DEFAULT_TRIES,
                         help=f"runs at most (default {DEFAULT_TRIES}, at least 1)")
+    parser.add_argument("--stable-output", type=Path, default=None, metavar="PATH",
+                        help="the executed notebook the command writes: once it succeeds, "
+                             "its run times are taken out (a notebook shipped with a set)")
     parser.add_argument("command", nargs=argparse.REMAINDER,
                         help="the command, after --")
     args = parser.parse_args(argv)
@@ -220,13 +257,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--tries {args.tries} is not allowed: at least 1")
     if not command:
         parser.error("no command given: python -m e2m2.launch.papermill_guard -- papermill ...")
+    if args.stable_output is not None and args.stable_output.suffix != ".ipynb":
+        parser.error(f"--stable-output {args.stable_output} is not allowed: the executed "
+                     f"notebook's path, ending in .ipynb")
     try:
-        return run_with_retries(command, args.tries, relay_stops=_relays_stops())
+        status = run_with_retries(command, args.tries, relay_stops=_relays_stops())
     except FileNotFoundError:
         print(f"papermill_guard: {command[0]!r} not found", file=sys.stderr)
         return 127
     except KeyboardInterrupt:  # no relay (no /proc): Ctrl-C reached the command too
         return STOPPED_STATUS
+    if status == 0 and args.stable_output is not None:
+        if not args.stable_output.is_file():
+            print(f"papermill_guard: --stable-output {args.stable_output}: the command "
+                  f"succeeded but wrote no such notebook", file=sys.stderr)
+            return 1
+        strip_run_times(args.stable_output)
+    return status
 
 
 if __name__ == "__main__":
