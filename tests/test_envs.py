@@ -72,6 +72,17 @@ def test_parallel_api_and_reward_space(ant):
     assert ant.objective_names == ("speed", "efficiency")
 
 
+@pytest.mark.parametrize("name", ["Ant-4x2", "HalfCheetah-2x3", "HalfCheetah-6x1",
+                                  "Walker2d-2x3", "Hopper-3x1", "HalfCheetah-2x3-FwdBwd"])
+def test_the_other_robots_pass_the_parallel_api_test_with_two_objectives(name):
+    from pettingzoo.test import parallel_api_test
+
+    env = envs.make(name)
+    parallel_api_test(env, num_cycles=50)
+    assert env.reward_space(env.possible_agents[0]).shape == (2,)
+    assert len(env.objective_names) == 2
+
+
 def _rollout(env, seed, actions):
     obs, _ = env.reset(seed=seed)
     out = [obs["agent_0"]]

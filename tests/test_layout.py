@@ -48,6 +48,22 @@ def test_module_loads_no_training_stack(module):
     assert_import_loads_none_of(module, HEAVY, DOWNSTREAM)
 
 
+def test_a_config_reads_the_scenario_registry_and_nothing_else_downstream():
+    """The one import against the flow: a config checks its env name (and takes a scenario's
+    own reference point) from ``e2m2.envs.registry``, a table of the standard library alone,
+    imported inside the check; no other module of ``envs`` and nothing heavy is loaded."""
+    code = ("import sys\nfrom e2m2.config import build_config\n"
+            "build_config('paper', method='e2m2', seed=0)\n"
+            "build_config('suite', method='moma-td3', seed=1, env='HalfCheetah-2x3-FwdBwd')\n"
+            f"heavy = sorted(m for m in {HEAVY!r} if m in sys.modules)\n"
+            f"later = sorted(m for m in sys.modules if m.startswith({DOWNSTREAM!r}))\n"
+            "assert not heavy, heavy\n"
+            "assert later == ['e2m2.envs', 'e2m2.envs.registry'], later\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
 @pytest.mark.parametrize("module", ["e2m2.eval.rollout", "e2m2.eval.sweep"])
 def test_rollouts_sit_upstream_of_learn(module):
     # the training loop evaluates through these: importing learn from them would be a cycle

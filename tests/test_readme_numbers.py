@@ -16,7 +16,8 @@ summary:
 - the headline paragraph: its measured numbers (a percentage, a decimal, an exponent), those
   before its first "On ..." sentence against the headline set alone, with the direction
   "above" / "below" that follows a percentage; Figure 1 from the headline set;
-- the means of docs/results.md's table of sets.
+- the means of docs/results.md's table of sets, and the commands it gives for the rows not
+  trained yet (those ``make sets`` writes into results/README.md).
 """
 
 from __future__ import annotations
@@ -487,6 +488,33 @@ def test_the_readme_claims_are_the_headline_sets_verdicts_and_numbers() -> None:
 def test_the_readme_headline_numbers_are_in_the_summaries() -> None:
     problems = headline_mismatches(README.read_text(encoding="utf-8"), REPO)
     assert not problems, "README.md's headline:\n" + "\n".join(problems)
+
+
+NOT_TRAINED_COMMAND = re.compile(r"not trained yet: `([^`]+)`")
+
+
+def training_commands_not_written_by_make_sets(page: str, sets_document: str) -> list[str]:
+    """Each command that ``page`` gives for a row not trained yet and that ``make sets``
+    (``results/README.md``, ``e2m2.analysis.published.train_command``) does not write."""
+    written = set(NOT_TRAINED_COMMAND.findall(sets_document))
+    return [command for command in NOT_TRAINED_COMMAND.findall(page) if command not in written]
+
+
+def test_a_training_command_that_make_sets_does_not_write_is_named() -> None:
+    sets_document = ('| a | not trained yet: `make reproduce METHODS="a b" RESULTS=results/x` |\n'
+                     '| b | not trained yet: `make reproduce METHODS="c" RESULTS=results/y` |\n')
+    page = ('| a | not trained yet: `make reproduce METHODS="a b" RESULTS=results/x` |\n'
+            '| b | not trained yet: `make reproduce RESULTS=results/x` |\n')
+    assert training_commands_not_written_by_make_sets(page, sets_document) == [
+        "make reproduce RESULTS=results/x"]
+
+
+def test_the_results_pages_training_commands_are_those_of_make_sets() -> None:
+    page = (REPO / "docs" / "results.md").read_text(encoding="utf-8")
+    sets_document = (REPO / "results" / "README.md").read_text(encoding="utf-8")
+    assert NOT_TRAINED_COMMAND.search(page) is None or NOT_TRAINED_COMMAND.search(sets_document)
+    missing = training_commands_not_written_by_make_sets(page, sets_document)
+    assert not missing, "docs/results.md gives commands that make sets does not: " + str(missing)
 
 
 def test_the_results_page_means_are_the_summaries_numbers() -> None:

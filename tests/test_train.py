@@ -35,7 +35,7 @@ def _final_sweep(run_dir: str) -> pd.DataFrame:
 
 
 @pytest.mark.parametrize("method, precision", [
-    ("moma-td3", "fp32"), ("e2m2", "fp32"),
+    ("moma-td3", "fp32"), ("e2m2", "fp32"), ("moma-ddpg", "fp32"), ("e2m2-ddpg", "fp32"),
     pytest.param("moma-td3", "bf16", marks=pytest.mark.slow),  # slow: make test stays < 5 min
     pytest.param("e2m2", "bf16", marks=pytest.mark.slow)])
 def test_learns_the_analytic_front(tmp_path, method, precision):
