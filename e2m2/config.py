@@ -7,8 +7,10 @@
 Field names are a contract shared by the command line (``--total-steps``), the notebooks'
 papermill parameters (``total_steps``) and ``config.json``; they are unique across both classes
 so that one flat namespace addresses every field (:func:`flat_fields`, :func:`build_config`).
-Defaults are the TD3 hyperparameters of MOMA-AC (Callaghan, Mason and Mannion, arXiv 2511.18181),
-which the E2M2 paper keeps.
+Defaults are the paper's protocol and M = 4 experts; the other hyperparameters, which neither
+the E2M2 paper nor MOMA-AC (Callaghan, Mason and Mannion, arXiv 2511.18181) lists, are those of
+the first author's public prototype: TD3's standard values, a gradient-norm clip of 1.0 and a
+router-entropy coefficient of 0.01 (docs/methods.md).
 
 Every field is validated when the object is built (``__post_init__``), so a bad value is
 rejected, with a message naming it and what is allowed, before any work starts.

@@ -124,6 +124,60 @@ def test_every_set_figure_names_its_set_and_figure_in_its_alt_text(document: Pat
     assert not problems, f"{document.relative_to(REPO)}:\n" + "\n".join(problems)
 
 
+# | setting | `config field` | value | from |
+SETTING_ROW = re.compile(r"^\|[^|]*\| `([a-z_]+)` \| ([^|]+?) \|", re.MULTILINE)
+
+
+def setting_mismatches(page: str, config: dict) -> list[str]:
+    """Each row of ``page``'s settings table whose value (a Python literal; thousands commas
+    allowed) is not ``config[field]``, or whose field ``config`` lacks."""
+    import ast
+
+    problems = []
+    for field, written in SETTING_ROW.findall(page):
+        if field not in config:
+            problems.append(f"`{field}` is no config field")
+            continue
+        try:
+            value = ast.literal_eval(written.replace(",", "") if "(" not in written
+                                     else written)
+        except (ValueError, SyntaxError):
+            problems.append(f"`{field}`: {written!r} is not a value")
+            continue
+        if value != config[field] or isinstance(value, bool) != isinstance(config[field], bool):
+            problems.append(f"`{field}` is {config[field]!r} in e2m2/config.py, not {written}")
+    return problems
+
+
+def test_a_setting_that_differs_from_the_config_is_named() -> None:
+    config = {"tau": 0.005, "buffer_size": 1_000_000, "hidden_sizes": (256, 256),
+              "param_match": True, "expert_hidden_sizes": (), "reference_point": (0.0, -3e3)}
+    page = ("| a | `tau` | 0.005 | x |\n| b | `buffer_size` | 1,000,000 | x |\n"
+            "| c | `hidden_sizes` | (256, 256) | x |\n| d | `param_match` | True | x |\n"
+            "| e | `expert_hidden_sizes` | () | x |\n| f | `reference_point` | (0, -3000) | x |\n")
+    assert setting_mismatches(page, config) == []
+    wrong = ("| a | `tau` | 0.05 | x |\n| b | `buffer_size` | 100,000 | x |\n"
+             "| c | `param_match` | 1 | x |\n| d | `gamma` | 0.99 | x |\n")
+    assert setting_mismatches(wrong, config) == [
+        "`tau` is 0.005 in e2m2/config.py, not 0.05",
+        "`buffer_size` is 1000000 in e2m2/config.py, not 100,000",
+        "`param_match` is True in e2m2/config.py, not 1",
+        "`gamma` is no config field"]
+
+
+def test_the_methods_page_gives_the_configs_settings() -> None:
+    import dataclasses
+
+    from e2m2.config import build_config
+
+    config = build_config("paper", method="e2m2", seed=0)
+    fields = {**dataclasses.asdict(config), **dataclasses.asdict(config.algorithm)}
+    page = (DOCS_DIR / "methods.md").read_text(encoding="utf-8")
+    assert len(SETTING_ROW.findall(page)) >= 20, "docs/methods.md has no settings table"
+    problems = setting_mismatches(page, fields)
+    assert not problems, "docs/methods.md:\n" + "\n".join(problems)
+
+
 def cff_person_is_named(person: dict) -> bool:
     """CFF 1.2.0 names a person by family-names and/or given-names, an entity by name."""
     return any(isinstance(person.get(key), str) and person[key].strip()
