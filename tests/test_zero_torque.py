@@ -40,6 +40,71 @@ def test_zero_torque_markdown_counts_dominated_preferences_per_seed():
     assert reliability.zero_torque_markdown(front, {}, "x") == ""
 
 
+def test_each_front_is_compared_with_the_zero_torque_sweep_of_its_own_size():
+    """An outer-loop MA-TD3 front has its P points, whose evaluation seeds are those of a
+    P-preference sweep: it is compared with that sweep, not with the first P rows of the
+    100-preference one; a front size without a sweep is named, not guessed."""
+    def front_of(method, n, speed):
+        return pd.DataFrame({"env": "Ant-2x4", "method": method, "seed": 0,
+                             "pref_index": range(n), "w_speed": np.linspace(0.1, 0.9, n),
+                             "w_efficiency": 1 - np.linspace(0.1, 0.9, n),
+                             "return_speed": speed, "return_efficiency": -1.0})
+    zero = pd.DataFrame({"env": "Ant-2x4", "n_preferences": [4] * 4 + [2] * 2,
+                         "pref_index": [0, 1, 2, 3, 0, 1],
+                         "return_speed": [900.0] * 4 + [1100.0] * 2,
+                         "return_efficiency": 0.0})
+    sweeps = reliability.zero_torque_sweeps(zero)
+    assert sorted(sweeps) == [2, 4] and len(sweeps[2]) == 2
+    legacy = zero[zero["n_preferences"] == 4].drop(columns="n_preferences")
+    assert list(reliability.zero_torque_sweeps(legacy)) == [4]
+    # 1,000 beats the 4-preference sweep's 900 but not the 2-preference sweep's 1,100
+    front = pd.concat([front_of("e2m2", 4, 1000.0), front_of("ma-td3", 2, 1000.0),
+                       front_of("moma-td3", 3, 1000.0)])
+    text = reliability.zero_torque_markdown(front, {"Ant-2x4": zero}, "sweeps")
+    assert "| Ant-2x4 | E2M2 | (900.0, 0.0) | 0% (0%-0%) | 0% (0%-0%) |" in text
+    assert "| Ant-2x4 | Outer-loop MA-TD3 | (1,100.0, 0.0) | 100% (100%-100%) | 100% " in text
+    assert ("no zero-torque sweep of its 3 preferences (`python -m e2m2 zero-torque` adds "
+            "it)") in text
+
+
+def test_a_front_size_the_stored_file_lacks_is_swept_and_added(tiny_set, tmp_path):
+    import json
+    import shutil
+
+    root = tmp_path / "results"
+    shutil.copytree(tiny_set, root)
+    env_dir = root / "Analytic-2"
+    (env_dir / ZERO_TORQUE_FILE).unlink(missing_ok=True)
+    [(path, written)] = write_zero_torque(root, progress=False)
+    # a file written before the column: one sweep of the runs' 3 preferences
+    legacy = pd.read_csv(path).drop(columns="n_preferences")
+    legacy.to_csv(path, index=False)
+    assert write_zero_torque(root, progress=False) == [(path, False)]
+    # a run whose front has 2 points joins the set
+    shutil.copytree(env_dir / "e2m2" / "seed0", env_dir / "e2m2" / "seed9")
+    config_path = env_dir / "e2m2" / "seed9" / "config.json"
+    config = json.loads(config_path.read_text())
+    config["config"]["n_eval_preferences"] = 2
+    config_path.write_text(json.dumps(config))
+    assert RunDir(env_dir / "e2m2" / "seed9").config_field("n_eval_preferences") == 2
+    assert write_zero_torque(root, progress=False) == [(path, True)]
+    stored = pd.read_csv(path)
+    assert list(stored.columns[:2]) == ["env", "n_preferences"]
+    assert stored["n_preferences"].tolist() == [3, 3, 3, 2, 2]
+    pd.testing.assert_frame_equal(
+        stored[stored["n_preferences"] == 3].drop(columns="n_preferences").reset_index(
+            drop=True), legacy, check_dtype=False)
+    run = RunDir(env_dir / "e2m2" / "seed0")
+    evaluator = SweepEvaluator("Analytic-2", evaluation_sweep(2, 2),
+                               run.config_field("episodes_per_preference"),
+                               run.config_field("eval_seed"))
+    two = evaluator.run(zero_policy(evaluator.env.action_dim)).to_frame()
+    pd.testing.assert_frame_equal(
+        stored[stored["n_preferences"] == 2].drop(columns=["env", "n_preferences"]).reset_index(
+            drop=True), two, check_dtype=False)
+    assert write_zero_torque(root, progress=False) == [(path, False)]
+
+
 def test_zero_torque_file_is_the_zero_policy_under_the_sets_protocol(tiny_set, capsys,
                                                                      monkeypatch):
     import e2m2.launch.zero_torque
@@ -64,8 +129,9 @@ def test_zero_torque_file_is_the_zero_policy_under_the_sets_protocol(tiny_set, c
     evaluator = SweepEvaluator("Analytic-2", evaluation_sweep(3, 2), 2,
                                run.config_field("eval_seed"))
     expected = evaluator.run(zero_policy(evaluator.env.action_dim)).to_frame()
-    assert len(stored) == 3
-    pd.testing.assert_frame_equal(stored.drop(columns="env"), expected, check_dtype=False)
+    assert len(stored) == 3 and (stored["n_preferences"] == 3).all()
+    pd.testing.assert_frame_equal(stored.drop(columns=["env", "n_preferences"]), expected,
+                                  check_dtype=False)
     before = path.read_bytes()
     assert main(["zero-torque", "--results-dir", str(tiny_set), "--no-progress"]) == 0
     assert "is stored: left as it is" in capsys.readouterr().out

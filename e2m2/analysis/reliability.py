@@ -270,13 +270,28 @@ def dominated_by(points: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return (reference >= points).all(axis=1) & (reference > points).any(axis=1)
 
 
+ZERO_TORQUE_SWEEP_COLUMN = "n_preferences"
+"""The column of ``zero_torque.csv`` that names each row's sweep by its number of preferences
+(:mod:`e2m2.launch.zero_torque`)."""
+
+
+def zero_torque_sweeps(table: pd.DataFrame) -> dict[int, pd.DataFrame]:
+    """The zero-torque sweeps of one env's ``zero_torque.csv``, by number of preferences; a
+    file written before it held several is one sweep of its rows' preferences."""
+    if ZERO_TORQUE_SWEEP_COLUMN not in table:
+        return {int(table["pref_index"].nunique()): table}
+    return {int(n): rows for n, rows in table.groupby(ZERO_TORQUE_SWEEP_COLUMN, sort=True)}
+
+
 def zero_torque_markdown(front: pd.DataFrame, zero: Mapping[str, pd.DataFrame], source: str
                          ) -> str:
     """Per env and method: the share of preferences whose point (the ``source`` episodes of a
     seed) is dominated by the zero-torque policy's point on the same episodes (``zero``: per
-    env, :data:`e2m2.launch.zero_torque.ZERO_TORQUE_FILE`'s rows), mean over seeds with the
-    lowest and highest seed, over all preferences and at the low-speed ones. "" without any
-    zero-torque sweep."""
+    env, :data:`e2m2.launch.zero_torque.ZERO_TORQUE_FILE`'s rows; each seed's front is
+    compared with the zero-torque sweep of its own number of preferences, whose evaluation
+    seeds are its own), mean over seeds with the lowest and highest seed, over all preferences
+    and at the low-speed ones. "" without any zero-torque sweep; a method whose front size
+    has no zero-torque sweep is named as such."""
     envs = [env for env in sorted(front["env"].unique()) if env in zero]
     if not envs:
         return ""
@@ -287,22 +302,36 @@ def zero_torque_markdown(front: pd.DataFrame, zero: Mapping[str, pd.DataFrame], 
              f"lowest-highest) | dominated, {weight} <= {LOW_SPEED_PREFERENCE:g} |",
              "|---|---|---|---|---|"]
     for env in envs:
-        reference = zero[env].set_index("pref_index")
-        mean_point = ", ".join(f"{reference[c].mean():,.1f}" for c in returns)
+        sweeps = {n: rows.set_index("pref_index") for n, rows in
+                  zero_torque_sweeps(zero[env]).items()}
         for method, rows in front[front["env"] == env].groupby("method", sort=True):
-            shares, low_shares = [], []
+            shares, low_shares, used = [], [], []
             for _, run in rows.groupby("seed", sort=True):
                 run = run.set_index("pref_index")
+                reference = sweeps.get(len(run))
+                if reference is None:
+                    continue
                 hit = dominated_by(run[returns].to_numpy(),
                                    reference.loc[run.index, returns].to_numpy())
                 low = (run[weight] <= LOW_SPEED_PREFERENCE + 1e-12).to_numpy()
                 shares.append(hit.mean())
                 low_shares.append(hit[low].mean() if low.any() else math.nan)
+                used.append(len(run))
+            label = method_style(method).label
+            if not shares:
+                sizes = ", ".join(str(n) for n in sorted({len(r) for _, r in
+                                                          rows.groupby("seed")}))
+                lines.append(f"| {env} | {label} | no zero-torque sweep of its {sizes} "
+                             f"preferences (`python -m e2m2 zero-torque` adds it) | - | - |")
+                continue
+            reference_rows = pd.concat([sweeps[n] for n in sorted(set(used))])
+            mean_point = ", ".join(f"{reference_rows[c].mean():,.1f}" for c in returns)
+            low_part = (f"{np.nanmean(low_shares):.0%} ({np.nanmin(low_shares):.0%}-"
+                        f"{np.nanmax(low_shares):.0%})" if np.isfinite(low_shares).any()
+                        else "no such preference")
             lines.append(
-                f"| {env} | {method_style(method).label} | ({mean_point}) | "
-                f"{np.mean(shares):.0%} ({min(shares):.0%}-{max(shares):.0%}) | "
-                f"{np.nanmean(low_shares):.0%} ({np.nanmin(low_shares):.0%}-"
-                f"{np.nanmax(low_shares):.0%}) |")
+                f"| {env} | {label} | ({mean_point}) | "
+                f"{np.mean(shares):.0%} ({min(shares):.0%}-{max(shares):.0%}) | {low_part} |")
     return ("\n### Dominated by the zero-torque policy\n\n" + "\n".join(lines)
             + f"\n\nEach preference's point of the {source} against the point of the policy "
               "that applies no torque on the same episodes (same evaluation seeds; "

@@ -3,8 +3,17 @@
 Every (preference, episode) pair is one copy of the batched stepper; all copies run in
 lockstep with ONE policy call per step on the copies still running, and finished episodes drop
 out (their copies are no longer simulated). Copy ``c = k * n + j`` (preference ``j``, episode
-``k``) is reset with seed ``eval_seed + c``: evaluation starts depend only on the preference
-index, never on training, so two checkpoints are scored on exactly the same starts.
+``k``, ``n`` preferences) is reset with seed ``eval_seed + c``: evaluation starts depend on the
+sweep's layout (preference, episode, number of preferences), never on training, so two
+checkpoints are scored on exactly the same starts, and a comparison on "the same episodes"
+takes a sweep of as many preferences (the zero-torque reference does,
+:mod:`e2m2.launch.zero_torque`).
+
+The same sweep run twice gives the same bytes. An episode is not a function of its policy,
+preference and seed alone, though: its actions are computed in a batch of the copies still
+running, and torch's CPU matmul rounds a batch of 1-3 rows differently from a larger one
+(measured with torch 2.13, one thread), so once 3 or fewer episodes are left their actions can
+differ in the last bit with the layout, which a 1,000-step rollout can amplify.
 
 A *policy* is any callable ``policy(obs [B, agents, obs_dim], w [B, d]) -> actions
 [B, agents, action_dim]``: a trained actor (``Learner.act``), or the reference policies

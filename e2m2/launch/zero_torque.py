@@ -8,12 +8,21 @@ protocol (the final sweeps' number of preferences, the runs' episodes per prefer
 evaluation seeds and observations), written once to ``<set>/<env>/zero_torque.csv``; the
 summary (:func:`e2m2.analysis.reliability.zero_torque_markdown`, which reads
 :data:`e2m2.analysis.report.ZERO_TORQUE_FILE`) compares every preference's
-point with the zero-torque point of the same episodes. A stored file is left as it is.
+point with the zero-torque point of the same episodes.
+
+An evaluation's seeds depend on its number of preferences (copy ``k * n + j`` is reset with
+``eval_seed + k * n + j``), and an outer-loop MA-TD3 run's front has its P sub-policies'
+points, not the sweep's 100. So the file holds one zero-torque sweep per number of preferences
+that the env's runs use (column ``n_preferences``), each on exactly those runs' episodes. A
+stored file is left as it is; a number of preferences it lacks (a method added to the set
+later) is swept and added, the stored rows unchanged.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+
+import pandas as pd
 
 from e2m2.analysis.report import ZERO_TORQUE_FILE
 from e2m2.config import ConfigError
@@ -23,36 +32,65 @@ from e2m2.io import atomic_write_text
 from e2m2.preferences import evaluation_sweep
 from e2m2.runs import RUN_FILE, RunDir, shipped_sets
 
+N_PREFERENCES_COLUMN = "n_preferences"
+"""The column of :data:`ZERO_TORQUE_FILE` naming the sweep a row belongs to (files written
+before it held one sweep: :func:`e2m2.analysis.reliability.zero_torque_sweeps`)."""
+
+
+def run_front_size(run: RunDir) -> int:
+    """The number of preferences of a complete run's final front: its stored sweep's, else its
+    training evaluations' (an outer-loop MA-TD3 run: its P sub-policies)."""
+    if run.has_sweep():
+        return int(run.read_sweep()["pref_index"].nunique())
+    return int(run.config_field("n_eval_preferences"))
+
 
 def env_protocols(set_root: str | Path) -> dict[Path, dict]:
     """Per env folder of a set (``<set>/<env>``), the protocol of its final fronts: env,
-    observations, preferences (the stored sweeps', else the training evaluations'), episodes
-    per preference and evaluation seed, read from its first complete run."""
+    observations, episodes per preference and evaluation seed, read from its first complete
+    run, and every number of preferences its complete runs' fronts have (sorted)."""
     protocols: dict[Path, dict] = {}
     for run_json in sorted(Path(set_root).rglob(RUN_FILE)):
         run = RunDir(run_json.parent)
         env_dir = run.path.parent.parent
-        if env_dir in protocols:
-            continue
-        n_preferences = (int(run.read_sweep()["pref_index"].nunique()) if run.has_sweep()
-                         else int(run.config_field("n_eval_preferences")))
-        protocols[env_dir] = {
-            "env": run.config_field("env"),
-            "observations": run.config_field("observations"),
-            "n_preferences": n_preferences,
-            "episodes_per_preference": int(run.config_field("episodes_per_preference")),
-            "eval_seed": int(run.config_field("eval_seed"))}
+        if env_dir not in protocols:
+            protocols[env_dir] = {
+                "env": run.config_field("env"),
+                "observations": run.config_field("observations"),
+                "n_preferences": set(),
+                "episodes_per_preference": int(run.config_field("episodes_per_preference")),
+                "eval_seed": int(run.config_field("eval_seed"))}
+        protocols[env_dir]["n_preferences"].add(run_front_size(run))
+    for protocol in protocols.values():
+        protocol["n_preferences"] = sorted(protocol["n_preferences"])
     return protocols
+
+
+def zero_torque_sweep(protocol: dict, n_preferences: int, progress: bool) -> pd.DataFrame:
+    """The zero-torque policy's sweep of ``n_preferences`` preferences under ``protocol``
+    (:func:`env_protocols`), with the columns ``env`` and ``n_preferences`` first."""
+    evaluator = SweepEvaluator(
+        protocol["env"], evaluation_sweep(n_preferences,
+                                          get_scenario(protocol["env"]).n_objectives),
+        protocol["episodes_per_preference"], protocol["eval_seed"],
+        observations=protocol["observations"])
+    frame = evaluator.run(zero_policy(evaluator.env.action_dim), progress=progress).to_frame()
+    frame.insert(0, N_PREFERENCES_COLUMN, n_preferences)
+    frame.insert(0, "env", protocol["env"])
+    return frame
 
 
 def write_zero_torque(set_root: str | Path, progress: bool = True) -> list[tuple[Path, bool]]:
     """Sweep the zero-torque policy for every env of the set (or of every set below
-    ``set_root``) that has no ``zero_torque.csv`` yet; ``[(path, written)]``, ``written``
-    False where a stored file was left as it is.
+    ``set_root``), once per number of preferences its runs' fronts have, into
+    ``zero_torque.csv``; ``[(path, written)]``, ``written`` False where the stored file
+    already held every sweep and was left as it is.
 
     Raises:
         ConfigError: no complete run below ``set_root``.
     """
+    from e2m2.analysis.reliability import zero_torque_sweeps
+
     roots = shipped_sets(set_root) or [Path(set_root)]
     protocols = {env_dir: p for root in roots for env_dir, p in env_protocols(root).items()}
     if not protocols:
@@ -61,17 +99,21 @@ def write_zero_torque(set_root: str | Path, progress: bool = True) -> list[tuple
     done = []
     for env_dir, protocol in protocols.items():
         path = env_dir / ZERO_TORQUE_FILE
-        if path.is_file():
+        stored = zero_torque_sweeps(pd.read_csv(path)) if path.is_file() else {}
+        missing = [n for n in protocol["n_preferences"] if n not in stored]
+        if not missing:
             done.append((path, False))
             continue
-        evaluator = SweepEvaluator(
-            protocol["env"], evaluation_sweep(protocol["n_preferences"],
-                                              get_scenario(protocol["env"]).n_objectives),
-            protocol["episodes_per_preference"], protocol["eval_seed"],
-            observations=protocol["observations"])
-        sweep = evaluator.run(zero_policy(evaluator.env.action_dim), progress=progress)
-        frame = sweep.to_frame()
-        frame.insert(0, "env", protocol["env"])
-        atomic_write_text(path, frame.to_csv(index=False, lineterminator="\n"))
+        frames = [zero_torque_sweep(protocol, n, progress) for n in missing]
+        if stored:
+            frames.insert(0, pd.read_csv(path))
+        table = pd.concat(frames, ignore_index=True)
+        if path.is_file() and N_PREFERENCES_COLUMN not in frames[0]:
+            # a file of one sweep written before the column: its rows get their number
+            table[N_PREFERENCES_COLUMN] = table[N_PREFERENCES_COLUMN].fillna(
+                next(iter(stored))).astype(int)
+        columns = ["env", N_PREFERENCES_COLUMN, *(c for c in table.columns
+                                                   if c not in ("env", N_PREFERENCES_COLUMN))]
+        atomic_write_text(path, table[columns].to_csv(index=False, lineterminator="\n"))
         done.append((path, True))
     return done
