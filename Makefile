@@ -233,9 +233,11 @@ endef
 $(RUN_ROOT)/%/eum_sweep.csv: | $(RUN_ROOT)/%/run.json $(STAMP)
 	@if test -f $(@D)/policy.pt; then $(PY) -m e2m2 moma-ac-eum --results-dir $(@D) --no-progress; else echo "$(@D): no policy.pt, so no rollouts on MOMA-AC's EUM weights here" >&2; fi
 
-# after the sweeps (their number of preferences is the protocol); a stored file is kept
-$(ZERO_FILE): | $(SWEEP_FILES) $(STAMP)
-	$(PY) -m e2m2 zero-torque --results-dir $(RESULTS) --no-progress
+# after the sweeps (their number of preferences is the protocol): again when a sweep is newer,
+# which adds a front size the file lacks (a method added to the set) and leaves its bytes
+# otherwise; the touch only dates it
+$(ZERO_FILE): $(SWEEP_FILES) | $(STAMP)
+	$(PY) -m e2m2 zero-torque --results-dir $(RESULTS) --no-progress && touch $@
 
 ifneq ($(GROUPED_TARGETS),)
 $(FIGURE_FILES) $(SUMMARY_FILES) &: $(RUN_FILES) $(SWEEP_FILES) $(ZERO_FILE) | plan $(STAMP) $(KERNEL)

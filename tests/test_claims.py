@@ -116,6 +116,8 @@ def test_rank_test_p_stays_exact_with_ties():
     assert claims.rank_test_p([2, 2, 2, 3], [1, 1, 1, 1]) == pytest.approx(2 / 70)
     assert claims.rank_test_p([3, 3, 3], [3, 3, 3]) == pytest.approx(1.0)
     assert claims.rank_test_p([2], [1, 1, 1]) == pytest.approx(0.5)  # 1 of the 4 splits
+    assert math.isnan(claims.rank_test_p([1.0, math.nan], [2.0, 3.0]))  # not "no difference"
+    assert math.isnan(claims.rank_test_p([], [2.0, 3.0]))
     # scipy's exact permutation test, where it accepts the samples (two runs or more each)
     for x, y in (([1, 2, 2, 3, 3], [2, 3, 3, 4, 5]), ([5, 5, 1, 7], [5, 2, 2]),
                  ([0.5, 0.5, 0.5, 0.7, 0.9, 0.9], [0.5, 0.1, 0.9])):

@@ -10,7 +10,7 @@ from e2m2.analysis import reliability
 from e2m2.analysis.report import ZERO_TORQUE_FILE, make_figures
 from e2m2.eval.sweep import SweepEvaluator, zero_policy
 from e2m2.launch.cli import main
-from e2m2.launch.zero_torque import write_zero_torque
+from e2m2.launch.zero_torque import run_front_size, write_zero_torque
 from e2m2.preferences import evaluation_sweep
 from e2m2.runs import RunDir
 
@@ -68,7 +68,6 @@ def test_each_front_is_compared_with_the_zero_torque_sweep_of_its_own_size():
 
 
 def test_a_front_size_the_stored_file_lacks_is_swept_and_added(tiny_set, tmp_path):
-    import json
     import shutil
 
     root = tmp_path / "results"
@@ -80,17 +79,20 @@ def test_a_front_size_the_stored_file_lacks_is_swept_and_added(tiny_set, tmp_pat
     legacy = pd.read_csv(path).drop(columns="n_preferences")
     legacy.to_csv(path, index=False)
     assert write_zero_torque(root, progress=False) == [(path, False)]
-    # a run whose front has 2 points joins the set
+    # a run whose last evaluation (no sweep) has 2 points, as an outer-loop MA-TD3 run has
+    # its P sub-policies' whatever n_eval_preferences says, joins the set
     shutil.copytree(env_dir / "e2m2" / "seed0", env_dir / "e2m2" / "seed9")
-    config_path = env_dir / "e2m2" / "seed9" / "config.json"
-    config = json.loads(config_path.read_text())
-    config["config"]["n_eval_preferences"] = 2
-    config_path.write_text(json.dumps(config))
-    assert RunDir(env_dir / "e2m2" / "seed9").config_field("n_eval_preferences") == 2
+    joined = RunDir(env_dir / "e2m2" / "seed9")
+    evaluations = joined.read_evaluations()
+    last = evaluations["step"] == evaluations["step"].max()
+    evaluations[~last | (evaluations["pref_index"] < 2)].to_csv(
+        joined.path / "evaluations.csv", index=False)
+    assert not joined.has_sweep() and joined.config_field("n_eval_preferences") == 3
+    assert run_front_size(joined) == 2
     assert write_zero_torque(root, progress=False) == [(path, True)]
     stored = pd.read_csv(path)
     assert list(stored.columns[:2]) == ["env", "n_preferences"]
-    assert stored["n_preferences"].tolist() == [3, 3, 3, 2, 2]
+    assert stored["n_preferences"].tolist() == [2, 2, 3, 3, 3]
     pd.testing.assert_frame_equal(
         stored[stored["n_preferences"] == 3].drop(columns="n_preferences").reset_index(
             drop=True), legacy, check_dtype=False)
@@ -103,6 +105,11 @@ def test_a_front_size_the_stored_file_lacks_is_swept_and_added(tiny_set, tmp_pat
         stored[stored["n_preferences"] == 2].drop(columns=["env", "n_preferences"]).reset_index(
             drop=True), two, check_dtype=False)
     assert write_zero_torque(root, progress=False) == [(path, False)]
+    # the same sizes written at once, fresh: the same bytes (sorted by size, not by arrival)
+    both = path.read_bytes()
+    path.unlink()
+    assert write_zero_torque(root, progress=False) == [(path, True)]
+    assert path.read_bytes() == both
 
 
 def test_zero_torque_file_is_the_zero_policy_under_the_sets_protocol(tiny_set, capsys,

@@ -48,7 +48,7 @@ enumerates them all; beyond it, the normal approximation is close."""
 
 
 def rank_test_p(x: np.ndarray, y: np.ndarray) -> float:
-    """Two-sided Mann-Whitney U test of ``x`` against ``y``; NaN with an empty sample.
+    """Two-sided Mann-Whitney U test of ``x`` against ``y``; NaN with an empty sample or a NaN.
 
     Exact for a handful of seeds, ties included: the share of the splits of the pooled runs
     into samples of these sizes whose rank sum (mid-ranks for ties) is at least as far out
@@ -60,7 +60,7 @@ def rank_test_p(x: np.ndarray, y: np.ndarray) -> float:
     (steps to 90% of the gain are evaluation steps). Beyond :data:`EXACT_RANK_PARTITIONS`
     splits: scipy's default (the normal approximation, tie-corrected)."""
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-    if x.size == 0 or y.size == 0:
+    if x.size == 0 or y.size == 0 or np.isnan(x).any() or np.isnan(y).any():
         return math.nan
     if math.comb(x.size + y.size, x.size) > EXACT_RANK_PARTITIONS:
         return float(scipy_stats.mannwhitneyu(x, y, alternative="two-sided").pvalue)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from e2m2.analysis.reliability import ZERO_TORQUE_SWEEP_COLUMN, zero_torque_sweeps
 from e2m2.analysis.report import ZERO_TORQUE_FILE
 from e2m2.config import ConfigError
 from e2m2.envs import get_scenario
@@ -32,17 +33,16 @@ from e2m2.io import atomic_write_text
 from e2m2.preferences import evaluation_sweep
 from e2m2.runs import RUN_FILE, RunDir, shipped_sets
 
-N_PREFERENCES_COLUMN = "n_preferences"
-"""The column of :data:`ZERO_TORQUE_FILE` naming the sweep a row belongs to (files written
-before it held one sweep: :func:`e2m2.analysis.reliability.zero_torque_sweeps`)."""
-
 
 def run_front_size(run: RunDir) -> int:
     """The number of preferences of a complete run's final front: its stored sweep's, else its
-    training evaluations' (an outer-loop MA-TD3 run: its P sub-policies)."""
+    last training evaluation's (for an outer-loop MA-TD3 run, its P sub-policies' points, not
+    ``n_eval_preferences``)."""
     if run.has_sweep():
         return int(run.read_sweep()["pref_index"].nunique())
-    return int(run.config_field("n_eval_preferences"))
+    evaluations = run.read_evaluations()
+    last = evaluations[evaluations["step"] == evaluations["step"].max()]
+    return int(last["pref_index"].nunique())
 
 
 def env_protocols(set_root: str | Path) -> dict[Path, dict]:
@@ -75,7 +75,7 @@ def zero_torque_sweep(protocol: dict, n_preferences: int, progress: bool) -> pd.
         protocol["episodes_per_preference"], protocol["eval_seed"],
         observations=protocol["observations"])
     frame = evaluator.run(zero_policy(evaluator.env.action_dim), progress=progress).to_frame()
-    frame.insert(0, N_PREFERENCES_COLUMN, n_preferences)
+    frame.insert(0, ZERO_TORQUE_SWEEP_COLUMN, n_preferences)
     frame.insert(0, "env", protocol["env"])
     return frame
 
@@ -89,8 +89,6 @@ def write_zero_torque(set_root: str | Path, progress: bool = True) -> list[tuple
     Raises:
         ConfigError: no complete run below ``set_root``.
     """
-    from e2m2.analysis.reliability import zero_torque_sweeps
-
     roots = shipped_sets(set_root) or [Path(set_root)]
     protocols = {env_dir: p for root in roots for env_dir, p in env_protocols(root).items()}
     if not protocols:
@@ -108,12 +106,14 @@ def write_zero_torque(set_root: str | Path, progress: bool = True) -> list[tuple
         if stored:
             frames.insert(0, pd.read_csv(path))
         table = pd.concat(frames, ignore_index=True)
-        if path.is_file() and N_PREFERENCES_COLUMN not in frames[0]:
+        if path.is_file() and ZERO_TORQUE_SWEEP_COLUMN not in frames[0]:
             # a file of one sweep written before the column: its rows get their number
-            table[N_PREFERENCES_COLUMN] = table[N_PREFERENCES_COLUMN].fillna(
+            table[ZERO_TORQUE_SWEEP_COLUMN] = table[ZERO_TORQUE_SWEEP_COLUMN].fillna(
                 next(iter(stored))).astype(int)
-        columns = ["env", N_PREFERENCES_COLUMN, *(c for c in table.columns
-                                                   if c not in ("env", N_PREFERENCES_COLUMN))]
+        # the sweeps by size, whatever order they were added in: the file's bytes are the set's
+        table = table.sort_values(ZERO_TORQUE_SWEEP_COLUMN, kind="stable")
+        columns = ["env", ZERO_TORQUE_SWEEP_COLUMN, *(
+            c for c in table.columns if c not in ("env", ZERO_TORQUE_SWEEP_COLUMN))]
         atomic_write_text(path, table[columns].to_csv(index=False, lineterminator="\n"))
         done.append((path, True))
     return done
