@@ -276,10 +276,12 @@ ZERO_TORQUE_SWEEP_COLUMN = "n_preferences"
 
 
 def zero_torque_sweeps(table: pd.DataFrame) -> dict[int, pd.DataFrame]:
-    """The zero-torque sweeps of one env's ``zero_torque.csv``, by number of preferences; a
-    file written before it held several is one sweep of its rows' preferences."""
+    """The zero-torque sweeps of one env's ``zero_torque.csv``, by number of preferences, each
+    with its :data:`ZERO_TORQUE_SWEEP_COLUMN`; a file written before it held several is one
+    sweep of its rows' preferences."""
     if ZERO_TORQUE_SWEEP_COLUMN not in table:
-        return {int(table["pref_index"].nunique()): table}
+        n = int(table["pref_index"].nunique())
+        return {n: table.assign(**{ZERO_TORQUE_SWEEP_COLUMN: n})}
     return {int(n): rows for n, rows in table.groupby(ZERO_TORQUE_SWEEP_COLUMN, sort=True)}
 
 

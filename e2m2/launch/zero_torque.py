@@ -102,16 +102,9 @@ def write_zero_torque(set_root: str | Path, progress: bool = True) -> list[tuple
         if not missing:
             done.append((path, False))
             continue
-        frames = [zero_torque_sweep(protocol, n, progress) for n in missing]
-        if stored:
-            frames.insert(0, pd.read_csv(path))
-        table = pd.concat(frames, ignore_index=True)
-        if path.is_file() and ZERO_TORQUE_SWEEP_COLUMN not in frames[0]:
-            # a file of one sweep written before the column: its rows get their number
-            table[ZERO_TORQUE_SWEEP_COLUMN] = table[ZERO_TORQUE_SWEEP_COLUMN].fillna(
-                next(iter(stored))).astype(int)
+        sweeps = {**stored, **{n: zero_torque_sweep(protocol, n, progress) for n in missing}}
         # the sweeps by size, whatever order they were added in: the file's bytes are the set's
-        table = table.sort_values(ZERO_TORQUE_SWEEP_COLUMN, kind="stable")
+        table = pd.concat([sweeps[n] for n in sorted(sweeps)], ignore_index=True)
         columns = ["env", ZERO_TORQUE_SWEEP_COLUMN, *(
             c for c in table.columns if c not in ("env", ZERO_TORQUE_SWEEP_COLUMN))]
         atomic_write_text(path, table[columns].to_csv(index=False, lineterminator="\n"))
