@@ -10,18 +10,65 @@ from scipy import stats as scipy_stats
 from e2m2.analysis import claims
 
 
-def test_final_improvement_needs_a_significant_difference():
-    row = {"hv_improvement": 0.30, "hv_improvement_ci_low": 0.10,
-           "hv_improvement_ci_high": 0.50, "hypervolume_welch_p": 0.01}
-    assert claims.claim_final_improvement(row, 5)["verdict"] == "holds"
-    smaller = {**row, "hv_improvement": 0.10, "hv_improvement_ci_high": 0.15}
-    assert claims.claim_final_improvement(smaller, 5)["verdict"] == "does not hold"
-    lower = {**row, "hv_improvement": -0.10, "hv_improvement_ci_high": -0.02}
-    assert claims.claim_final_improvement(lower, 5)["verdict"] == "does not hold"
-    noisy = {**row, "hypervolume_welch_p": 0.3}
-    result = claims.claim_final_improvement(noisy, 5)
+def _finals(candidate, baseline):
+    """The candidate's summary row and a learning table of these final hypervolumes."""
+    learning = pd.DataFrame({"method": ["e2m2"] * len(candidate) + ["moma-td3"] * len(baseline),
+                             "final_hypervolume": candidate + baseline})
+    base_mean = float(np.mean(baseline))
+    row = {"hv_improvement": np.mean(candidate) / base_mean - 1 if base_mean else math.nan,
+           "hv_improvement_ci_low": 0.0, "hv_improvement_ci_high": 0.5,
+           "hypervolume_welch_p": claims.welch_p(candidate, baseline)}
+    return row, learning
+
+
+BASE = [10.0, 10.1, 9.9, 10.2, 9.8]
+
+
+def test_final_improvement_tests_the_22_percent_itself():
+    # +30%, Welch p < 0.05 against MOMA-TD3; against 1.22 x MOMA-TD3 (mean 12.2) E2M2 is
+    # significantly above, so 22% is not rejected
+    row, learning = _finals([13.0, 13.1, 12.9, 13.2, 12.8], BASE)
+    result = claims.claim_final_improvement(row, learning, 5)
+    assert result["verdict"] == "holds"
+    assert "22% is not rejected" in result["why"]
+    # +10%: higher at p < 0.05, but below 1.22 x MOMA-TD3 at p < 0.05
+    row, learning = _finals([11.0, 11.1, 10.9, 11.2, 10.8], BASE)
+    result = claims.claim_final_improvement(row, learning, 5)
+    assert result["verdict"] == "does not hold"
+    assert result["why"] == "E2M2's final HV is below 1.22 x MOMA-TD3's (Welch of E2M2 " \
+        "against 1.22 x MOMA-TD3: p < 0.05)"
+    # the bootstrap interval alone would have said "does not hold" here: +15% with an
+    # interval below 22%, but 3 seeds spread this far do not reject 22%
+    # (Welch of [1.10, 1.15, 1.20] against 1.22 x [0.99, 1.00, 1.01]: p = 0.13)
+    row, learning = _finals([1.10, 1.15, 1.20], [0.99, 1.00, 1.01])
+    row["hv_improvement_ci_high"] = 0.196
+    assert claims.welch_p([1.10, 1.15, 1.20], [1.22 * v for v in (0.99, 1.00, 1.01)]) == \
+        pytest.approx(0.13, abs=0.01)
+    assert claims.claim_final_improvement(row, learning, 3)["verdict"] == "holds"
+    # the same as MOMA-TD3 to within the noise, and 22% more rejected: does not hold
+    row, learning = _finals([10.05, 10.15, 9.95, 10.25, 9.85], BASE)
+    result = claims.claim_final_improvement(row, learning, 5)
+    assert result["verdict"] == "does not hold"
+    assert result["why"].endswith("though not separated from MOMA-TD3's")
+    # lower at p < 0.05
+    row, learning = _finals([9.0, 9.1, 8.9, 9.2, 8.8], BASE)
+    assert claims.claim_final_improvement(row, learning, 5)["why"] == (
+        "E2M2 ends lower (p < 0.05)")
+    # +30% of the means, but the spread hides it and 22% is not rejected either
+    row, learning = _finals([5.0, 20.0, 13.0, 8.0, 19.0], BASE)
+    result = claims.claim_final_improvement(row, learning, 5)
     assert result["verdict"] == "cannot tell with 5 seeds"
-    assert result["measured"] == ("+30.0% (bootstrap 95% CI [+10.0%, +50.0%]), Welch p = 0.30")
+    assert result["measured"].startswith("+30.0% (bootstrap 95% CI [+0.0%, +50.0%]), Welch p "
+                                         "= 0.")
+    assert "against +22%: Welch p = " in result["measured"]
+    # 2 seeds: Welch decides nothing, however far apart
+    row, learning = _finals([13.0, 13.1], [10.0, 10.1])
+    assert claims.claim_final_improvement(row, learning, 2)["verdict"] == (
+        "cannot tell with 2 seeds")
+    # no baseline hypervolume: no improvement to measure (not "smaller than 22%")
+    row, learning = _finals([3.0, 4.0, 5.0], [0.0, 0.0, 0.0])
+    result = claims.claim_final_improvement(row, learning, 3)
+    assert (result["measured"], result["verdict"]) == ("n/a", "cannot tell with 3 seeds")
 
 
 def _learning(column, candidate, baseline):
@@ -29,43 +76,75 @@ def _learning(column, candidate, baseline):
                          column: candidate + baseline})
 
 
-def test_gap_early_and_persistent_and_faster():
-    curves = pd.DataFrame({"step": [0, 50, 100, 150] * 2,
-                           "method": ["e2m2"] * 4 + ["moma-td3"] * 4,
-                           "mean": [1.0, 3.0, 4.0, 5.0, 1.0, 2.0, 2.5, 3.0]})
-    # equal at step 0 (not ahead), ahead from step 50 = a third of the budget: not early
+def _levels(candidate, baseline, level=5.0):
+    return _learning("steps_to_level", candidate, baseline).assign(convergence_level=level)
+
+
+def test_gap_early_and_persistent():
+    curves = pd.DataFrame({"step": [0, 50, 100, 150, 200] * 2,
+                           "method": ["e2m2"] * 5 + ["moma-td3"] * 5,
+                           "mean": [1.0, 3.0, 4.0, 5.0, 6.0, 1.5, 2.0, 2.5, 3.0, 3.5]})
+    # ahead from step 50 = a quarter of the budget; step 0 (behind here) does not count
     separated = _learning("auc", [5.0, 6.0, 7.0, 8.0, 9.0], [1.0, 2.0, 3.0, 4.0, 4.5])
     result = claims.claim_early_and_persistent(curves, separated, 5)
+    assert result["verdict"] == "holds"
+    assert "ahead from step 50 to the end (4 of 4 evaluations after step 0 ahead)" in \
+        result["measured"]
+    # behind at step 50: ahead from step 100, half the budget
+    late = curves.copy()
+    late.loc[(late["step"] == 50) & (late["method"] == "e2m2"), "mean"] = 1.9
+    result = claims.claim_early_and_persistent(late, separated, 5)
     assert result["verdict"] == "cannot tell with 5 seeds"
-    assert "ahead from step 50 to the end (3 of 4 evaluations ahead)" in result["measured"]
-    curves.loc[curves["step"] == 0, "mean"] = [1.5, 1.0]
-    assert claims.claim_early_and_persistent(curves, separated, 5)["verdict"] == "holds"
+    assert result["why"] == "ahead only from step 100, later than 25% of the budget"
     # 3 seeds that all order one way: the bootstrap interval is [1, 1], but the rank test's
     # smallest p at 3 against 3 is 0.1
     three = _learning("auc", [5.0, 6.0, 7.0], [1.0, 2.0, 3.0])
     assert claims.claim_early_and_persistent(curves, three, 3)["verdict"] == (
         "cannot tell with 3 seeds")
     behind_at_the_end = curves.copy()
-    behind_at_the_end.loc[behind_at_the_end["step"] == 150, "mean"] = [2.0, 3.0]
+    behind_at_the_end.loc[behind_at_the_end["step"] == 200, "mean"] = [2.0, 3.0]
     result = claims.claim_early_and_persistent(behind_at_the_end, separated, 5)
     assert result["verdict"] == "cannot tell with 5 seeds"
     assert "behind at the last evaluation" in result["measured"]
     assert "does not persist" in result["why"]
     reversed_ = _learning("auc", [1.0, 2.0, 3.0, 4.0, 4.5], [5.0, 6.0, 7.0, 8.0, 9.0])
     assert claims.claim_early_and_persistent(curves, reversed_, 5)["verdict"] == "does not hold"
-    sooner = _learning("steps_to_90pct", [100.0, 150.0, 200.0, 250.0, 280.0],
-                       [300.0, 350.0, 400.0, 450.0, 500.0])
+    # a method without a time-averaged HV (one evaluation): cannot tell, not a crash
+    assert claims.claim_early_and_persistent(curves, _learning("auc", [math.nan] * 5, [
+        1.0] * 5), 5)["verdict"] == "cannot tell with 5 seeds"
+
+
+def test_faster_counts_a_run_that_never_settles_as_the_slowest():
+    sooner = _levels([100.0, 150.0, 200.0, 250.0, 280.0], [300.0, 350.0, 400.0, 450.0, 500.0])
     assert claims.claim_faster(sooner, 5)["verdict"] == "holds"
-    mixed = _learning("steps_to_90pct", [100.0, 400.0], [300.0, 200.0])
+    # two E2M2 runs never settle above the level: they are not left out, they rank last
+    # (P = (3 x 5 + 2 x 0) / 25 = 0.6, no longer "holds")
+    censored = _levels([100.0, 150.0, 200.0, math.inf, math.inf],
+                       [300.0, 350.0, 400.0, 450.0, 500.0])
+    result = claims.claim_faster(censored, 5)
+    assert result["verdict"] == "cannot tell with 5 seeds"
+    assert "P(E2M2 sooner) 0.60" in result["measured"]
+    assert "E2M2 0k (3 of 5 seeds settle there)" in result["measured"]  # median 200 steps
+    # no E2M2 run settles, every MOMA-TD3 run does: does not hold
+    never = _levels([math.inf] * 5, [300.0, 350.0, 400.0, 450.0, 500.0])
+    result = claims.claim_faster(never, 5)
+    assert result["verdict"] == "does not hold"
+    assert "E2M2 never (0 of 5 seeds settle there)" in result["measured"]
+    mixed = _levels([100.0, 400.0], [300.0, 200.0])
     assert claims.claim_faster(mixed, 2)["verdict"] == "cannot tell with 2 seeds"
+    # no common level (a method did not gain on average)
+    assert claims.claim_faster(_levels([100.0] * 5, [200.0] * 5, math.nan), 5)[
+        "measured"] == "no common level"
 
 
 def _speed_and_end(steps_c, steps_b, final_c, final_b):
-    """A learning table of 5 + 5 runs: steps to 50% (half of the 90%), 90%, AUC, final HV."""
+    """A learning table of 5 + 5 runs: steps to the level, to 90% of the gain (the same), to
+    50% (half of it), AUC, final HV."""
     table = pd.DataFrame({"method": ["e2m2"] * len(steps_c) + ["moma-td3"] * len(steps_b),
-                          "steps_to_90pct": steps_c + steps_b,
+                          "steps_to_level": steps_c + steps_b,
                           "final_hypervolume": final_c + final_b})
-    return table.assign(steps_to_50pct=table["steps_to_90pct"] / 2,
+    return table.assign(steps_to_90pct=table["steps_to_level"],
+                        steps_to_50pct=table["steps_to_level"] / 2, convergence_level=3.0,
                         auc=table["final_hypervolume"] / 2)
 
 
@@ -94,7 +173,8 @@ def test_faster_and_higher_on_hand_decided_cases():
     # and the answer gives the means' directions
     three = claims.faster_and_higher(_speed_and_end(sooner[:3], later[:3], low[:3],
                                                     high[:3]), 3)
-    assert three["answer"] == "neither can be told with 3 seeds (E2M2's means: sooner, lower)"
+    assert three["answer"] == ("neither can be told with 3 seeds (the point estimates: E2M2 "
+                               "sooner, lower)")
     assert claims.ends_higher(_speed_and_end([], later, [], low), 5)["why"] == "one method only"
 
 
@@ -133,14 +213,14 @@ def test_rank_test_p_stays_exact_with_ties():
 
 
 def test_three_tied_seeds_per_method_cannot_decide_a_claim():
-    """3 seeds per method whose steps to 90% all tie within each method and all order one way:
+    """3 seeds per method whose steps to the level all tie within each method and order one way:
     the bootstrap interval of P(E2M2 sooner) is [1, 1], but no rank test of 3 against 3
     reaches p < 0.05 (scipy's default would have said 0.047 and "holds")."""
-    tied = _learning("steps_to_90pct", [300e3] * 3, [500e3] * 3)
+    tied = _levels([300e3] * 3, [500e3] * 3)
     result = claims.claim_faster(tied, 3)
     assert result["verdict"] == "cannot tell with 3 seeds"
     assert "P(E2M2 sooner) 1.00 [1.00, 1.00]" in result["measured"]
-    five = _learning("steps_to_90pct", [300e3] * 5, [500e3] * 5)
+    five = _levels([300e3] * 5, [500e3] * 5)
     assert claims.claim_faster(five, 5)["verdict"] == "holds"
 
 
@@ -158,24 +238,71 @@ def test_smallest_rank_p_is_that_of_two_samples_that_do_not_overlap():
                                             "p is 0.0079")
 
 
-def _weights(alphas):
-    """alphas[agent] = the weight of expert 0 at each of three preferences (expert 1: rest)."""
+def _weights(seeds):
+    """seeds[seed][agent] = the weight of expert 0 at each preference (expert 1: the rest)."""
     rows = []
-    for agent, first in enumerate(alphas):
-        for pref, a in enumerate(first):
-            for expert, alpha in enumerate((a, 1.0 - a)):
-                rows.append({"env": "Ant-2x4", "method": "e2m2", "seed": 0,
-                             "pref_index": pref, "w_speed": pref / 2, "w_efficiency":
-                             1 - pref / 2, "agent": agent, "expert": expert, "alpha": alpha})
+    for seed, agents in enumerate(seeds):
+        for agent, first in enumerate(agents):
+            n = len(first)
+            for pref, a in enumerate(first):
+                for expert, alpha in enumerate((a, 1.0 - a)):
+                    rows.append({"env": "Ant-2x4", "method": "e2m2", "seed": seed,
+                                 "pref_index": pref, "w_speed": pref / (n - 1),
+                                 "w_efficiency": 1 - pref / (n - 1), "agent": agent,
+                                 "expert": expert, "alpha": alpha})
     return pd.DataFrame(rows)
 
 
-def test_specialisation_counts_routers_that_switch_and_move():
-    # agent 0 switches from expert 0 to expert 1 along w; agent 1 keeps one fixed blend
-    assert claims.claim_specialisation(_weights([[0.9, 0.6, 0.1], [0.6, 0.6, 0.6]]))[
-        "verdict"] == "cannot tell"
-    assert claims.claim_specialisation(_weights([[0.9, 0.6, 0.1], [0.2, 0.3, 0.8]]))[
-        "verdict"] == "holds"
-    assert claims.claim_specialisation(_weights([[0.6, 0.6, 0.6], [0.7, 0.7, 0.7]]))[
-        "verdict"] == "does not hold"
+SWITCHES = [0.95, 0.5, 0.05]  # expert 0 at one end, expert 1 at the other: TV 0.9
+FROZEN = [0.6, 0.6, 0.6]  # one blend everywhere: TV 0
+
+
+def test_specialisation_is_tested_against_untrained_routers():
+    from e2m2.analysis import routing
+
+    grid = np.array([[0.0, 1.0], [0.5, 0.5], [1.0, 0.0]])
+    untrained = routing.untrained_tv_max(grid, n_experts=2, n_agents=2)
+    low, high = np.quantile(untrained, [0.05, 0.95])
+    # an untrained 2-expert router moves its blend by at most ~0.61 (logit range +-1.41)
+    assert 0.0 < low < 0.2 < high < 0.61
+    # every seed's routers move more than 95% of untrained ones: 5 of 5, binomial p = 0.05^5
+    result = claims.claim_specialisation(_weights([[SWITCHES, SWITCHES]] * 5))
+    assert result["verdict"] == "holds"
+    assert "5 of 5 above that, binomial p = 3.1e-07" in result["measured"]
+    # 1 of 5 above: what chance gives 23% of the time
+    typical = [0.5, 0.6, 0.7]  # TV 0.2, between the untrained quantiles
+    result = claims.claim_specialisation(_weights([[SWITCHES, SWITCHES]]
+                                                  + [[typical, typical]] * 4))
+    assert result["verdict"] == "cannot tell with 5 seeds"
+    assert "binomial p = 0.23" in result["measured"]
+    # routers that ignore w, at every seed: flattened below what untrained routers do
+    assert claims.claim_specialisation(_weights([[FROZEN, FROZEN]] * 3))["verdict"] == (
+        "does not hold")
     assert claims.claim_specialisation(None)["verdict"] == "cannot tell"
+
+
+def _fronts(hv_c, hv_b, card_c, card_b):
+    return pd.DataFrame({"method": ["e2m2"] * len(hv_c) + ["moma-td3"] * len(hv_b),
+                         "hypervolume": hv_c + hv_b, "cardinality": card_c + card_b})
+
+
+def test_front_claim_needs_higher_hv_more_points_and_faster_best_solutions():
+    hv_c, hv_b = [13.0, 13.1, 12.9, 13.2, 12.8], BASE
+    speed = {"e2m2": np.array([6.0, 7.0, 8.0, 9.0, 10.0]),
+             "moma-td3": np.array([1.0, 2.0, 3.0, 4.0, 5.0])}
+    many, few = [20.0, 21.0, 22.0, 23.0, 24.0], [4.0, 5.0, 6.0, 7.0, 8.0]
+    result = claims.claim_front(_fronts(hv_c, hv_b, many, few), speed, "speed", 5)
+    assert result["verdict"] == "holds"
+    assert result["measured"].startswith("HV difference of the means +3 (Welch p = 0.00); "
+                                         "cardinality 22.0 vs 6.0, P(E2M2 more points) 1.00")
+    # higher HV and faster, but fewer points: not "more diverse"
+    result = claims.claim_front(_fronts(hv_c, hv_b, few, many), speed, "speed", 5)
+    assert result["verdict"] == "does not hold"
+    assert result["why"] == "MOMA-TD3's fronts are ahead at these seeds in cardinality"
+    # the same number of points: the diversity part is not shown
+    result = claims.claim_front(_fronts(hv_c, hv_b, many, many), speed, "speed", 5)
+    assert result["verdict"] == "cannot tell with 5 seeds"
+    assert result["why"] == "E2M2 ahead in HV, best speed return; the rest does not separate"
+    assert claims.claim_front(_fronts(hv_c[:2], hv_b[:2], many[:2], few[:2]),
+                              {m: v[:2] for m, v in speed.items()}, "speed", 2)[
+        "verdict"] == "cannot tell with 2 seeds"

@@ -119,6 +119,20 @@ def test_take_off_threshold_and_step():
     assert math.isnan(fewseeds.take_off_step(run, "speed", 2000.0))
 
 
+def test_convergence_level_and_steps_to_stay_above_it():
+    # 90% of the way from 1 to the lower final mean 3
+    assert fewseeds.convergence_level(1.0, [5.0, 3.0]) == pytest.approx(2.8)
+    assert math.isnan(fewseeds.convergence_level(1.0, [0.5, 3.0]))  # one method lost ground
+    assert math.isnan(fewseeds.convergence_level(math.nan, [2.0]))
+    steps, values = [0, 50, 100, 150, 200], [1.0, 3.0, 2.0, 4.0, 5.0]
+    # above at 50, back below at 100: it stays above only from 150
+    assert fewseeds.steps_to_stay_above(steps, values, 3.0) == 150.0
+    assert fewseeds.steps_to_stay_above(steps, values, 0.5) == 0.0
+    assert fewseeds.steps_to_stay_above(steps, values, 6.0) == math.inf  # never settles
+    assert fewseeds.steps_to_stay_above(steps, [1.0, 4.0, 4.0, 4.0, 2.0], 3.0) == math.inf
+    assert math.isnan(fewseeds.steps_to_stay_above(steps, values, math.nan))
+
+
 def test_learning_speed_per_run():
     metrics = pd.DataFrame({"env": "Ant-2x4", "method": "e2m2", "seed": 0,
                             "step": [0, 50, 100], "hypervolume": [2.0, 3.0, 6.0]})
@@ -130,6 +144,21 @@ def test_learning_speed_per_run():
     assert row["steps_to_50pct"] == 100.0  # gain 4: 1 < 2 at 50, 4 >= 2 at 100
     assert row["auc"] == pytest.approx((50 * 2.5 + 50 * 4.5) / 100)
     assert (row["take_off_step"], row["final_best_return"]) == (50.0, 2000.0)
+    # one method only: no common level
+    assert math.isnan(row["convergence_level"]) and math.isnan(row["steps_to_level"])
+
+
+def test_learning_speed_sets_one_level_for_both_methods():
+    metrics = pd.DataFrame({"env": "Ant-2x4", "method": ["e2m2"] * 3 + ["moma-td3"] * 3,
+                            "seed": 0, "step": [0, 50, 100] * 2,
+                            "hypervolume": [2.0, 6.0, 7.0, 2.0, 3.0, 4.0]})
+    evaluations = pd.concat([_evaluations({0: 1000.0, 50: 1000.0, 100: 1000.0}).assign(
+        method=m) for m in ("e2m2", "moma-td3")])
+    table = fewseeds.learning_speed(metrics, evaluations, "speed", 1500.0)
+    # start 2, lower final mean 4: level 2 + 0.9 x 2 = 3.8, reached by E2M2 at 50 and by
+    # MOMA-TD3 at 100; an ablation in the same env would not move it
+    assert table["convergence_level"].tolist() == pytest.approx([3.8, 3.8])
+    assert table["steps_to_level"].tolist() == [50.0, 100.0]
 
 
 def test_seeds_for_difference_is_the_smallest_that_suffices():

@@ -450,3 +450,33 @@ def test_routing_notebook_runs_under_papermill(tiny_results, tmp_path):
         cwd=REPO, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr[-3000:]
     assert (tiny_results / "figures" / "routing_Analytic-2_ablations.png").is_file()
+
+
+def test_untrained_router_reference_is_the_e2m2_routers_initial_draw():
+    """:func:`e2m2.analysis.routing.untrained_tv_max` draws routers with numpy (analysis
+    never imports torch) from :data:`e2m2.analysis.routing.ROUTER_INIT`: the blends of the
+    network's own freshly drawn routers move by the same amounts (two-sample KS test over
+    400 routers of 2 agents x 4 experts)."""
+    import torch
+    from scipy import stats as scipy_stats
+
+    from e2m2.analysis import routing as routing_analysis
+    from e2m2.envs.dims import Dims
+    from e2m2.learn.networks import ExpertActor
+
+    dims = Dims(n_agents=2, obs_dim=3, state_dim=1, action_dim=1, n_objectives=2)
+    torch.manual_seed(0)
+    actor = ExpertActor(dims, (4,), num_experts=4, runs=400)
+    for run in range(400):
+        actor.reset_run_(run)
+    w0 = torch.linspace(0, 1, 21)
+    grid = torch.stack([w0, 1 - w0], dim=1)
+    with torch.no_grad():
+        alpha = actor.route(grid.expand(400, -1, -1)).double().numpy()  # [runs, n, A, M]
+    bound = 1 / 2 ** 0.5
+    assert actor.router.weight.abs().max() <= bound and actor.router.bias.abs().max() <= bound
+    tv = 0.5 * np.abs(alpha[:, :, None] - alpha[:, None]).sum(-1).max(axis=(1, 2))  # [runs, A]
+    drawn_here = tv.mean(axis=1)
+    reference = routing_analysis.untrained_tv_max(grid.numpy(), n_experts=4, n_agents=2)
+    assert scipy_stats.ks_2samp(drawn_here, reference).pvalue > 0.01
+    assert np.median(drawn_here) == pytest.approx(np.median(reference), abs=0.02)

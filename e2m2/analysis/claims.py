@@ -6,7 +6,10 @@ of "holds" or "does not hold" needs a test that separates the methods at these s
 p < 0.05, or a probability of improvement whose 95% interval excludes 1/2 with a two-sided
 Mann-Whitney p < 0.05, which 3 seeds per method can never reach and 5 can,
 :func:`smallest_rank_p`); otherwise it is
-"cannot tell with N seeds", whatever the means say. Never imports torch.
+"cannot tell with N seeds", whatever the means say. Welch's test decides nothing with fewer
+than :data:`MIN_WELCH_SEEDS` seeds per method. Each claim is tested at 0.05 on its own (no
+correction for the five claims together); a claim that needs several tests to hold (Figure 2's)
+is the more likely to read "does not hold" by chance. Never imports torch.
 """
 
 from __future__ import annotations
@@ -30,7 +33,18 @@ VERDICTS = (HOLDS, FAILS, UNCLEAR)
 PAPER_IMPROVEMENT = 0.22
 """The paper's headline: E2M2's final hypervolume 22% above the matched MOMA-TD3's."""
 EARLY_SHARE = 0.25
-"""The gap "emerges early" when E2M2's mean leads from this share of the budget on."""
+"""The gap "emerges early" when E2M2's mean leads from this share of the budget on. The paper
+does not say how early; a quarter of the budget (500k of its 2M steps) is this project's
+reading, stated in the verdict."""
+MIN_WELCH_SEEDS = 3
+"""Welch's test decides a claim only with at least this many seeds per method: with 2 its t
+has 1-2 degrees of freedom and its p rests wholly on the runs being normal, which 2 runs
+cannot show."""
+SPECIALISATION_QUANTILE = 0.95
+"""A seed's routers move with w beyond chance when their mean ``tv_max`` exceeds this quantile
+of untrained routers' (:func:`e2m2.analysis.routing.untrained_tv_max`), and less than chance
+below ``1 -`` it; under the untrained reference each happens to a seed with probability
+``1 -`` this, which the binomial test of :func:`claim_specialisation` counts against."""
 
 
 def _seeds(n_seeds: int) -> str:
@@ -117,53 +131,100 @@ def _interval(point: float, low: float, high: float) -> str:
     return f"{point:.2f} [{low:.2f}, {high:.2f}]"
 
 
-def claim_final_improvement(row: Mapping[str, Any], n_seeds: int) -> dict[str, str]:
+def welch_p(x: np.ndarray, y: np.ndarray) -> float:
+    """Two-sided Welch's t-test p of ``x`` against ``y``; NaN with fewer than 2 values in
+    either, a NaN, or no spread in both."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if x.size < 2 or y.size < 2 or np.isnan(x).any() or np.isnan(y).any():
+        return math.nan
+    return float(scipy_stats.ttest_ind(x, y, equal_var=False).pvalue)
+
+
+def _too_few_for_welch(n_seeds: int) -> dict[str, str] | None:
+    if n_seeds >= MIN_WELCH_SEEDS:
+        return None
+    return {"verdict": _unclear(n_seeds),
+            "why": f"Welch's test decides nothing with fewer than {MIN_WELCH_SEEDS} seeds per "
+                   "method (1-2 degrees of freedom)"}
+
+
+def claim_final_improvement(row: Mapping[str, Any], learning: pd.DataFrame,
+                            n_seeds: int) -> dict[str, str]:
     """"Final hypervolume 22% higher": the candidate's row of
-    :func:`e2m2.analysis.stats.summarize`."""
+    :func:`e2m2.analysis.stats.summarize` (the improvement of the means, its bootstrap
+    interval and Welch's p against MOMA-TD3), and Welch's test of E2M2's final hypervolumes
+    against 1.22 x MOMA-TD3's (``learning``: :func:`e2m2.analysis.fewseeds.learning_speed`),
+    the test of mean(E2M2) = 1.22 mean(MOMA-TD3). Holds when E2M2 is higher at p < 0.05 and
+    22% is not rejected; does not hold when E2M2 is lower at p < 0.05 or significantly below
+    22% more (whether or not it is significantly higher)."""
     value, low, high = (float(row.get(k, math.nan)) for k in (
         "hv_improvement", "hv_improvement_ci_low", "hv_improvement_ci_high"))
     p = float(row.get("hypervolume_welch_p", math.nan))
-    measured = (f"{value:+.1%} (bootstrap 95% CI [{low:+.1%}, {high:+.1%}]), Welch p = {_p(p)}"
-                if math.isfinite(value) else "n/a")
-    if math.isfinite(p) and p < DETECTION_ALPHA and value > 0 and high >= PAPER_IMPROVEMENT:
-        return {"measured": measured, "verdict": HOLDS,
-                "why": f"higher at p < {DETECTION_ALPHA:g}, and 22% is within or below the "
-                       "interval"}
-    if math.isfinite(p) and p < DETECTION_ALPHA:
+    cand = _values(learning, CANDIDATE, "final_hypervolume")
+    base = _values(learning, BASELINE, "final_hypervolume")
+    paper = 1.0 + PAPER_IMPROVEMENT
+    p_paper = welch_p(cand, paper * base)
+    if not math.isfinite(value):
+        return {"measured": "n/a", "verdict": _unclear(n_seeds),
+                "why": "no improvement to measure (MOMA-TD3's mean final HV is 0, or a method "
+                       "is missing)"}
+    measured = (f"{value:+.1%} (bootstrap 95% CI [{low:+.1%}, {high:+.1%}]), Welch p = {_p(p)};"
+                f" against +{PAPER_IMPROVEMENT:.0%}: Welch p = {_p(p_paper)}")
+    few = _too_few_for_welch(n_seeds)
+    if few is not None:
+        return {"measured": measured, **few}
+    higher = math.isfinite(p) and p < DETECTION_ALPHA
+    below_paper = (math.isfinite(p_paper) and p_paper < DETECTION_ALPHA
+                   and cand.mean() < paper * base.mean())
+    against = f"Welch of E2M2 against {paper:g} x MOMA-TD3"
+    if higher and value <= 0:
         return {"measured": measured, "verdict": FAILS,
-                "why": "the difference is significant but " + (
-                    "E2M2 ends lower" if value <= 0
-                    else "smaller than 22% (22% lies above its interval)")}
+                "why": f"E2M2 ends lower (p < {DETECTION_ALPHA:g})"}
+    if below_paper:
+        return {"measured": measured, "verdict": FAILS,
+                "why": f"E2M2's final HV is below {paper:g} x MOMA-TD3's ({against}: p < "
+                       f"{DETECTION_ALPHA:g})" + ("" if higher else
+                                                  ", though not separated from MOMA-TD3's")}
+    if higher:
+        return {"measured": measured, "verdict": HOLDS,
+                "why": f"higher at p < {DETECTION_ALPHA:g}, and 22% is not rejected ({against}:"
+                       f" p >= {DETECTION_ALPHA:g})"}
     return {"measured": measured, "verdict": _unclear(n_seeds),
-            "why": f"p >= {DETECTION_ALPHA:g}: the seeds' spread hides a difference of this "
-                   "size (see the seeds needed below)"}
+            "why": f"p >= {DETECTION_ALPHA:g} against MOMA-TD3 and against 22% more: the seeds' "
+                   "spread hides a difference of this size (see the seeds needed below)"}
 
 
 def claim_early_and_persistent(curves: pd.DataFrame, learning: pd.DataFrame,
                                n_seeds: int) -> dict[str, str]:
     """"The gap emerges early and persists to convergence": from the mean curves
-    (:func:`e2m2.analysis.stats.aggregate`) the first step from which E2M2's mean stays ahead
-    to the end, and P(E2M2 > MOMA-TD3) of the time-averaged hypervolume."""
+    (:func:`e2m2.analysis.stats.aggregate`) after step 0 (the untrained policies differ by
+    their draw only) the first step from which E2M2's mean stays ahead to the end, and
+    P(E2M2 > MOMA-TD3) of the time-averaged hypervolume, which decides."""
     wide = curves.pivot_table(index="step", columns="method", values="mean").sort_index()
     if CANDIDATE not in wide or BASELINE not in wide:
         return {"measured": "n/a", "verdict": _unclear(n_seeds), "why": "one method only"}
+    if len(wide) > 1:
+        wide = wide.iloc[1:]
     ahead = (wide[CANDIDATE] > wide[BASELINE]).to_numpy()
     steps = wide.index.to_numpy()
     behind = np.flatnonzero(~ahead)
     since = (steps[behind[-1] + 1] if behind.size and behind[-1] + 1 < steps.size
              else (steps[0] if not behind.size else math.nan))
     auc_c, auc_b = _values(learning, CANDIDATE, "auc"), _values(learning, BASELINE, "auc")
+    if auc_c.size == 0 or auc_b.size == 0:
+        return {"measured": "n/a", "verdict": _unclear(n_seeds),
+                "why": "no time-averaged HV: a method has fewer than 2 evaluations"}
     poi = fewseeds.improvement_probability_interval([auc_c], [auc_b])
     lead = (f"E2M2's mean ahead from step {since:,.0f} to the end" if math.isfinite(since)
             else "E2M2's mean behind at the last evaluation")
-    measured = (f"{lead} ({int(ahead.sum())} of {ahead.size} evaluations ahead); "
+    measured = (f"{lead} ({int(ahead.sum())} of {ahead.size} evaluations after step 0 ahead); "
                 f"P(E2M2 > MOMA-TD3) of the time-averaged HV {_interval(*poi)}")
     verdict = _from_probability(poi, auc_c, auc_b)
     early = math.isfinite(since) and since <= EARLY_SHARE * steps[-1]
     if verdict == HOLDS and early:
         return {"measured": measured, "verdict": HOLDS,
-                "why": f"ahead from within the first {EARLY_SHARE:.0%} of the budget, and the "
-                       "area's interval excludes 1/2"}
+                "why": f"ahead from within the first {EARLY_SHARE:.0%} of the budget (this "
+                       "project's reading of early), and the area's interval excludes 1/2"}
     if verdict == FAILS:
         return {"measured": measured, "verdict": FAILS,
                 "why": "MOMA-TD3's time-averaged HV is higher (interval below 1/2)"}
@@ -183,17 +244,43 @@ def _values(learning: pd.DataFrame, method: str, column: str) -> np.ndarray:
     return values[np.isfinite(values)]
 
 
+def _steps_to_level(learning: pd.DataFrame, method: str) -> np.ndarray:
+    """A method's steps to stay above the common level, ``inf`` (never settled) kept."""
+    if "steps_to_level" not in learning:
+        return np.array([])
+    values = learning.loc[learning["method"] == method, "steps_to_level"].to_numpy(
+        dtype=np.float64)
+    return values[~np.isnan(values)]
+
+
+def _median_steps(values: np.ndarray) -> str:
+    median = float(np.median(values)) if values.size else math.nan
+    return "never" if median == math.inf else f"{median / 1000:,.0f}k" if math.isfinite(
+        median) else "n/a"
+
+
 def claim_faster(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
-    """"E2M2 converges faster": steps to 90% of each run's final gain, P(E2M2 needs fewer)."""
-    cand, base = _values(learning, CANDIDATE, "steps_to_90pct"), _values(
-        learning, BASELINE, "steps_to_90pct")
-    if cand.size == 0 or base.size == 0:
-        return {"measured": "no run of one method gained", "verdict": _unclear(n_seeds),
-                "why": "steps to 90% of the gain need a gain"}
+    """"E2M2 converges faster": the steps each run takes to stay above its env's common
+    level (:func:`e2m2.analysis.fewseeds.convergence_level`, the same for both methods), a
+    run that never settles there counted later than every run that does; P(E2M2 sooner)
+    and the rank test decide."""
+    levels = learning["convergence_level"].to_numpy(dtype=np.float64) if (
+        "convergence_level" in learning) else np.array([])
+    level = float(levels[np.isfinite(levels)][0]) if np.isfinite(levels).any() else math.nan
+    cand, base = _steps_to_level(learning, CANDIDATE), _steps_to_level(learning, BASELINE)
+    if not math.isfinite(level) or cand.size == 0 or base.size == 0:
+        return {"measured": "no common level", "verdict": _unclear(n_seeds),
+                "why": "a method's mean final HV is not above the runs' start (or a method is "
+                       "missing): no level both reach"}
+
+    def settled(values: np.ndarray) -> str:
+        return f"{int(np.isfinite(values).sum())} of {values.size}"
+
     poi = fewseeds.improvement_probability_interval([-cand], [-base])
-    measured = (f"steps to 90% of the final gain: E2M2 {cand.mean() / 1000:,.0f}k, MOMA-TD3 "
-                f"{base.mean() / 1000:,.0f}k (means over the {cand.size} and {base.size} "
-                f"seeds that gained); P(E2M2 sooner) {_interval(*poi)}")
+    measured = (f"steps until the HV stays above {level:.3g} ({fewseeds.CONVERGENCE_SHARE:.0%}"
+                f" of the way from the start to the lower method's mean final HV), median: "
+                f"E2M2 {_median_steps(cand)} ({settled(cand)} seeds settle there), MOMA-TD3 "
+                f"{_median_steps(base)} ({settled(base)}); P(E2M2 sooner) {_interval(*poi)}")
     return _probability_claim(poi, -cand, -base, measured, "sooner", n_seeds)
 
 
@@ -225,7 +312,7 @@ def ends_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
 
 
 def faster_and_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
-    """Whether E2M2 learns faster (:func:`claim_faster`: steps to 90% of the final gain) and
+    """Whether E2M2 learns faster (:func:`claim_faster`: steps to stay above the common level) and
     whether it ends higher (:func:`ends_higher`), and the two together: ``faster``, ``higher``
     (each ``measured`` and ``verdict``), ``steps`` (the mean steps to 50% and 90% of the
     final gain and the time-averaged HV per method) and ``answer``: "both", "learns faster
@@ -249,7 +336,10 @@ def faster_and_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
                               ("90%", "steps_to_90pct"))) + (
         f"; time-averaged HV {scientific(mean_of(CANDIDATE, 'auc'))} vs "
         f"{scientific(mean_of(BASELINE, 'auc'))}")
-    sooner = mean_of(CANDIDATE, "steps_to_90pct") - mean_of(BASELINE, "steps_to_90pct")
+    medians = [np.median(v) if v.size else math.nan for v in (
+        _steps_to_level(learning, CANDIDATE), _steps_to_level(learning, BASELINE))]
+    sooner = (math.nan if math.isnan(medians[0]) or math.isnan(medians[1])
+              else -1.0 if medians[0] < medians[1] else 1.0 if medians[0] > medians[1] else 0.0)
     above = mean_of(CANDIDATE, "final_hypervolume") - mean_of(BASELINE, "final_hypervolume")
     directions = []
     if math.isfinite(sooner):
@@ -273,60 +363,105 @@ def faster_and_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
         answer = f"{shown}; the other cannot be told with {_seeds(n_seeds)}"
     else:
         answer = f"neither can be told with {_seeds(n_seeds)}" + (
-            f" (E2M2's means: {means})" if means else "")
+            f" (the point estimates: E2M2 {means})" if means else "")
     return {"faster": faster["measured"], "faster_verdict": faster["verdict"],
             "higher": higher["measured"], "higher_verdict": higher["verdict"],
             "steps": steps, "answer": answer}
 
 
-def claim_front(front_row: Mapping[str, Any], base_row: Mapping[str, Any],
-                best_returns: Mapping[str, np.ndarray], objective: str,
-                n_seeds: int) -> dict[str, str]:
+def _per_seed(front_runs: pd.DataFrame, method: str, column: str) -> np.ndarray:
+    values = front_runs.loc[front_runs["method"] == method, column].to_numpy(dtype=np.float64)
+    return values[np.isfinite(values)]
+
+
+def claim_front(front_runs: pd.DataFrame, best_returns: Mapping[str, np.ndarray],
+                objective: str, n_seeds: int) -> dict[str, str]:
     """"Figure 2: a front more dominant and more diverse, with substantially higher speed":
-    the final fronts' hypervolume (Welch), cardinality and best ``objective`` return
-    (P(E2M2 > MOMA-TD3))."""
-    p = float(front_row.get("hypervolume_welch_p", math.nan))
-    diff = float(front_row.get("hypervolume_paired_diff_mean", math.nan))
-    poi = fewseeds.improvement_probability_interval([best_returns[CANDIDATE]],
-                                                    [best_returns[BASELINE]])
-    measured = (f"HV paired difference {diff:+.3g} (Welch p = {_p(p)}); cardinality "
-                f"{float(front_row['cardinality_mean']):.1f} vs "
-                f"{float(base_row['cardinality_mean']):.1f}; best {objective} return "
-                f"{np.mean(best_returns[CANDIDATE]):,.0f} vs "
-                f"{np.mean(best_returns[BASELINE]):,.0f}, P(E2M2 > MOMA-TD3) "
-                f"{_interval(*poi)}")
-    faster = _from_probability(poi, best_returns[CANDIDATE], best_returns[BASELINE])
-    if math.isfinite(p) and p < DETECTION_ALPHA and diff > 0 and faster == HOLDS:
+    per seed, the final front's hypervolume (Welch), its cardinality (more non-dominated
+    points: the field's measure of a more diverse front) and its best ``objective`` return
+    (each P(E2M2 > MOMA-TD3) with the rank test). Holds when all three separate in E2M2's
+    favour; does not hold when any separates the other way. ``front_runs``: one row per
+    (method, seed) with ``hypervolume`` and ``cardinality`` of its final front (the sweep,
+    else the last training evaluation: then its HV test is that of the first claim). "At
+    comparable or better efficiency" is drawn in Figure 2, not tested."""
+    hv_c, hv_b = (_per_seed(front_runs, m, "hypervolume") for m in (CANDIDATE, BASELINE))
+    card_c, card_b = (_per_seed(front_runs, m, "cardinality") for m in (CANDIDATE, BASELINE))
+    speed_c, speed_b = (np.asarray(best_returns[m], dtype=np.float64)
+                        for m in (CANDIDATE, BASELINE))
+    p = welch_p(hv_c, hv_b)
+    diff = float(hv_c.mean() - hv_b.mean()) if hv_c.size and hv_b.size else math.nan
+    poi_card = fewseeds.improvement_probability_interval([card_c], [card_b])
+    poi_speed = fewseeds.improvement_probability_interval([speed_c], [speed_b])
+    measured = (f"HV difference of the means {diff:+.3g} (Welch p = {_p(p)}); cardinality "
+                f"{card_c.mean():.1f} vs {card_b.mean():.1f}, P(E2M2 more points) "
+                f"{_interval(*poi_card)}; best {objective} return {speed_c.mean():,.0f} vs "
+                f"{speed_b.mean():,.0f}, P(E2M2 faster) {_interval(*poi_speed)}")
+    few = _too_few_for_welch(n_seeds)
+    if few is not None:
+        return {"measured": measured, **few}
+    dominant = (HOLDS if diff > 0 else FAILS) if math.isfinite(p) and p < DETECTION_ALPHA \
+        else None
+    parts = {"HV": dominant, "cardinality": _from_probability(poi_card, card_c, card_b),
+             f"best {objective} return": _from_probability(poi_speed, speed_c, speed_b)}
+    if all(v == HOLDS for v in parts.values()):
         return {"measured": measured, "verdict": HOLDS,
-                "why": "higher HV at p < 0.05 and faster best solutions (interval above 1/2)"}
-    if (math.isfinite(p) and p < DETECTION_ALPHA and diff < 0) or faster == FAILS:
+                "why": f"higher HV at p < 0.05, more points and a higher best {objective} "
+                       "return (intervals above 1/2, rank p < 0.05)"}
+    against = [name for name, v in parts.items() if v == FAILS]
+    if against:
         return {"measured": measured, "verdict": FAILS,
-                "why": "MOMA-TD3's fronts are higher or faster at these seeds"}
+                "why": "MOMA-TD3's fronts are ahead at these seeds in " + ", ".join(against)}
+    shown = [name for name, v in parts.items() if v == HOLDS]
     return {"measured": measured, "verdict": _unclear(n_seeds),
-            "why": "neither the HV difference nor the best speed separates the methods"}
+            "why": ("E2M2 ahead in " + ", ".join(shown) + "; the rest does not separate" if shown
+                    else f"neither the HV, the cardinality nor the best {objective} return "
+                         "separates the methods")}
 
 
 def claim_specialisation(weights: pd.DataFrame | None) -> dict[str, str]:
-    """"Experts specialise in distinct regions of the front": per (seed, agent), whether
-    its dominant expert changes along w and its router is not frozen
-    (:func:`e2m2.analysis.routing.collapse_diagnostic`)."""
+    """"Experts specialise in distinct regions of the front": how far each seed's routers
+    move their blend along w (``tv_max`` of :func:`e2m2.analysis.routing.collapse_diagnostic`,
+    the mean over the seed's agents) against untrained routers on the same grid
+    (:func:`e2m2.analysis.routing.untrained_tv_max`). The seeds are the units: holds when
+    more seeds exceed the untrained routers' :data:`SPECIALISATION_QUANTILE` quantile than
+    chance gives (one-sided binomial p < 0.05, each seed doing so with probability 0.05 under
+    the untrained reference), does not hold when more fall below its lower quantile (the
+    routers flattened: w moves the blend less than at the start), cannot tell otherwise.
+    A router that moves beyond chance routes different trade-offs to different experts (or
+    groups of experts); which expert leads where is in the routing figures."""
     if weights is None or weights.empty:
         return {"measured": "no routing analysis in this set", "verdict": UNCLEAR,
                 "why": "the router weights were not computed"}
-    agents = routing.collapse_diagnostic(weights).agents
-    special = agents[(agents["n_modes"] >= 2) & ~agents["frozen"]]
-    measured = (f"{len(special)} of {len(agents)} (seed, agent) routers switch their dominant "
-                f"expert along w and are not frozen; {int(agents['n_dead'].sum())} dead "
-                "experts in all")
-    if len(special) == len(agents):
+    diagnostic = routing.collapse_diagnostic(weights)
+    agents = diagnostic.agents
+    keys = [c for c in ("env", "method", "seed") if c in agents.columns]
+    per_seed = (agents.groupby(keys)["tv_max"].mean().to_numpy() if keys
+                else np.array([agents["tv_max"].mean()]))
+    n_agents = int(agents["agent"].nunique())
+    n_experts = int(weights["expert"].max()) + 1
+    untrained = routing.untrained_tv_max(routing.router_grid(weights), n_experts, n_agents)
+    chance = 1.0 - SPECIALISATION_QUANTILE
+    upper, lower = np.quantile(untrained, [SPECIALISATION_QUANTILE, chance])
+    above, below = int((per_seed > upper).sum()), int((per_seed < lower).sum())
+    n_seeds = per_seed.size
+    p_above = float(scipy_stats.binomtest(above, n_seeds, chance, "greater").pvalue)
+    p_below = float(scipy_stats.binomtest(below, n_seeds, chance, "greater").pvalue)
+    measured = (f"the blend moves along w by TV {', '.join(f'{v:.2f}' for v in per_seed)} "
+                f"(per seed, mean over its {n_agents} agents; untrained routers: median "
+                f"{np.median(untrained):.2f}, {SPECIALISATION_QUANTILE:.0%} below {upper:.2f})"
+                f"; {above} of {n_seeds} above that, binomial p = {p_above:.2g}; "
+                f"{int(agents['n_dead'].sum())} dead experts in all")
+    if p_above < DETECTION_ALPHA:
         return {"measured": measured, "verdict": HOLDS,
-                "why": "every agent of every seed routes different trade-offs to different "
-                       "experts"}
-    if 2 * len(special) < len(agents):
+                "why": f"{above} of {n_seeds} seeds' routers move with w beyond what untrained "
+                       f"routers do (p < {DETECTION_ALPHA:g})"}
+    if p_below < DETECTION_ALPHA:
         return {"measured": measured, "verdict": FAILS,
-                "why": "most routers keep one dominant expert or barely move with w"}
-    return {"measured": measured, "verdict": UNCLEAR,
-            "why": "some routers specialise, others do not"}
+                "why": f"{below} of {n_seeds} seeds' routers move with w less than untrained "
+                       f"routers do: they flattened (p < {DETECTION_ALPHA:g})"}
+    return {"measured": measured, "verdict": _unclear(n_seeds),
+            "why": "the routers do not move with w beyond what untrained routers do at these "
+                   "seeds"}
 
 
 CLAIMS = ("final hypervolume 22% higher than the matched baseline",
@@ -338,20 +473,20 @@ CLAIMS = ("final hypervolume 22% higher than the matched baseline",
 """The paper's claims, in the order of :func:`claims_table`."""
 
 
-def claims_table(summary: pd.DataFrame, front_summary: pd.DataFrame, curves: pd.DataFrame,
+def claims_table(summary: pd.DataFrame, front_runs: pd.DataFrame, curves: pd.DataFrame,
                  learning: pd.DataFrame, best_returns: Mapping[str, np.ndarray],
                  objective: str, weights: pd.DataFrame | None) -> pd.DataFrame:
     """One row per claim (:data:`CLAIMS`): ``claim, measured, verdict, why``, for a set's
-    env with both methods. ``front_summary`` is :func:`e2m2.analysis.stats.summarize` of the
-    final fronts (the sweeps, else the last training evaluation), ``best_returns`` each
-    method's per-seed best ``objective`` return on those fronts."""
+    env with both methods. ``front_runs`` holds one row per (method, seed) of the final
+    fronts (the sweeps, else the last training evaluation) with their ``hypervolume`` and
+    ``cardinality``, ``best_returns`` each method's per-seed best ``objective`` return on
+    those fronts."""
     rows = {r["method"]: r for r in summary.to_dict("records")}
-    fronts = {r["method"]: r for r in front_summary.to_dict("records")}
     n_seeds = int(min(rows[CANDIDATE]["n_seeds"], rows[BASELINE]["n_seeds"]))
-    found = [claim_final_improvement(rows[CANDIDATE], n_seeds),
+    found = [claim_final_improvement(rows[CANDIDATE], learning, n_seeds),
              claim_early_and_persistent(curves, learning, n_seeds),
              claim_faster(learning, n_seeds),
-             claim_front(fronts[CANDIDATE], fronts[BASELINE], best_returns, objective, n_seeds),
+             claim_front(front_runs, best_returns, objective, n_seeds),
              claim_specialisation(weights)]
     return pd.DataFrame([{"claim": claim, **result}
                          for claim, result in zip(CLAIMS, found, strict=True)])

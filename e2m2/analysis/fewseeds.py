@@ -29,7 +29,14 @@ Speed of learning, from a run's hypervolume curve (``metrics.csv``):
 
 - steps to a share ``q`` of the final gain: the first evaluation step at which
   ``HV(t) - HV(0) >= q (HV(T) - HV(0))``; undefined (NaN) for a run whose final hypervolume
-  is not above its first;
+  is not above its first. Each run is measured against its own end, so this describes the
+  shape of a curve, not how fast two methods get anywhere: a run still rising at the budget
+  reaches 90% of its gain near the end whatever its speed;
+- steps to the common level (what the claim "converges faster" is decided by): the first
+  evaluation step from which a run's hypervolume stays at or above one level for the rest of
+  its budget, the level being the same for E2M2 and MOMA-TD3 of an env
+  (:func:`convergence_level`); a run that ends below it has not settled there within the
+  budget and counts as later than every run that has (``inf``: censored at the budget);
 - the normalised area under the curve: the trapezoid area under ``HV(t)`` divided by
   ``T - t_0``, i.e. the time-averaged hypervolume, in hypervolume units;
 - take-off: the first evaluation at which the best return of the first objective over the
@@ -49,6 +56,7 @@ import pandas as pd
 from scipy import stats as scipy_stats
 
 from e2m2.analysis.stats import DETECTION_ALPHA, DETECTION_POWER, welch_detectable_difference
+from e2m2.methods import BASELINE, CANDIDATE
 
 CONFIDENCE = 0.95
 """Coverage of every interval of this module."""
@@ -66,6 +74,11 @@ whole episode (the return's velocity term is in m/s per step). The threshold of 
 median over its runs of the best first-objective return at step 0, plus this margin."""
 GAIN_SHARES = (0.5, 0.9)
 """The shares of the final gain whose first step :func:`learning_speed` reports."""
+CONVERGENCE_SHARE = 0.9
+"""The common level of an env (:func:`convergence_level`) lies this share of the way from the
+runs' mean hypervolume at step 0 to the lower of E2M2's and MOMA-TD3's mean final hypervolumes:
+a level both methods reach on average, so that the time to it compares speed, not how high
+each ends (which :func:`e2m2.analysis.claims.ends_higher` compares)."""
 
 
 # --- the estimators (rliable's definitions) ---------------------------------------------------
@@ -222,6 +235,38 @@ def steps_to_gain_share(steps: np.ndarray, values: np.ndarray, share: float) -> 
     return float(steps[reached[0]])
 
 
+def convergence_level(start: float, final_means: Sequence[float],
+                      share: float = CONVERGENCE_SHARE) -> float:
+    """``start + share * (min(final_means) - start)``: the common level of
+    :func:`steps_to_stay_above` (``start``: the runs' mean hypervolume at step 0,
+    ``final_means``: each compared method's mean final hypervolume); NaN when the lower final
+    mean is not above ``start`` (a method that did not gain on average sets no level) or an
+    input is not finite."""
+    if not 0 < share <= 1:
+        raise ValueError(f"share={share!r} is not allowed: a number in (0, 1]")
+    finals = np.asarray(final_means, dtype=np.float64)
+    if finals.size == 0 or not (math.isfinite(start) and np.isfinite(finals).all()):
+        return math.nan
+    lower = float(finals.min())
+    return start + share * (lower - start) if lower > start else math.nan
+
+
+def steps_to_stay_above(steps: np.ndarray, values: np.ndarray, level: float) -> float:
+    """The first step from which ``values`` stay at or above ``level`` through the last
+    (steps ascending): a curve that crosses the level on one evaluation and falls back has
+    not got there yet. ``inf`` when the last value is below the level (not settled within the
+    budget: later than any run that has); NaN when ``level`` is NaN or there are no steps."""
+    steps, values = np.asarray(steps), np.asarray(values, dtype=np.float64)
+    if steps.size == 0 or not math.isfinite(level):
+        return math.nan
+    below = np.flatnonzero(~(values >= level))
+    if below.size == 0:
+        return float(steps[0])
+    if below[-1] == steps.size - 1:
+        return math.inf
+    return float(steps[below[-1] + 1])
+
+
 def normalised_auc(steps: np.ndarray, values: np.ndarray) -> float:
     """The trapezoid area under ``values`` over ``steps``, divided by the span of the steps:
     the time-averaged value (NaN with fewer than 2 steps)."""
@@ -250,21 +295,35 @@ def take_off_step(evaluations: pd.DataFrame, objective: str, threshold: float) -
 
 
 LEARNING_COLUMNS = ("env", "method", "seed", "start_hypervolume", "final_hypervolume",
-                    *(f"steps_to_{round(100 * q)}pct" for q in GAIN_SHARES), "auc",
-                    "take_off_step", "final_best_return")
+                    *(f"steps_to_{round(100 * q)}pct" for q in GAIN_SHARES),
+                    "convergence_level", "steps_to_level", "auc", "take_off_step",
+                    "final_best_return")
 """Columns of :func:`learning_speed`."""
 
 
 def learning_speed(metrics: pd.DataFrame, evaluations: pd.DataFrame, objective: str,
                    threshold: float) -> pd.DataFrame:
     """Per run (env, method, seed): its first and final hypervolume, the steps to 50% and 90%
-    of its final gain (:func:`steps_to_gain_share`), its normalised AUC
+    of its final gain (:func:`steps_to_gain_share`), its env's common level
+    (:func:`convergence_level` of E2M2 and MOMA-TD3; NaN unless the env ran both) and the
+    steps to stay above it (:func:`steps_to_stay_above`), its normalised AUC
     (:func:`normalised_auc`), its take-off step (:func:`take_off_step`) and its best
     ``return_<objective>`` at the last evaluation. Columns :data:`LEARNING_COLUMNS`."""
-    rows = []
-    for (env, method, seed), run in metrics.groupby(["env", "method", "seed"], sort=True):
+    curves = {}
+    for key, run in metrics.groupby(["env", "method", "seed"], sort=True):
         run = run.sort_values("step")
-        steps, hv = run["step"].to_numpy(), run["hypervolume"].to_numpy(dtype=np.float64)
+        curves[key] = (run["step"].to_numpy(), run["hypervolume"].to_numpy(dtype=np.float64))
+    levels = {}
+    for env in {env for env, _, _ in curves}:
+        ends = {m: [hv[-1] for (e, method, _), (_, hv) in curves.items()
+                    if e == env and method == m] for m in (CANDIDATE, BASELINE)}
+        starts = [hv[0] for (e, method, _), (_, hv) in curves.items()
+                  if e == env and method in (CANDIDATE, BASELINE)]
+        levels[env] = (convergence_level(float(np.mean(starts)),
+                                         [np.mean(ends[m]) for m in ends])
+                       if all(ends.values()) else math.nan)
+    rows = []
+    for (env, method, seed), (steps, hv) in curves.items():
         episodes = evaluations[(evaluations["env"] == env) & (evaluations["method"] == method)
                                & (evaluations["seed"] == seed)]
         last = episodes[episodes["step"] == episodes["step"].max()]
@@ -273,6 +332,8 @@ def learning_speed(metrics: pd.DataFrame, evaluations: pd.DataFrame, objective: 
             "final_hypervolume": hv[-1],
             **{f"steps_to_{round(100 * q)}pct": steps_to_gain_share(steps, hv, q)
                for q in GAIN_SHARES},
+            "convergence_level": levels[env],
+            "steps_to_level": steps_to_stay_above(steps, hv, levels[env]),
             "auc": normalised_auc(steps, hv),
             "take_off_step": take_off_step(episodes, objective, threshold),
             "final_best_return": (float(last[f"return_{objective}"].max()) if not last.empty

@@ -8,7 +8,7 @@ method side by side (:func:`figure2_all_seeds`). Never imports torch.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import pandas as pd
 from matplotlib.figure import Figure
@@ -66,10 +66,19 @@ def figure2_all_seeds(evaluations: pd.DataFrame, env: str) -> Figure:
     return fig
 
 
-def figure2_seed_text(seed: int, seeds: Sequence[int]) -> str:
-    """Why Figure 2 shows ``seed``: the rule of :func:`e2m2.analysis.report.make_figures`."""
-    return (f"Figure 2 shows seed {seed}: the smallest seed every method ran (a rule fixed "
-            "before the results, so the seed is not picked for its look); "
+def figure2_seed_text(seed: int, seeds: Sequence[int], by_rule: bool = True,
+                      ranks: Mapping[str, tuple[int, int]] | None = None) -> str:
+    """Why Figure 2 shows ``seed``: the rule of :func:`e2m2.analysis.report.make_figures`
+    (``by_rule``), else the caller's choice; ``ranks``: per method label, the seed's rank by
+    its front's hypervolume among the method's seeds (1 = highest) and their number."""
+    why = ("the smallest seed every method ran (a rule fixed before the results, so the seed "
+           "is not picked for its look)" if by_rule else "the seed asked for (seed=...)")
+    where = ""
+    if ranks:
+        where = (" Its front's hypervolume ranks " + ", ".join(
+            f"{rank} of {count} for {label}" for label, (rank, count) in ranks.items())
+                 + " (1 = the highest).")
+    return (f"Figure 2 shows seed {seed}: {why}.{where} "
             f"`figures/{ALL_SEEDS_STEM}.png` shows all {len(seeds)} seeds' fronts.")
 
 

@@ -64,6 +64,16 @@ def _mean_cell(values: pd.Series, form=_number) -> str:
     return _with_interval(point, low, high, form) + counted
 
 
+def _censored_median(steps: pd.Series) -> str:
+    """The median step over every run, a run without one (NaN: never) counted after every
+    run that has one: "never" when half or more never do."""
+    values = np.nan_to_num(steps.to_numpy(dtype=np.float64), nan=math.inf)
+    if values.size == 0:
+        return "n/a"
+    median = float(np.median(values))
+    return "never" if median == math.inf else _steps(median)
+
+
 def set_learning(metrics: pd.DataFrame, evaluations: pd.DataFrame
                  ) -> tuple[pd.DataFrame, float, str]:
     """:func:`e2m2.analysis.fewseeds.learning_speed` of every run of a set, the set's take-off
@@ -100,7 +110,8 @@ def few_seeds_markdown(learning: pd.DataFrame, threshold: float, objective: str,
     command trains in them)."""
     header = ["method", "seeds", "final HV: IQM [95% CI]", "final HV: mean [95% CI]",
               f"take-off: seeds with best {objective} return > {threshold:,.0f}",
-              "first take-off (median step)", "final HV of the seeds that take off (mean)",
+              "first take-off (median step over all seeds; never = after every seed that "
+              "takes off)", "final HV of the seeds that take off (mean)",
               "steps to 50% of the final gain", "steps to 90%",
               "time-averaged HV (AUC / steps)"]
     sections = []
@@ -117,7 +128,7 @@ def few_seeds_markdown(learning: pd.DataFrame, threshold: float, objective: str,
                 _with_interval(*fewseeds.iqm_interval([final])),
                 _with_interval(*fewseeds.mean_interval([final])),
                 f"{len(took_off)} of {len(runs)}",
-                _steps(float(took_off["take_off_step"].median())) if len(took_off) else "never",
+                _censored_median(runs["take_off_step"]),
                 _number(float(took_off["final_hypervolume"].mean())) if len(took_off) else "–",
                 _mean_cell(runs["steps_to_50pct"], _steps),
                 _mean_cell(runs["steps_to_90pct"], _steps),

@@ -33,9 +33,9 @@ from e2m2.analysis.stats import (
     welch_detectable_difference,
 )
 from e2m2.analysis.style import format_point
-from e2m2.config import ConfigError
+from e2m2.config import ConfigError, RunConfig
 from e2m2.io import atomic_write_text
-from e2m2.methods import BASELINE, CANDIDATE, method_style
+from e2m2.methods import BASELINE, CANDIDATE, method_order, method_style
 from e2m2.runs import (
     METRIC_NAMES,
     ResultsFileError,
@@ -422,12 +422,35 @@ def _zero_torque(runs: Sequence[RunDir]) -> dict[str, pd.DataFrame]:
     return found
 
 
-def _claims_section(root: Path, env: str, summary: pd.DataFrame, front_summary: pd.DataFrame,
-                    curves: pd.DataFrame, learning: pd.DataFrame, front: pd.DataFrame,
-                    objective: str) -> str:
+def _paper_setting(env: str, budget: int, reference_point: Sequence[float],
+                   n_seeds: Mapping[str, int]) -> str:
+    """One sentence: how this set's env, budget, reference point and seeds stand to the
+    paper's (:class:`e2m2.config.RunConfig`'s defaults are the paper's protocol), since a
+    relative hypervolume gain depends on all of them."""
+    paper = RunConfig()
+    differs = [what for what, here, there in (
+        (f"env {env} (the paper: {paper.env})", env, paper.env),
+        (f"{budget:,} steps (the paper: {paper.total_steps:,})", budget, paper.total_steps),
+        (f"reference point {format_point(reference_point)} (the paper: "
+         f"{format_point(paper.reference_point)})", tuple(reference_point),
+         tuple(paper.reference_point))) if here != there]
+    seeds = " and ".join(str(n_seeds[m]) for m in (CANDIDATE, BASELINE))
+    if not differs:
+        return (f"The paper's setting ({env}, {budget:,} steps, reference point "
+                f"{format_point(reference_point)}), with {seeds} seeds (the paper: 5).")
+    return ("Not the paper's setting: " + "; ".join(differs) + f"; {seeds} seeds (the paper: "
+            "5). A relative hypervolume gain depends on the task, the budget and the reference "
+            "point, so the paper's 22% is a yardstick here, not a prediction.")
+
+
+def _claims_section(root: Path, env: str, summary: pd.DataFrame, front_runs: pd.DataFrame,
+                    from_sweeps: bool, curves: pd.DataFrame, learning: pd.DataFrame,
+                    front: pd.DataFrame, objective: str,
+                    reference_point: Sequence[float]) -> str:
     """The paper's claims against this set (:func:`e2m2.analysis.claims.claims_table`), with
     the routing analysis's router weights when the set has them; "" unless both the candidate
-    and the baseline ran."""
+    and the baseline ran. ``front_runs``: per (method, seed) the final front's metrics (the
+    sweeps when ``from_sweeps``, else the last training evaluation)."""
     methods = set(summary["method"])
     if not {CANDIDATE, BASELINE} <= methods:
         return ""
@@ -437,24 +460,44 @@ def _claims_section(root: Path, env: str, summary: pd.DataFrame, front_summary: 
     weights = pd.read_csv(weights_file) if weights_file.is_file() else None
     env_learning = learning[learning["env"] == env]
     table = claims.claims_table(summary[summary["env"] == env],
-                                front_summary[front_summary["env"] == env], curves,
+                                front_runs[front_runs["env"] == env], curves,
                                 env_learning, best_returns, objective, weights)
     counts = env_learning.groupby("method")["seed"].nunique()
     both = claims.faster_and_higher(env_learning, int(min(counts[CANDIDATE],
                                                           counts[BASELINE])))
     reach = claims.rank_test_reach(int(counts[CANDIDATE]), int(counts[BASELINE]))
+    budget = int(curves["step"].max())
     return ("\n## The paper's claims against this set\n\n"
+            + _paper_setting(env, budget, reference_point, counts) + " "
             "Verdicts: holds / does not hold only where a test separates the methods at these "
-            "seeds (Welch p < 0.05, or a probability of improvement whose 95% interval excludes "
-            f"1/2 with a two-sided Mann-Whitney p < 0.05, {reach}); otherwise cannot tell. "
+            "seeds (Welch p < 0.05 with at least "
+            f"{claims.MIN_WELCH_SEEDS} seeds per method, or a probability of improvement whose "
+            "95% interval excludes 1/2 with a two-sided Mann-Whitney p < 0.05, "
+            f"{reach}); otherwise cannot tell. Each claim is tested on its own at 0.05, "
+            "without a correction for the five together. "
             "HV: last training evaluation; fronts: "
-            + ("the final policies' sweeps" if front_summary is not summary
-               else "the last training evaluation") + ".\n\n"
+            + ("the final policies' sweeps" if from_sweeps else "the last training evaluation")
+            + ".\n\n"
             + claims.claims_markdown(table, env)
             + f"\n**Does E2M2 learn faster, and does it end higher?** "
               f"{both['answer'][0].upper()}{both['answer'][1:]}. Learns "
               f"faster: {both['faster_verdict']} ({both['faster']}). Ends higher: "
               f"{both['higher_verdict']} ({both['higher']}). Beside them: {both['steps']}.\n")
+
+
+def _seed_ranks(front_runs: pd.DataFrame, seed: int) -> dict[str, tuple[int, int]]:
+    """Per method (its label) that ran ``seed``: the seed's rank by its final front's
+    hypervolume among the method's seeds (1 = the highest; ties share the better rank) and
+    how many seeds the method has."""
+    ranks = {}
+    for method in method_order(front_runs["method"].unique().tolist()):
+        runs = front_runs[front_runs["method"] == method]
+        mine = runs.loc[runs["seed"] == seed, "hypervolume"]
+        if mine.empty:
+            continue
+        rank = 1 + int((runs["hypervolume"] > float(mine.iloc[0])).sum())
+        ranks[method_style(method).label] = (rank, len(runs))
+    return ranks
 
 
 def _set_name(root: str | os.PathLike) -> str:
@@ -528,6 +571,7 @@ def make_figures(results_dir: str | os.PathLike, env: str | None = None,
         runs = [RunDir(d) for d in sorted(metrics["run_dir"].unique())]
         reference_point = _reference_point(runs)
         profile = _profile(runs)
+        seed_by_rule = seed is None
         if seed is None:
             seeds_per_method = [set(rows["seed"]) for _, rows in metrics.groupby("method")]
             shared = set.intersection(*seeds_per_method)
@@ -554,9 +598,10 @@ def make_figures(results_dir: str | os.PathLike, env: str | None = None,
         summary = summarize(metrics.drop(columns="run_dir"), baseline=BASELINE,
                             candidate=CANDIDATE)
         sweep_summary, sweep_preferences = None, None
+        front_runs = None
         if sweeps is not None:
-            sweep_summary = summarize(sweep_metrics_frame(sweeps, reference_point),
-                                      baseline=BASELINE, candidate=CANDIDATE)
+            front_runs = sweep_metrics_frame(sweeps, reference_point)
+            sweep_summary = summarize(front_runs, baseline=BASELINE, candidate=CANDIDATE)
             sweep_preferences = int(
                 sweeps.groupby(["method", "seed"])["pref_index"].nunique().max())
         env_name = str(metrics["env"].iloc[0])
@@ -564,12 +609,16 @@ def make_figures(results_dir: str | os.PathLike, env: str | None = None,
         source = ("final policies' sweeps" if sweeps is not None
                   else "last training evaluation")
         fig2_all = plots_fronts.figure2_all_seeds(evaluations, env_name)
-        seed_text = plots_fronts.figure2_seed_text(seed, sorted(set(metrics["seed"])))
+        final_training = metrics[metrics["step"] == metrics.groupby(
+            ["env", "method", "seed"])["step"].transform("max")]
+        front_runs = front_runs if front_runs is not None else final_training
+        seed_text = plots_fronts.figure2_seed_text(
+            seed, sorted(set(metrics["seed"])), seed_by_rule, _seed_ranks(front_runs, seed))
         fig3 = plots_reliability.figure3_few_seeds(learning, training_evaluations, sweeps,
                                                    threshold, objective, env_name)
-        claims_text = _claims_section(root, env_name, summary,
-                                      sweep_summary if sweep_summary is not None else summary,
-                                      curves, learning, front, objective)
+        claims_text = _claims_section(
+            root, env_name, summary, front_runs, sweeps is not None,
+            curves, learning, front, objective, reference_point)
         few_seeds = reliability.few_seeds_markdown(
             learning, threshold, objective, [run.read_run_json() for run in runs], profile,
             {str(env): int(step) for env, step in metrics.groupby("env")["step"].max().items()},

@@ -26,10 +26,17 @@ degenerates:
 The dominant expert per preference (:func:`dominant_experts`) and its runs along the simplex
 (:func:`dominant_segments`) show specialisation into modes: an agent whose dominant expert
 changes along ``w`` uses different experts for different trade-offs.
+
+How much the blend moves with ``w`` means something only against a router that learned
+nothing: an untrained router ``softmax(W w + b)`` already blends differently at different
+preferences (with 4 experts, 2 objectives and 101 preferences its ``tv_max`` has median ~0.18).
+:func:`untrained_tv_max` simulates that reference from the router's initial distribution
+(:data:`ROUTER_INIT`), so that a trained router's movement can be tested against it.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -43,6 +50,13 @@ DEAD_THRESHOLD = 0.05
 FROZEN_THRESHOLD = 0.1
 """An agent whose blend moves by less than this total-variation distance between any two
 preferences is frozen (its router ignores w)."""
+
+ROUTER_INIT = "U(-1/sqrt(d), 1/sqrt(d))"
+"""The distribution of every initial router weight and bias, ``d`` the number of objectives
+(``torch.nn.Linear``'s default, which E2M2's router is drawn from; the tests check it
+against the network)."""
+N_UNTRAINED_ROUTERS = 2_000
+"""Untrained routers (each agent's drawn independently) :func:`untrained_tv_max` simulates."""
 
 ROUTING_STATISTICS = ("router_entropy", "expert_utilisation")
 """The per-agent statistics of ``train_log.csv`` these curves read."""
@@ -261,6 +275,44 @@ def router_ends(weights: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _pairwise_tv(alpha: np.ndarray) -> np.ndarray:
+    """``TV(alpha(w_i), alpha(w_j))`` for every pair of grid points: ``alpha [..., n, M]`` ->
+    ``[..., n, n]``."""
+    return 0.5 * np.abs(alpha[..., :, None, :] - alpha[..., None, :, :]).sum(axis=-1)
+
+
+def untrained_tv_max(grid: np.ndarray, n_experts: int, n_agents: int = 1,
+                     n_routers: int = N_UNTRAINED_ROUTERS, seed: int = 0) -> np.ndarray:
+    """The largest TV distance between the blends of two grid points (``tv_max`` of
+    :func:`collapse_diagnostic`) of ``n_routers`` untrained routers on ``grid [n, d]``, each
+    the mean over ``n_agents`` agents' independently drawn routers (as a seed's agents are
+    averaged by :func:`e2m2.analysis.claims.claim_specialisation`); weights and biases drawn
+    from :data:`ROUTER_INIT` with a generator seeded by ``seed``."""
+    grid = np.asarray(grid, dtype=np.float64)
+    if grid.ndim != 2 or grid.shape[0] < 2 or n_experts < 1 or n_agents < 1 or n_routers < 1:
+        raise ValueError(f"an untrained router needs a grid of at least 2 preferences, experts "
+                         f"and agents; got a grid of shape {grid.shape}, n_experts={n_experts}"
+                         f", n_agents={n_agents}, n_routers={n_routers}")
+    bound = 1.0 / math.sqrt(grid.shape[1])
+    rng = np.random.default_rng(seed)
+    weight = rng.uniform(-bound, bound, (n_routers, n_agents, grid.shape[1], n_experts))
+    bias = rng.uniform(-bound, bound, (n_routers, n_agents, 1, n_experts))
+    out = np.empty(n_routers)
+    chunk = max(1, 2_000_000 // (grid.shape[0] ** 2 * n_experts * n_agents))
+    for start in range(0, n_routers, chunk):
+        logits = grid @ weight[start:start + chunk] + bias[start:start + chunk]
+        alpha = np.exp(logits - logits.max(axis=-1, keepdims=True))
+        alpha /= alpha.sum(axis=-1, keepdims=True)
+        out[start:start + chunk] = _pairwise_tv(alpha).max(axis=(-1, -2)).mean(axis=-1)
+    return out
+
+
+def router_grid(weights: pd.DataFrame) -> np.ndarray:
+    """The preference grid ``[n, d]`` of a router-weights frame (every run on the same
+    grid)."""
+    return _alpha_cube(weights)[1]
+
+
 def collapse_diagnostic(weights: pd.DataFrame, dead_threshold: float = DEAD_THRESHOLD,
                         frozen_threshold: float = FROZEN_THRESHOLD) -> RoutingDiagnostic:
     """Dead experts, frozen agents and the dominant expert per preference, from router
@@ -296,7 +348,7 @@ def collapse_diagnostic(weights: pd.DataFrame, dead_threshold: float = DEAD_THRE
                                     "max_alpha": alpha[:, expert].max(),
                                     "dominant_share": float(np.mean(best[k, :, agent] == expert)),
                                     "dead": bool(dead[expert])})
-            pairwise = 0.5 * np.abs(alpha[:, None, :] - alpha[None, :, :]).sum(axis=-1)
+            pairwise = _pairwise_tv(alpha)
             tv_max = float(pairwise.max())
             order = segments
             for column, value in head.items():
