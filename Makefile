@@ -22,6 +22,7 @@ METHODS     ?= e2m2 moma-td3
 PROFILE_PY  := $(firstword $(wildcard $(PY)) $(PYTHON_BASE))
 PROFILE_SEEDS := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILE_SEEDS as s; print(*s.get("$(PROFILE)", ()))' 2>/dev/null)
 PROFILE_SWEEP := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILE_SWEEP_PREFERENCES as s; print(s.get("$(PROFILE)", 100))' 2>/dev/null)
+PROFILE_NAMES := $(shell PYTHONPATH=. $(PROFILE_PY) -c 'from e2m2.config import PROFILES; print(*PROFILES)' 2>/dev/null)
 SEEDS       ?= $(PROFILE_SEEDS)
 SWEEP_PREFERENCES ?= $(PROFILE_SWEEP)
 # episodes per preference of the final sweep: the profile's evaluation protocol (suite: 5)
@@ -138,12 +139,46 @@ ROUTING_EPISODES    ?= 1
 # w switches from (0.9, 0.1) to (0.1, 0.9) half-way through the episode (1000 steps; 5 analytic)
 SHIFT      ?= 0.9$(comma)0.1@0;0.1$(comma)0.9@$(if $(filter Analytic-2,$(ENV_NAME)),2,500)
 SHIFT_SEED ?= $(firstword $(SEEDS))
+
 FIGURES_DIR   := $(RESULTS)/figures
 ROUTING_FILES := $(if $(filter e2m2,$(METHODS)),$(foreach f,weights training ablations,$(foreach x,png pdf,$(FIGURES_DIR)/routing_$(ENV_NAME)_$(f).$(x))))
 SHIFT_FILES   := $(if $(and $(filter e2m2,$(METHODS)),$(filter moma-td3,$(METHODS)),$(SHIFT_SEED)),$(foreach x,png pdf,$(FIGURES_DIR)/preference_shift_$(ENV_NAME).$(x)))
 
 ROUTING_RUNS := $(filter $(RUN_ROOT)/e2m2/%,$(RUN_FILES))
 SHIFT_RUNS   := $(foreach m,e2m2 moma-td3,$(RUN_ROOT)/$(m)/seed$(SHIFT_SEED)/run.json)
+
+# --- the variables, checked when make reads this file (one line, nothing run) --------------
+# make splits SEEDS and METHODS at spaces only: "0,1" would be one seed (seed0,1/) to make and
+# two to the plan, so commas are refused here; the plan checks every value of both.
+ifneq ($(and $(PROFILE_NAMES),$(filter-out $(PROFILE_NAMES),$(PROFILE))),)
+$(error PROFILE=$(PROFILE) is not allowed: one of $(PROFILE_NAMES))
+endif
+ifeq ($(strip $(RESULTS)),)
+$(error RESULTS= is not allowed: a folder (default results/<PROFILE>))
+endif
+ifeq ($(strip $(ENV_NAME)),)
+$(error ENV_NAME= is not allowed: a scenario, e.g. Ant-2x4 (python -m e2m2 info lists them))
+endif
+ifneq ($(findstring $(comma),$(SEEDS)),)
+$(error SEEDS="$(SEEDS)" is not allowed: seeds separated by spaces, e.g. SEEDS="0 1")
+endif
+ifneq ($(findstring $(comma),$(METHODS)),)
+$(error METHODS="$(METHODS)" is not allowed: methods separated by spaces, e.g. METHODS="e2m2 moma-td3")
+endif
+ifneq ($(filter-out 1,$(ALLOW_SLOW_BF16)),)
+$(error ALLOW_SLOW_BF16=$(ALLOW_SLOW_BF16) is not allowed: 1, or empty (the default: no))
+endif
+# `make routing` and `make shift` draw from runs that exist: they never train one
+ifneq ($(filter routing,$(MAKECMDGOALS)),)
+ifneq ($(filter-out $(wildcard $(ROUTING_RUNS)),$(ROUTING_RUNS)),)
+$(error make routing reads existing runs, and $(firstword $(filter-out $(wildcard $(ROUTING_RUNS)),$(ROUTING_RUNS))) is missing: give the set's RESULTS= and SEEDS=, or train it with make reproduce)
+endif
+endif
+ifneq ($(and $(SHIFT_FILES),$(filter shift,$(MAKECMDGOALS))),)
+ifneq ($(filter-out $(wildcard $(SHIFT_RUNS)),$(SHIFT_RUNS)),)
+$(error make shift reads existing runs, and $(firstword $(filter-out $(wildcard $(SHIFT_RUNS)),$(SHIFT_RUNS))) is missing: give the set's RESULTS= and a SHIFT_SEED= it holds)
+endif
+endif
 
 # RUNNER=ray (RAY_ADDRESS=host:port of a running cluster, else a local one) or RUNNER=slurm:
 # `python -m e2m2 launch` instead of the papermill chain, with the same variables: one Ray task
@@ -160,19 +195,23 @@ reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) $(EUM_FILES) $(ROUTING_FILES) $
 	@echo "reproduce: done -> $(RESULTS)/summary.md and $(RESULTS)/figures/"
 else
 reproduce: | $(STAMP) $(KERNEL)
-	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick, suite or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
+	@test -n "$(SEEDS)" || { echo "SEEDS= is not allowed: one or more seeds, e.g. SEEDS=\"0 1\" (PROFILE=$(PROFILE) gives none)" >&2; exit 2; }
 	$(PY) -m e2m2 launch --backend $(RUNNER) --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(ALLOW_SLOW_BF16),--allow-slow-bf16) $(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS)) --sweep-preferences $(SWEEP_PREFERENCES) --sweep-episodes $(SWEEP_EPISODES) $(LAUNCH_ARGS)
 	@mkdir -p $(EXECUTED)
 	$(if $(ROUTING_FILES),$(ROUTING_CMD))
 	$(if $(SHIFT_FILES),$(SHIFT_CMD))
 endif
 
+# the values the steps after training read (02's GIFs, 04, 05), checked by the plan before any
+# training rather than by their notebooks after it
+ANALYSIS_CHECKS = $(if $(RENDER_STEPS),--render-steps $(RENDER_STEPS)) $(if $(ROUTING_FILES),$(if $(ROUTING_PREFERENCES),--routing-preferences $(ROUTING_PREFERENCES)) $(if $(ROUTING_EPISODES),--routing-episodes $(ROUTING_EPISODES))) $(if $(SHIFT_FILES),--shift "$(SHIFT)" --shift-seed $(SHIFT_SEED))
+
 # the -j of this make, as its recipes see it in MAKEFLAGS (2 when none is given, or a bare -j):
 # the plan estimates the wall time and the memory of that many fleets at once
 PLAN_JOBS = $(or $(patsubst -j%,%,$(filter -j%,$(MAKEFLAGS))),2)
 plan: | $(STAMP) $(KERNEL) ## what `make reproduce` would run (done / to do) and an estimated time
-	@test -n "$(SEEDS)" || { echo "no seeds for PROFILE=$(PROFILE): use smoke, quick or paper, or pass SEEDS=\"0 1\"" >&2; exit 2; }
-	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(ALLOW_SLOW_BF16),--allow-slow-bf16) --sweep-preferences $(SWEEP_PREFERENCES) --sweep-episodes $(SWEEP_EPISODES) --jobs $(PLAN_JOBS)
+	@test -n "$(SEEDS)" || { echo "SEEDS= is not allowed: one or more seeds, e.g. SEEDS=\"0 1\" (PROFILE=$(PROFILE) gives none)" >&2; exit 2; }
+	$(PY) -m e2m2 plan --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(ALLOW_SLOW_BF16),--allow-slow-bf16) --sweep-preferences $(SWEEP_PREFERENCES) --sweep-episodes $(SWEEP_EPISODES) --jobs $(PLAN_JOBS) $(ANALYSIS_CHECKS)
 
 # Each method's seeds train as fleets of FLEET_SIZE runs (default: all of them, one fleet per
 # method, so `make -j2` keeps one fleet per core); FLEET_SIZE=1 trains run by run. A fleet is
@@ -224,6 +263,7 @@ $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json
 	@test -f $@ || { echo "02_preference_sweep finished without writing $@" >&2; exit 1; }
 
 define draw_figures
+@test -d $(RESULTS) || { echo "RESULTS=$(RESULTS) is not allowed: no such folder (a set's folder, e.g. results/quick)" >&2; exit 2; }
 @mkdir -p $(EXECUTED)
 $(call analysis_papermill,notebooks/03_figures.ipynb,$(EXECUTED)/03_figures.ipynb) -p results_dir $(RESULTS) || { rm -f $(FIGURE_FILES) $(SUMMARY_FILES); exit 1; }
 endef

@@ -22,7 +22,9 @@ import dataclasses
 import functools
 import json
 import math
+import os
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 from e2m2.methods import CANDIDATE, METHODS, MethodSpec, get_method
@@ -47,6 +49,18 @@ class ConfigError(ValueError):
 def _check(ok: bool, name: str, value: Any, allowed: str) -> None:
     if not ok:
         raise ConfigError(f"{name}={value!r} is not allowed: {allowed}")
+
+
+def check_folder_path(name: str, path: str | os.PathLike) -> None:
+    """A folder results can be written into: ``path`` itself, or its nearest existing parent,
+    is a folder (not a file). Raises :class:`ConfigError` naming ``name``."""
+    here = Path(path).expanduser().absolute()
+    while not here.exists() and here != here.parent:
+        here = here.parent
+    if here.exists() and not here.is_dir():
+        where = "it is a file" if here == Path(path).expanduser().absolute() else (
+            f"{here} is a file")
+        raise ConfigError(f"{name}={os.fspath(path)!r} is not allowed: {where}; a folder")
 
 
 def _is_number(x: Any) -> bool:
@@ -247,6 +261,7 @@ class RunConfig:
                f"one of {', '.join(PROFILES)}")
         _check(isinstance(self.results_dir, str) and self.results_dir != "", "results_dir",
                self.results_dir, "a non-empty path")
+        check_folder_path("results_dir", self.results_dir)
         _positive_int("total_steps", self.total_steps)
         _positive_int("start_steps", self.start_steps, minimum=0)
         _positive_int("buffer_size", self.buffer_size)
@@ -284,8 +299,6 @@ class RunConfig:
     # --- paths ---------------------------------------------------------------------------
     def run_dir(self) -> str:
         """``<results_dir>/<env>/<method>/seed<k>``."""
-        import os
-
         return os.path.join(self.results_dir, self.env, self.method, f"seed{self.seed}")
 
     # --- serialisation ------------------------------------------------------------------
@@ -335,8 +348,13 @@ def parse_seeds(values: Any, name: str = "seeds") -> list[int]:
     for item in items:
         number = item
         if isinstance(item, str):
+            word = item.strip()
+            if len(word) > 1 and word.startswith("0") and word.isdigit():
+                raise ConfigError(f"{name}={shown!r} is not allowed: {item!r} has a leading "
+                                  f"zero (a run's folder is seed<k>, so {int(word)} must be "
+                                  f"written {int(word)}); {allowed}")
             try:
-                number = int(item.strip())
+                number = int(word)
             except ValueError:
                 number = None
         if not isinstance(number, int) or isinstance(number, bool):

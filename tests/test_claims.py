@@ -26,11 +26,12 @@ BASE = [10.0, 10.1, 9.9, 10.2, 9.8]
 
 def test_final_improvement_tests_the_22_percent_itself():
     # +30%, Welch p < 0.05 against MOMA-TD3; against 1.22 x MOMA-TD3 (mean 12.2) E2M2 is
-    # significantly above, so 22% is not rejected
+    # significantly above
     row, learning = _finals([13.0, 13.1, 12.9, 13.2, 12.8], BASE)
     result = claims.claim_final_improvement(row, learning, 5)
     assert result["verdict"] == "holds"
-    assert "22% is not rejected" in result["why"]
+    assert result["why"] == ("higher at p < 0.05, and above 22% more (Welch of E2M2 against "
+                             "1.22 x MOMA-TD3: p < 0.05)")
     # +10%: higher at p < 0.05, but below 1.22 x MOMA-TD3 at p < 0.05
     row, learning = _finals([11.0, 11.1, 10.9, 11.2, 10.8], BASE)
     result = claims.claim_final_improvement(row, learning, 5)
@@ -44,7 +45,11 @@ def test_final_improvement_tests_the_22_percent_itself():
     row["hv_improvement_ci_high"] = 0.196
     assert claims.welch_p([1.10, 1.15, 1.20], [1.22 * v for v in (0.99, 1.00, 1.01)]) == \
         pytest.approx(0.13, abs=0.01)
-    assert claims.claim_final_improvement(row, learning, 3)["verdict"] == "holds"
+    result = claims.claim_final_improvement(row, learning, 3)
+    assert result["verdict"] == "holds"
+    assert result["why"] == ("higher at p < 0.05, and consistent with 22% more (not rejected: "
+                             "Welch of E2M2 against 1.22 x MOMA-TD3, p = 0.13; with a few "
+                             "seeds that test has little power)")
     # the same as MOMA-TD3 to within the noise, and 22% more rejected: does not hold
     row, learning = _finals([10.05, 10.15, 9.95, 10.25, 9.85], BASE)
     result = claims.claim_final_improvement(row, learning, 5)
@@ -268,7 +273,8 @@ def test_specialisation_is_tested_against_untrained_routers():
     # every seed's routers move more than 95% of untrained ones: 5 of 5, binomial p = 0.05^5
     result = claims.claim_specialisation(_weights([[SWITCHES, SWITCHES]] * 5))
     assert result["verdict"] == "holds"
-    assert "5 of 5 above that, binomial p = 3.1e-07" in result["measured"]
+    assert ("5 of 5 seeds above that with every agent switching its dominant expert along w "
+            "(binomial p = 3.1e-07), 0 below (p = 1)") in result["measured"]
     # 1 of 5 above: what chance gives 23% of the time
     typical = [0.5, 0.6, 0.7]  # TV 0.2, between the untrained quantiles
     result = claims.claim_specialisation(_weights([[SWITCHES, SWITCHES]]
@@ -278,6 +284,21 @@ def test_specialisation_is_tested_against_untrained_routers():
     # routers that ignore w, at every seed: flattened below what untrained routers do
     assert claims.claim_specialisation(_weights([[FROZEN, FROZEN]] * 3))["verdict"] == (
         "does not hold")
+    # seeds that disagree: 2 specialise, 2 flattened (each p = 0.023), 1 typical
+    result = claims.claim_specialisation(_weights([[SWITCHES, SWITCHES]] * 2 + [
+        [FROZEN, FROZEN]] * 2 + [[typical, typical]]))
+    assert (result["verdict"], result["why"]) == ("cannot tell with 5 seeds", "the seeds "
+                                                  "disagree: more specialise and more flattened "
+                                                  "than chance gives")
+    # one agent switching and one frozen: the seed's mean TV (0.45) is high, but it does not
+    # route distinct regions to distinct experts with every agent
+    assert claims.claim_specialisation(_weights([[SWITCHES, FROZEN]] * 3))["verdict"] == (
+        "cannot tell with 3 seeds")
+    # one expert leads everywhere (0.98 -> 0.52): the blend moves, but no region goes to
+    # another expert
+    leading = [0.98, 0.75, 0.52]
+    assert claims.claim_specialisation(_weights([[leading, leading]] * 3))["verdict"] == (
+        "cannot tell with 3 seeds")
     assert claims.claim_specialisation(None)["verdict"] == "cannot tell"
 
 
@@ -306,3 +327,28 @@ def test_front_claim_needs_higher_hv_more_points_and_faster_best_solutions():
     assert claims.claim_front(_fronts(hv_c[:2], hv_b[:2], many[:2], few[:2]),
                               {m: v[:2] for m, v in speed.items()}, "speed", 2)[
         "verdict"] == "cannot tell with 2 seeds"
+
+
+def test_the_claims_sections_helpers_on_small_cases():
+    from e2m2.analysis import reliability, report
+
+    # the median over every seed, one that never takes off counted after all that do
+    assert reliability._censored_median(pd.Series([200e3, math.nan, 550e3])) == "550k"
+    assert reliability._censored_median(pd.Series([math.nan, math.nan, 100e3])) == "never"
+    assert reliability._censored_median(pd.Series([], dtype=float)) == "n/a"
+    paper = report._paper_setting("Ant-2x4", 2_000_000, (0.0, -3000.0),
+                                  {"e2m2": 5, "moma-td3": 5})
+    assert paper.startswith("The paper's setting (Ant-2x4, 2,000,000 steps, reference point ")
+    assert paper.endswith("with 5 and 5 seeds (the paper: 5).")
+    half = report._paper_setting("Ant-2x4", 1_000_000, (0.0, -3000.0),
+                                 {"e2m2": 3, "moma-td3": 3})
+    assert half.startswith("Not the paper's setting: 1,000,000 steps (the paper: 2,000,000); "
+                           "3 and 3 seeds (the paper: 5).")
+    other = report._paper_setting("HalfCheetah-2x3", 500_000, (-1000.0, -1000.0),
+                                  {"e2m2": 3, "moma-td3": 3})
+    assert other.count("(the paper: ") == 4  # env, steps, reference point, seeds
+    fronts = pd.DataFrame({"method": ["e2m2"] * 3 + ["moma-td3"] * 3, "seed": [0, 1, 2] * 2,
+                           "hypervolume": [1.0, 3.0, 2.0, 5.0, 5.0, 4.0]})
+    # seed 0: the lowest of E2M2's 3; tied first of MOMA-TD3's (ties share the better rank)
+    assert report._seed_ranks(fronts, 0) == {"E2M2": (3, 3),
+                                             "MOMA-AC (TD3, parameter-matched)": (1, 3)}

@@ -141,6 +141,17 @@ FLAG_CASES = [
     (["plan", "--profile", "smoke"], "sweep-preferences", "type", "abc"),
     (["plan", "--profile", "smoke"], "sweep-preferences", "range", "1"),
     (["plan", "--profile", "smoke"], "sweep-preferences", "empty", ""),
+    (["plan", "--profile", "smoke"], "methods", "range", "e2m2 e2m2"),
+    # the steps after training, as make reproduce passes them to the plan
+    (["plan", "--profile", "smoke"], "render-steps", "type", "abc"),
+    (["plan", "--profile", "smoke"], "render-steps", "range", "-1"),
+    (["plan", "--profile", "smoke"], "render-steps", "empty", ""),
+    (["plan", "--profile", "smoke"], "routing-preferences", "range", "1"),
+    (["plan", "--profile", "smoke"], "routing-episodes", "range", "0"),
+    (["plan", "--profile", "smoke"], "shift", "type", "0.9,0.1"),
+    (["plan", "--profile", "smoke"], "shift", "empty", ""),
+    (["plan", "--profile", "smoke"], "shift-seed", "range", "9"),  # smoke's seeds: 0
+    (["plan", "--profile", "smoke"], "shift-seed", "empty", ""),
     (["plan", "--profile", "smoke"], "jobs", "type", "abc"),
     (["plan", "--profile", "smoke"], "jobs", "range", "0"),
     (["plan", "--profile", "smoke"], "jobs", "empty", ""),
@@ -181,7 +192,7 @@ PARAMETER_CASES = [
     ("profile", "type", 5), ("profile", "range", "huge"), ("profile", "empty", ""),
     # results_dir: any string is a path; a number is not one
     # ("" is the profile's own set folder, results/<profile>)
-    ("results_dir", "type", 5),
+    ("results_dir", "type", 5), ("results_dir", "type", 0), ("results_dir", "type", False),
     ("total_steps", "type", "abc"), ("total_steps", "type", 2.5), ("total_steps", "range", -1),
     ("total_steps", "empty", ""),
     ("eval_every", "type", "abc"), ("eval_every", "range", 0), ("eval_every", "empty", ""),
@@ -230,7 +241,8 @@ SWEEP_CASES = [
     ("recompute", "type", "maybe"), ("recompute", "empty", ""),  # a yes/no has no range
 ]
 FIGURES_CASES = [
-    ("results_dir", "type", 5), ("results_dir", "range", "no/such/folder"),
+    ("results_dir", "type", 5), ("results_dir", "type", 0), ("results_dir", "type", False),
+    ("results_dir", "range", "no/such/folder"),
     ("results_dir", "empty", ""),
 ]
 assert {n for n, _, _ in SWEEP_CASES} == set(notebook_support.SWEEP_PARAMETERS)
@@ -268,6 +280,8 @@ SEED_CASES = [
     ("2147483648", "2147483648 is out of range"), ("-1", "-1 is out of range"),
     ("0,abc", "'abc' is not an integer"), ("1 2.5", "'2.5' is not an integer"),
     ("3 3", "3 is repeated"),
+    # make names a run's folder seed<k> from the word as written: seed01/ is not seed1/
+    ("01", "'01' has a leading zero (a run's folder is seed<k>, so 1 must be written 1)"),
 ]
 
 
@@ -285,3 +299,46 @@ def test_every_seeds_flag_refuses_the_same_seeds_with_one_message(no_work, capsy
         assert line == expected, command
     assert parse_seeds("0, 1 2", "--seeds") == [0, 1, 2]
     assert parse_seeds([3, "1"], "seeds") == [3, 1]
+
+
+# --- folders -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("command", [
+    ["train", "--profile", "smoke", "--env", "Analytic-2"], ["plan", "--profile", "smoke"],
+    ["launch", "--backend", "local", "--profile", "smoke", "--env", "Analytic-2"],
+    ["evaluate", "--policy", "zero", "--env", "Analytic-2", "--n-preferences", "2"]],
+    ids=lambda c: c[0])
+@pytest.mark.parametrize("below", [False, True], ids=["the-file", "below-it"])
+def test_a_results_dir_that_is_a_file_is_refused_before_any_work(no_work, capsys, command,
+                                                                  below):
+    (no_work / "afile").write_text("not a folder")
+    given = no_work / "afile" / "set" if below else no_work / "afile"
+    line = _one_line_error(capsys, [*command, "--results-dir", str(given)])
+    assert "results_dir" in line or "--results-dir" in line, line
+    reason = f"{no_work / 'afile'} is a file" if below else "it is a file"
+    assert line.endswith(f"is not allowed: {reason}; a folder"), line
+    assert [p.name for p in no_work.iterdir()] == ["afile"]
+
+
+@pytest.mark.parametrize("inside", ["Ant-2x4", "Ant-2x4/e2m2", "Ant-2x4/e2m2/seed0"])
+def test_a_folder_inside_a_set_names_the_set(no_work, capsys, inside):
+    run = no_work / "myset" / "Ant-2x4" / "e2m2" / "seed0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    line = _one_line_error(capsys, ["figures", "--results-dir", f"myset/{inside}"])
+    assert line == (f"error: results_dir='myset/{inside}' is not allowed: it is inside a set (a "
+                    "set holds its runs at <env>/<method>/seed<k>/): pass the set's folder, "
+                    "myset")
+    assert sorted(p.name for p in (no_work / "myset").iterdir()) == ["Ant-2x4"]
+
+
+@pytest.mark.parametrize("flag, value, backend", [
+    ("--slurm-time-min", "5", "local"), ("--slurm-partition", "gpu", "ray"),
+    ("--ray-address", "127.0.0.1:6379", "local"), ("--ray-num-cpus", "2", "slurm")])
+def test_launch_refuses_another_backends_options(no_work, capsys, flag, value, backend):
+    line = _one_line_error(capsys, ["launch", "--backend", backend, "--profile", "smoke",
+                                    "--env", "Analytic-2", "--results-dir", str(no_work),
+                                    flag, value])
+    owner = "slurm" if flag.startswith("--slurm") else "ray"
+    shown = value if flag in ("--slurm-time-min", "--ray-num-cpus") else repr(value)  # ints
+    assert line == (f"error: {flag}={shown} is not allowed with --backend {backend}: it is an "
+                    f"option of --backend {owner}")

@@ -383,15 +383,24 @@ def test_the_command_line_passes_every_option_to_launch(tmp_path, monkeypatch):
                  "--methods", "e2m2,moma-td3", "--seeds", "0 1 2", "--fleet-size", "2",
                  "--precision", "bf16", "--total-steps", "1000000", "--device", "cuda",
                  "--results-dir", str(tmp_path), "--ray-address", "10.0.0.1:6379",
-                 "--ray-num-cpus", "4", "--slurm-partition", "gpu", "--slurm-time-min", "720",
-                 "--sweep-preferences", "50", "--sweep-episodes", "3"]) == 0
+                 "--ray-num-cpus", "4", "--sweep-preferences", "50",
+                 "--sweep-episodes", "3"]) == 0
     assert seen["args"] == ("ray", "paper", "HalfCheetah-2x3", ["e2m2", "moma-td3"], [0, 1, 2],
                             str(tmp_path), 2, {"precision": "bf16", "total_steps": 1000000,
                                                "device": "cuda"})
     assert seen["kwargs"]["ray_address"] == "10.0.0.1:6379"
     assert seen["kwargs"]["ray_num_cpus"] == 4
-    assert seen["kwargs"]["slurm"] == SlurmOptions(partition="gpu", time_min=720)
+    assert seen["kwargs"]["slurm"] == SlurmOptions()
     assert (seen["kwargs"]["sweep_preferences"], seen["kwargs"]["sweep_episodes"]) == (50, 3)
+    # Slurm's options go with --backend slurm (sbatch faked on the PATH)
+    sbatch = tmp_path / "bin" / "sbatch"
+    sbatch.parent.mkdir()
+    sbatch.write_text("#!/bin/sh\n")
+    sbatch.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{sbatch.parent}:{os.environ['PATH']}")
+    assert main(["launch", "--backend", "slurm", "--profile", "paper", "--results-dir",
+                 str(tmp_path), "--slurm-partition", "gpu", "--slurm-time-min", "720"]) == 0
+    assert seen["kwargs"]["slurm"] == SlurmOptions(partition="gpu", time_min=720)
 
 
 def test_the_slurm_memory_and_the_fleet_check_count_the_same_replay_bytes(monkeypatch):
@@ -447,3 +456,19 @@ def test_a_suite_launch_sweeps_each_run_and_rolls_it_out_on_moma_acs_eum_weights
     assert other.swept == [plans[0].run.sweep]
     assert len(plans[0].run.read_sweep()) == 7
     assert any("(7 preferences x 2)" in line for line in said)
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(mem_gb=float("inf")), "--slurm-mem-gb=inf is not allowed: a finite number > 0"),
+    (dict(partition="gpu; rm"), "--slurm-partition='gpu; rm' is not allowed: a partition name "
+                                "(letters, digits, '_', '-', '.'; ',' between several)"),
+    (dict(folder="AFILE"), "--slurm-folder='AFILE' is not allowed: it is a file; a folder")])
+def test_slurm_options_refuse_what_sbatch_could_not_take(tmp_path, options, message):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    if "folder" in options:
+        options, message = {"folder": str(afile)}, message.replace("AFILE", str(afile))
+    with pytest.raises(cluster.BadInput) as refused:
+        SlurmOptions(cluster="local", **options).check()
+    assert str(refused.value) == message
+    SlurmOptions(cluster="local", partition="gpu,long", mem_gb=8.0).check()  # allowed

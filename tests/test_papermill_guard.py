@@ -308,3 +308,43 @@ def test_stable_output_is_stripped_only_after_the_command_succeeded(tmp_path):
     assert done.returncode == 2
     assert f"--stable-output {tmp_path / 'executed.txt'} is not allowed: the executed " \
            "notebook's path, ending in .ipynb" in done.stderr
+
+
+def test_a_parameter_the_notebook_does_not_have_stops_before_anything_runs(tmp_path, capfd):
+    """papermill only warns of an unknown parameter and runs the notebook with its default;
+    a misspelt -p n_preference would sweep 100 preferences. Here: exit 2, one line, nothing
+    run (the fake papermill would write a marker)."""
+    fake = tmp_path / "papermill"
+    fake.write_text(f"#!/bin/sh\ntouch {tmp_path}/ran\n")
+    fake.chmod(0o755)
+    notebook = REPO / "notebooks" / "02_preference_sweep.ipynb"
+    status = papermill_guard.main(["--", str(fake), "-k", "e2m2", "--log-output", str(notebook),
+                                   str(tmp_path / "out.ipynb"), "-p", "run_dir", "x",
+                                   "-p", "n_preference", "10"])
+    assert status == 2
+    assert capfd.readouterr().err.strip() == (
+        f"papermill_guard: parameter 'n_preference' is not allowed for {notebook}: one of "
+        "run_dir, n_preferences, episodes_per_preference, render_steps, recompute")
+    assert not (tmp_path / "ran").exists()
+    # the notebook's own names (and -r, and an option's value that looks like a name) pass
+    assert papermill_guard.unknown_parameters([
+        str(fake), "--cwd", "x", str(notebook), "out.ipynb", "-p", "run_dir", "x",
+        "-r", "n_preferences", "10", "-p", "render_steps", "0"]) is None
+    assert papermill_guard.unknown_parameters(["python", str(notebook), "-p", "x", "1"]) is None
+
+
+def test_every_parameter_make_reproduce_passes_is_its_notebooks():
+    """The Makefile's papermill calls pass only parameters their notebooks have (the guard
+    would refuse the others before running)."""
+    from papermill import inspect_notebook
+
+    keep_venv = ["-o", ".venv/.installed", "-o", ".venv/share/jupyter/kernels/e2m2/kernel.json"]
+    dry = subprocess.run(["make", "-n", "--no-print-directory", "-C", str(REPO), *keep_venv,
+                          "reproduce", "PROFILE=smoke", "RESULTS=/nonexistent/set"],
+                         capture_output=True, text=True, check=True)
+    calls = [line.split() for line in dry.stdout.splitlines() if "papermill -k" in line]
+    assert len(calls) >= 5
+    for words in calls:
+        notebook = next(w for w in words if w.startswith("notebooks/"))
+        names = [words[i + 1] for i, w in enumerate(words) if w == "-p"]
+        assert set(names) <= set(inspect_notebook(REPO / notebook)), (notebook, names)

@@ -722,3 +722,21 @@ def test_a_make_without_grouped_targets_trains_two_fleets_at_once_each_once(tmp_
         for seed in (0, 1):
             assert (_run_dir(tmp_path, method, seed) / "sweep.csv").is_file()
     assert (tmp_path / "summary.md").is_file()
+
+
+@pytest.mark.parametrize("variable, goal", [
+    ("PROFILE=bogus", "plan"), ("RESULTS=", "plan"), ("ENV_NAME=", "plan"),
+    ("SEEDS=0,1", "reproduce"), ("METHODS=e2m2,moma-td3", "reproduce"),
+    ("ALLOW_SLOW_BF16=0", "reproduce"), ("SHIFT_SEED=9", "shift"),
+    ("SEEDS=7", "routing")])
+def test_make_refuses_a_bad_variable_before_running_anything(tmp_path, variable, goal):
+    """make splits SEEDS and METHODS at spaces only, reads ALLOW_SLOW_BF16 as set when it is
+    not empty, and would train runs that `make routing` / `make shift` only read: such values
+    stop make as it reads the Makefile, with one line naming the variable (exit 2)."""
+    results = [] if variable.startswith("RESULTS=") else [f"RESULTS={tmp_path / 'set'}"]
+    done = _make("-n", goal, "PROFILE=smoke", *results, variable)
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and ("is not allowed" in lines[0] or "is missing" in lines[0]), lines
+    assert variable.split("=")[0] in lines[0] or "make " + goal in lines[0], lines
+    assert not (tmp_path / "set").exists()

@@ -133,9 +133,11 @@ def _interval(point: float, low: float, high: float) -> str:
 
 def welch_p(x: np.ndarray, y: np.ndarray) -> float:
     """Two-sided Welch's t-test p of ``x`` against ``y``; NaN with fewer than 2 values in
-    either, a NaN, or no spread in both."""
+    either, a NaN, or no spread in both (the t statistic is then undefined or infinite)."""
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     if x.size < 2 or y.size < 2 or np.isnan(x).any() or np.isnan(y).any():
+        return math.nan
+    if np.ptp(x) == 0 and np.ptp(y) == 0:
         return math.nan
     return float(scipy_stats.ttest_ind(x, y, equal_var=False).pvalue)
 
@@ -155,8 +157,10 @@ def claim_final_improvement(row: Mapping[str, Any], learning: pd.DataFrame,
     interval and Welch's p against MOMA-TD3), and Welch's test of E2M2's final hypervolumes
     against 1.22 x MOMA-TD3's (``learning``: :func:`e2m2.analysis.fewseeds.learning_speed`),
     the test of mean(E2M2) = 1.22 mean(MOMA-TD3). Holds when E2M2 is higher at p < 0.05 and
-    22% is not rejected; does not hold when E2M2 is lower at p < 0.05 or significantly below
-    22% more (whether or not it is significantly higher)."""
+    22% is not rejected (the reason says whether E2M2 is above 22% at p < 0.05 or only
+    consistent with it); does not hold when E2M2 is lower at p < 0.05 or below 22% more at
+    p < 0.05 (whether or not it is separated from MOMA-TD3). Each is a two-sided p below 0.05
+    with its direction: a one-sided test at 0.025."""
     value, low, high = (float(row.get(k, math.nan)) for k in (
         "hv_improvement", "hv_improvement_ci_low", "hv_improvement_ci_high"))
     p = float(row.get("hypervolume_welch_p", math.nan))
@@ -186,9 +190,13 @@ def claim_final_improvement(row: Mapping[str, Any], learning: pd.DataFrame,
                        f"{DETECTION_ALPHA:g})" + ("" if higher else
                                                   ", though not separated from MOMA-TD3's")}
     if higher:
+        above_paper = (math.isfinite(p_paper) and p_paper < DETECTION_ALPHA
+                       and cand.mean() > paper * base.mean())
         return {"measured": measured, "verdict": HOLDS,
-                "why": f"higher at p < {DETECTION_ALPHA:g}, and 22% is not rejected ({against}:"
-                       f" p >= {DETECTION_ALPHA:g})"}
+                "why": f"higher at p < {DETECTION_ALPHA:g}, and " + (
+                    f"above 22% more ({against}: p < {DETECTION_ALPHA:g})" if above_paper else
+                    f"consistent with 22% more (not rejected: {against}, p = {_p(p_paper)}; "
+                    "with a few seeds that test has little power)")}
     return {"measured": measured, "verdict": _unclear(n_seeds),
             "why": f"p >= {DETECTION_ALPHA:g} against MOMA-TD3 and against 22% more: the seeds' "
                    "spread hides a difference of this size (see the seeds needed below)"}
@@ -336,10 +344,13 @@ def faster_and_higher(learning: pd.DataFrame, n_seeds: int) -> dict[str, str]:
                               ("90%", "steps_to_90pct"))) + (
         f"; time-averaged HV {scientific(mean_of(CANDIDATE, 'auc'))} vs "
         f"{scientific(mean_of(BASELINE, 'auc'))}")
-    medians = [np.median(v) if v.size else math.nan for v in (
-        _steps_to_level(learning, CANDIDATE), _steps_to_level(learning, BASELINE))]
-    sooner = (math.nan if math.isnan(medians[0]) or math.isnan(medians[1])
-              else -1.0 if medians[0] < medians[1] else 1.0 if medians[0] > medians[1] else 0.0)
+    to_level = [_steps_to_level(learning, m) for m in (CANDIDATE, BASELINE)]
+    # the direction of P(E2M2 sooner), which decides the verdict (a median could say
+    # otherwise); none when no run of either settles at the level
+    settles = any(np.isfinite(v).any() for v in to_level)
+    share = (fewseeds.probability_of_improvement(-to_level[0], -to_level[1])
+             if settles and all(v.size for v in to_level) else math.nan)
+    sooner = math.nan if math.isnan(share) else 0.5 - share
     above = mean_of(CANDIDATE, "final_hypervolume") - mean_of(BASELINE, "final_hypervolume")
     directions = []
     if math.isfinite(sooner):
@@ -377,8 +388,10 @@ def _per_seed(front_runs: pd.DataFrame, method: str, column: str) -> np.ndarray:
 def claim_front(front_runs: pd.DataFrame, best_returns: Mapping[str, np.ndarray],
                 objective: str, n_seeds: int) -> dict[str, str]:
     """"Figure 2: a front more dominant and more diverse, with substantially higher speed":
-    per seed, the final front's hypervolume (Welch), its cardinality (more non-dominated
-    points: the field's measure of a more diverse front) and its best ``objective`` return
+    per seed, the final front's hypervolume (Welch, from :data:`MIN_WELCH_SEEDS` seeds), its
+    cardinality (more non-dominated points: one common measure of a more diverse front; it
+    says nothing of their spread, which the summary's sparsity and Figure 2 show) and its best
+    ``objective`` return
     (each P(E2M2 > MOMA-TD3) with the rank test). Holds when all three separate in E2M2's
     favour; does not hold when any separates the other way. ``front_runs``: one row per
     (method, seed) with ``hypervolume`` and ``cardinality`` of its final front (the sweep,
@@ -396,11 +409,9 @@ def claim_front(front_runs: pd.DataFrame, best_returns: Mapping[str, np.ndarray]
                 f"{card_c.mean():.1f} vs {card_b.mean():.1f}, P(E2M2 more points) "
                 f"{_interval(*poi_card)}; best {objective} return {speed_c.mean():,.0f} vs "
                 f"{speed_b.mean():,.0f}, P(E2M2 faster) {_interval(*poi_speed)}")
-    few = _too_few_for_welch(n_seeds)
-    if few is not None:
-        return {"measured": measured, **few}
-    dominant = (HOLDS if diff > 0 else FAILS) if math.isfinite(p) and p < DETECTION_ALPHA \
-        else None
+    # with too few seeds for Welch the HV part cannot decide; the rank tests still can
+    dominant = (HOLDS if diff > 0 else FAILS) if (
+        n_seeds >= MIN_WELCH_SEEDS and math.isfinite(p) and p < DETECTION_ALPHA) else None
     parts = {"HV": dominant, "cardinality": _from_probability(poi_card, card_c, card_b),
              f"best {objective} return": _from_probability(poi_speed, speed_c, speed_b)}
     if all(v == HOLDS for v in parts.values()):
@@ -412,56 +423,67 @@ def claim_front(front_runs: pd.DataFrame, best_returns: Mapping[str, np.ndarray]
         return {"measured": measured, "verdict": FAILS,
                 "why": "MOMA-TD3's fronts are ahead at these seeds in " + ", ".join(against)}
     shown = [name for name, v in parts.items() if v == HOLDS]
+    few = (f" (the HV's Welch test needs {MIN_WELCH_SEEDS} seeds per method)"
+           if n_seeds < MIN_WELCH_SEEDS else "")
     return {"measured": measured, "verdict": _unclear(n_seeds),
             "why": ("E2M2 ahead in " + ", ".join(shown) + "; the rest does not separate" if shown
                     else f"neither the HV, the cardinality nor the best {objective} return "
-                         "separates the methods")}
+                         "separates the methods") + few}
 
 
 def claim_specialisation(weights: pd.DataFrame | None) -> dict[str, str]:
-    """"Experts specialise in distinct regions of the front": how far each seed's routers
-    move their blend along w (``tv_max`` of :func:`e2m2.analysis.routing.collapse_diagnostic`,
-    the mean over the seed's agents) against untrained routers on the same grid
-    (:func:`e2m2.analysis.routing.untrained_tv_max`). The seeds are the units: holds when
-    more seeds exceed the untrained routers' :data:`SPECIALISATION_QUANTILE` quantile than
-    chance gives (one-sided binomial p < 0.05, each seed doing so with probability 0.05 under
-    the untrained reference), does not hold when more fall below its lower quantile (the
-    routers flattened: w moves the blend less than at the start), cannot tell otherwise.
-    A router that moves beyond chance routes different trade-offs to different experts (or
-    groups of experts); which expert leads where is in the routing figures."""
+    """"Experts specialise in distinct regions of the front", per seed (the seeds are the
+    units): its routers move their blend along w beyond chance (the mean over its agents of
+    ``tv_max`` of :func:`e2m2.analysis.routing.collapse_diagnostic` above the
+    :data:`SPECIALISATION_QUANTILE` quantile of untrained routers' on the same grid,
+    :func:`e2m2.analysis.routing.untrained_tv_max`), and every agent of it routes different
+    regions of w to different experts (its dominant expert changes along w) and is not frozen;
+    it has flattened when that mean is below the untrained routers' lower quantile. Under the
+    untrained reference each happens to a seed with probability at most ``1 -``
+    :data:`SPECIALISATION_QUANTILE`, so a one-sided binomial test over the seeds decides:
+    holds when more seeds specialise than chance gives (p < 0.05), does not hold when more
+    have flattened, cannot tell otherwise or when both are significant (seeds that disagree).
+    Which expert leads where is in the routing figures."""
     if weights is None or weights.empty:
         return {"measured": "no routing analysis in this set", "verdict": UNCLEAR,
                 "why": "the router weights were not computed"}
-    diagnostic = routing.collapse_diagnostic(weights)
-    agents = diagnostic.agents
+    agents = routing.collapse_diagnostic(weights).agents
     keys = [c for c in ("env", "method", "seed") if c in agents.columns]
-    per_seed = (agents.groupby(keys)["tv_max"].mean().to_numpy() if keys
-                else np.array([agents["tv_max"].mean()]))
+    by_seed = agents.groupby(keys) if keys else agents.groupby(lambda _: 0)
+    per_seed = by_seed["tv_max"].mean().to_numpy()
+    every_agent_switches = by_seed.apply(
+        lambda a: bool(((a["n_modes"] >= 2) & ~a["frozen"]).all())).to_numpy(dtype=bool)
     n_agents = int(agents["agent"].nunique())
     n_experts = int(weights["expert"].max()) + 1
     untrained = routing.untrained_tv_max(routing.router_grid(weights), n_experts, n_agents)
     chance = 1.0 - SPECIALISATION_QUANTILE
     upper, lower = np.quantile(untrained, [SPECIALISATION_QUANTILE, chance])
-    above, below = int((per_seed > upper).sum()), int((per_seed < lower).sum())
+    special = int(((per_seed > upper) & every_agent_switches).sum())
+    flat = int((per_seed < lower).sum())
     n_seeds = per_seed.size
-    p_above = float(scipy_stats.binomtest(above, n_seeds, chance, "greater").pvalue)
-    p_below = float(scipy_stats.binomtest(below, n_seeds, chance, "greater").pvalue)
+    p_special = float(scipy_stats.binomtest(special, n_seeds, chance, "greater").pvalue)
+    p_flat = float(scipy_stats.binomtest(flat, n_seeds, chance, "greater").pvalue)
     measured = (f"the blend moves along w by TV {', '.join(f'{v:.2f}' for v in per_seed)} "
                 f"(per seed, mean over its {n_agents} agents; untrained routers: median "
-                f"{np.median(untrained):.2f}, {SPECIALISATION_QUANTILE:.0%} below {upper:.2f})"
-                f"; {above} of {n_seeds} above that, binomial p = {p_above:.2g}; "
+                f"{np.median(untrained):.2f}, {1 - 2 * chance:.0%} within "
+                f"[{lower:.2f}, {upper:.2f}]); {special} of {n_seeds} seeds above that with "
+                f"every agent switching its dominant expert along w (binomial p = "
+                f"{p_special:.2g}), {flat} below (p = {p_flat:.2g}); "
                 f"{int(agents['n_dead'].sum())} dead experts in all")
-    if p_above < DETECTION_ALPHA:
+    if p_special < DETECTION_ALPHA and p_flat < DETECTION_ALPHA:
+        return {"measured": measured, "verdict": _unclear(n_seeds),
+                "why": "the seeds disagree: more specialise and more flattened than chance gives"}
+    if p_special < DETECTION_ALPHA:
         return {"measured": measured, "verdict": HOLDS,
-                "why": f"{above} of {n_seeds} seeds' routers move with w beyond what untrained "
-                       f"routers do (p < {DETECTION_ALPHA:g})"}
-    if p_below < DETECTION_ALPHA:
+                "why": f"more seeds than chance gives (p < {DETECTION_ALPHA:g}) route different "
+                       "regions of w to different experts, moving more than untrained routers"}
+    if p_flat < DETECTION_ALPHA:
         return {"measured": measured, "verdict": FAILS,
-                "why": f"{below} of {n_seeds} seeds' routers move with w less than untrained "
-                       f"routers do: they flattened (p < {DETECTION_ALPHA:g})"}
+                "why": f"more seeds than chance gives (p < {DETECTION_ALPHA:g}) move their blend "
+                       "along w less than untrained routers: they flattened"}
     return {"measured": measured, "verdict": _unclear(n_seeds),
-            "why": "the routers do not move with w beyond what untrained routers do at these "
-                   "seeds"}
+            "why": "no more seeds specialise (or flatten) than chance gives among untrained "
+                   "routers"}
 
 
 CLAIMS = ("final hypervolume 22% higher than the matched baseline",

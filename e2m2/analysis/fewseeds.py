@@ -77,8 +77,9 @@ GAIN_SHARES = (0.5, 0.9)
 CONVERGENCE_SHARE = 0.9
 """The common level of an env (:func:`convergence_level`) lies this share of the way from the
 runs' mean hypervolume at step 0 to the lower of E2M2's and MOMA-TD3's mean final hypervolumes:
-a level both methods reach on average, so that the time to it compares speed, not how high
-each ends (which :func:`e2m2.analysis.claims.ends_higher` compares)."""
+a level both methods reach on average. The time to reach and hold it still mixes speed with
+how high each ends: of two curves of one shape, the higher settles above a fixed level sooner
+(how high each ends is :func:`e2m2.analysis.claims.ends_higher`'s)."""
 
 
 # --- the estimators (rliable's definitions) ---------------------------------------------------
@@ -253,9 +254,10 @@ def convergence_level(start: float, final_means: Sequence[float],
 
 def steps_to_stay_above(steps: np.ndarray, values: np.ndarray, level: float) -> float:
     """The first step from which ``values`` stay at or above ``level`` through the last
-    (steps ascending): a curve that crosses the level on one evaluation and falls back has
-    not got there yet. ``inf`` when the last value is below the level (not settled within the
-    budget: later than any run that has); NaN when ``level`` is NaN or there are no steps."""
+    (steps ascending; a NaN value counts as below): a curve that crosses the level on one
+    evaluation and falls back has not got there yet. ``inf`` when the last value is below the
+    level (not settled within the budget: later than any run that has); NaN when ``level`` is
+    NaN or there are no steps."""
     steps, values = np.asarray(steps), np.asarray(values, dtype=np.float64)
     if steps.size == 0 or not math.isfinite(level):
         return math.nan

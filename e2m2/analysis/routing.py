@@ -29,7 +29,7 @@ changes along ``w`` uses different experts for different trade-offs.
 
 How much the blend moves with ``w`` means something only against a router that learned
 nothing: an untrained router ``softmax(W w + b)`` already blends differently at different
-preferences (with 4 experts, 2 objectives and 101 preferences its ``tv_max`` has median ~0.18).
+preferences (with 4 experts, 2 objectives and 101 preferences its ``tv_max`` has median ~0.19).
 :func:`untrained_tv_max` simulates that reference from the router's initial distribution
 (:data:`ROUTER_INIT`), so that a trained router's movement can be tested against it.
 """

@@ -110,8 +110,10 @@ def faster_higher_markdown(rows: Sequence[Mapping[str, str]]) -> str:
               f"**{r['faster_verdict']}**: {r['faster']} | **{r['higher_verdict']}**: "
               f"{r['higher']} | {r['answer']} |" for r in rows]
     return ("\n## Learns faster, ends higher?\n\nPer set and env that ran both methods, from "
-            "its complete runs: \"learns faster\" holds when E2M2 needs fewer steps to 90% of "
-            "each run's final gain over its first evaluation, \"ends higher\" when its final "
+            "its complete runs: \"learns faster\" holds when E2M2's runs reach and hold a "
+            "hypervolume level common to both methods sooner (90% of the way from the runs' "
+            "start to the lower method's mean final HV; a run that never settles there ranks "
+            "last; this mixes speed with how high each ends), \"ends higher\" when its final "
             "hypervolume (last training evaluation) is higher; each holds, or its opposite is "
             "shown, only when the 95% bootstrap interval of P(E2M2 better) excludes 1/2 and a "
             "two-sided Mann-Whitney test gives p < 0.05 (3 seeds per method can never reach "

@@ -99,6 +99,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise BadInput(f"--eval-seed={args.eval_seed} is not allowed: an integer >= 0")
     if not args.results_dir:
         raise BadInput(f"--results-dir={args.results_dir!r} is not allowed: a non-empty path")
+    from e2m2.config import check_folder_path
+
+    check_folder_path("--results-dir", args.results_dir)
     if args.run_dir is not None:
         trained = RunDir(args.run_dir)
         try:
@@ -292,6 +295,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     from e2m2.learn.hardware import describe
     from e2m2.learn.networks import build_actor
 
+    _batched_scenario(args.env)  # a bad --env stops before anything is printed
     print("this machine:")
     for line in describe():
         print(f"  {line}")
@@ -301,7 +305,6 @@ def cmd_info(args: argparse.Namespace) -> int:
         note = ("" if s.has_batched_stepper
                 else "  [ParallelEnv only; batched stepper not written yet]")
         print(f"  {s.name}: {objectives}{note}")
-    _batched_scenario(args.env)
     dims = Dims.of(make_batched(args.env, 1))
     print(f"\nactors on {args.env} ({dims}):")
     for method in METHODS:
@@ -404,6 +407,9 @@ def _set_of(args: argparse.Namespace) -> str:
         return default_results_dir(args.profile)
     if not args.results_dir:
         raise BadInput(f"--results-dir={args.results_dir!r} is not allowed: a non-empty path")
+    from e2m2.config import check_folder_path
+
+    check_folder_path("--results-dir", args.results_dir)
     return args.results_dir
 
 
@@ -417,16 +423,30 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
                              "profile's)")
     parser.add_argument("--jobs", type=int, default=2,
                         help="also estimate make -jJOBS (default: 2)")
+    steps = parser.add_argument_group(
+        "the steps after training", "checked before any training, as make reproduce passes "
+        "them (default: not checked)")
+    steps.add_argument("--render-steps", default=None,
+                       help="02's rendered steps per GIF (make's RENDER_STEPS)")
+    steps.add_argument("--routing-preferences", default=None,
+                       help="04's preferences of the expert ablations (ROUTING_PREFERENCES)")
+    steps.add_argument("--routing-episodes", default=None,
+                       help="04's episodes per preference (ROUTING_EPISODES)")
+    steps.add_argument("--shift", default=None, help="05's preference schedule (SHIFT)")
+    steps.add_argument("--shift-seed", default=None,
+                       help="05's seed, one of --seeds (SHIFT_SEED)")
     return parser
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """Print the plan (:func:`e2m2.launch.plan.print_plan`); bad input is exit 2 (main)."""
     from e2m2.config import PROFILE_SEEDS, parse_seeds
-    from e2m2.launch.plan import parse_words, print_plan
+    from e2m2.launch.plan import check_analysis_parameters, parse_words, print_plan
 
     seeds = (list(PROFILE_SEEDS[args.profile]) if args.seeds in (None, "")
              else parse_seeds(args.seeds, "--seeds"))
+    check_analysis_parameters(args.env, seeds, args.render_steps, args.routing_preferences,
+                              args.routing_episodes, args.shift, args.shift_seed)
     print_plan(args.profile, args.env, parse_words(args.methods), seeds, _set_of(args),
                sweep_preferences=args.sweep_preferences, jobs=args.jobs,
                fleet_size=args.fleet_size, precision=args.precision or None,
@@ -486,6 +506,15 @@ def cmd_launch(args: argparse.Namespace) -> int:
     from e2m2.launch.plan import parse_words
 
     seeds = None if args.seeds in (None, "") else parse_seeds(args.seeds, "--seeds")
+    defaults = add_launch_arguments(argparse.ArgumentParser()).parse_args(
+        ["--backend", args.backend])
+    for backend, prefix in (("slurm", "slurm_"), ("ray", "ray_")):
+        given = [name for name in vars(args) if name.startswith(prefix)
+                 and getattr(args, name) != getattr(defaults, name)]
+        if given and args.backend != backend:
+            flag = "--" + given[0].replace("_", "-")
+            raise BadInput(f"{flag}={getattr(args, given[0])!r} is not allowed with --backend "
+                           f"{args.backend}: it is an option of --backend {backend}")
     overrides: dict[str, Any] = {}
     if args.precision:
         overrides["precision"] = args.precision

@@ -319,10 +319,17 @@ class SlurmOptions:
             if value is not None and not (isinstance(value, int) and value >= minimum):
                 raise BadInput(f"{name}={value!r} is not allowed: an integer >= {minimum}")
         if self.mem_gb is not None and not (isinstance(self.mem_gb, int | float)
-                                            and self.mem_gb > 0):
-            raise BadInput(f"--slurm-mem-gb={self.mem_gb!r} is not allowed: a number > 0")
-        if self.partition is not None and not self.partition.strip():
-            raise BadInput("--slurm-partition='' is not allowed: a partition name")
+                                            and math.isfinite(self.mem_gb) and self.mem_gb > 0):
+            raise BadInput(f"--slurm-mem-gb={self.mem_gb!r} is not allowed: a finite number > 0")
+        if self.partition is not None and not (
+                self.partition.strip() and all(c.isalnum() or c in "_-.," for c in
+                                               self.partition)):
+            raise BadInput(f"--slurm-partition={self.partition!r} is not allowed: a partition "
+                           "name (letters, digits, '_', '-', '.'; ',' between several)")
+        if self.folder is not None and os.path.exists(self.folder) and not os.path.isdir(
+                self.folder):
+            raise BadInput(f"--slurm-folder={self.folder!r} is not allowed: it is a file; a "
+                           "folder")
         if self.cluster == "slurm" and shutil.which("sbatch") is None:
             raise BadInput("--backend slurm needs Slurm's sbatch on the PATH: launch from a "
                            "login node of the cluster (--slurm-cluster local runs the same "

@@ -136,8 +136,10 @@ def train_config(**parameters: Any) -> RunConfig:
                           "give it once")
     values.update(extra)
     # "" or None: the profile's own set folder, results/<profile>
+    given = values.get("results_dir")
     values["results_dir"] = os.fspath(project_path(
-        values.get("results_dir") or default_results_dir(str(profile)), "results_dir"))
+        default_results_dir(str(profile)) if given is None or given == "" else given,
+        "results_dir"))
     return build_config(profile, **values)
 
 

@@ -48,6 +48,12 @@ instead of a random one (:func:`strip_run_times`). The outputs stay as they are,
 set's analysis again gives the committed bytes when its results and the code have not changed,
 and ``git diff`` shows only what did. A failed run keeps its times.
 
+**A parameter the notebook does not have.** papermill only logs "Passed unknown parameter"
+and runs the notebook with its default, so a misspelt ``-p n_preference 10`` would sweep the
+default 100 preferences. A papermill command whose ``-p`` / ``-r`` names are not all in its
+input notebook's ``parameters`` cell (``papermill.inspect_notebook``) is refused here, with one
+line and exit 2, before anything runs (:func:`unknown_parameters`).
+
 ``make``'s recipes start this under ``trap : TERM`` so that bash waits for it on SIGTERM
 instead of dying at once (it then runs ``:``); bash already waits on SIGINT.
 """
@@ -62,7 +68,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from e2m2.launch.errors import EXIT_INTERRUPTED
+from e2m2.launch.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED
 
 KERNEL_START_FAILURE = "Kernel died before replying to kernel_info"
 """What papermill (nbclient) prints when the kernel exited before it answered; no cell ran."""
@@ -239,6 +245,46 @@ def run_with_retries(command: Sequence[str], tries: int = DEFAULT_TRIES,
               flush=True)
 
 
+PARAMETER_FLAGS = ("-p", "--parameters", "-r", "--parameters_raw")
+"""papermill's options that name one parameter (followed by its name and its value)."""
+VALUE_OPTIONS = ("-f", "--parameters_file", "-y", "--parameters_yaml", "-b",
+                 "--parameters_base64", "--engine", "--autosave-cell-every", "-k", "--kernel",
+                 "-l", "--language", "--cwd", "--stdout-file", "--stderr-file", "--log-level",
+                 "--start-timeout", "--start_timeout", "--execution-timeout")
+"""papermill's other options that take one value (papermill 2.x's ``--help``)."""
+
+
+def unknown_parameters(command: Sequence[str]) -> tuple[str, list[str], list[str]] | None:
+    """``(notebook, unknown names, the notebook's names)`` of a papermill command whose ``-p`` /
+    ``-r`` names are not all parameters of its input notebook; None when they are, or when
+    the command is not papermill's or its input notebook cannot be read (papermill then says
+    why itself)."""
+    if not command or Path(command[0]).name != "papermill":
+        return None
+    names, positional, index = [], [], 1
+    while index < len(command):
+        word = command[index]
+        if word in PARAMETER_FLAGS:
+            names += command[index + 1:index + 2]
+            index += 3
+        elif word in VALUE_OPTIONS:
+            index += 2
+        else:
+            if not word.startswith("-"):
+                positional.append(word)
+            index += 1
+    if not names or not positional or not Path(positional[0]).is_file():
+        return None
+    from papermill import inspect_notebook
+
+    try:
+        known = list(inspect_notebook(positional[0]))
+    except Exception:  # noqa: BLE001 - papermill reports a notebook it cannot read
+        return None
+    unknown = [name for name in names if name not in known]
+    return (positional[0], unknown, known) if unknown else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m e2m2.launch.papermill_guard",
@@ -260,6 +306,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.stable_output is not None and args.stable_output.suffix != ".ipynb":
         parser.error(f"--stable-output {args.stable_output} is not allowed: the executed "
                      f"notebook's path, ending in .ipynb")
+    refused = unknown_parameters(command)
+    if refused is not None:
+        notebook, unknown, known = refused
+        print(f"papermill_guard: parameter {unknown[0]!r} is not allowed for {notebook}: one "
+              f"of {', '.join(known)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         status = run_with_retries(command, args.tries, relay_stops=_relays_stops())
     except FileNotFoundError:

@@ -124,6 +124,42 @@ def parse_words(text: str | Sequence[str]) -> list[str]:
     return [word for item in text for word in parse_words(str(item))]
 
 
+def check_analysis_parameters(env: str, seeds: Sequence[int],
+                              render_steps: Any = None, routing_preferences: Any = None,
+                              routing_episodes: Any = None, shift: Any = None,
+                              shift_seed: Any = None) -> None:
+    """The parameters of ``make reproduce``'s steps after training, checked before any
+    training as the notebooks check them (None: not given): ``02``'s ``render_steps``
+    (``RENDER_STEPS``), ``04``'s preferences and episodes (``ROUTING_PREFERENCES``,
+    ``ROUTING_EPISODES``), ``05``'s schedule for ``env`` (``SHIFT``) and seed
+    (``SHIFT_SEED``), which must be one of ``seeds``: 05 reads that seed's E2M2 and MOMA-TD3
+    runs, and make would train a seed outside the set to give them. An unknown ``env`` is
+    left to the plan's own check. Raises :class:`ConfigError` naming the value."""
+    from e2m2.envs.registry import SCENARIOS
+    from e2m2.launch.inputs import integer_parameter
+
+    if render_steps is not None:
+        integer_parameter("render_steps", render_steps, 0)
+    if routing_preferences is not None:
+        integer_parameter("routing_preferences", routing_preferences, 2)
+    if routing_episodes is not None:
+        integer_parameter("routing_episodes", routing_episodes, 1)
+    if shift is not None and env in SCENARIOS:
+        from e2m2.eval.shift import parse_shift
+        from e2m2.preferences import PreferenceError
+
+        try:
+            parse_shift(shift, env, what="shift")
+        except PreferenceError as err:
+            raise ConfigError(str(err)) from None
+    if shift_seed is not None:
+        seed = integer_parameter("shift_seed", shift_seed, 0)
+        if seed not in seeds:
+            raise ConfigError(f"shift_seed={shift_seed!r} is not allowed: one of the set's seeds "
+                              f"{' '.join(str(s) for s in seeds)} (05_preference_shift reads "
+                              "that seed's E2M2 and MOMA-TD3 runs)")
+
+
 def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[int],
               results_dir: str, fleet_size: int | None = None,
               precision: str | None = None, total_steps: int | None = None,
@@ -144,10 +180,13 @@ def plan_runs(profile: str, env: str, methods: Sequence[str], seeds: Sequence[in
                           f"{', '.join(METHODS)}")
     if not seeds:
         raise ConfigError(f"seeds={list(seeds)!r} is not allowed: at least one seed")
-    for method in methods:
+    for index, method in enumerate(methods):
         if method not in METHODS:
             raise ConfigError(f"method={method!r} is not allowed in methods="
                               f"{' '.join(methods)!r}: one of {', '.join(METHODS)}")
+        if method in methods[:index]:
+            raise ConfigError(f"methods={' '.join(methods)!r} is not allowed: {method} is "
+                              "repeated; each method once")
     plans = []
     for method in methods:
         for group in fleets_of(list(seeds), fleet_size):
