@@ -159,6 +159,7 @@ FLAG_CASES = [
     (["stop"], "results-dir", "range", "no/such/folder"), (["stop"], "results-dir", "empty", ""),
     (["stop"], "timeout", "type", "abc"), (["stop"], "timeout", "range", "0"),
     (["stop"], "timeout", "range", "-5"), (["stop"], "timeout", "range", "nan"),
+    (["stop"], "timeout", "range", "inf"),
     (["stop"], "timeout", "empty", ""),
 ]
 

@@ -25,6 +25,7 @@ written one after the other, for a machine whose memory or disk cannot take them
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import time
@@ -219,10 +220,11 @@ def stop_training(root: str | Path, one_at_a_time: bool = False, timeout: float 
     ``say`` gets a line as each stop is sent and as each ends.
 
     Raises:
-        ConfigError: ``root`` is not a folder, or ``timeout`` is not positive.
+        ConfigError: ``root`` is not a folder, or ``timeout`` is not positive and finite.
     """
-    if not timeout > 0:
-        raise ConfigError(f"--timeout={timeout!r} is not allowed: seconds, more than 0")
+    if not (timeout > 0 and math.isfinite(timeout)):
+        raise ConfigError(f"--timeout={timeout!r} is not allowed: seconds, more than 0 and "
+                          "finite")
     done: list[Stopped] = []
     seen: set[int] = set()
     for _ in range(MAX_ROUNDS):

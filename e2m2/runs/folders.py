@@ -134,6 +134,9 @@ def set_folder(results_dir: Any) -> Path:
                           "set's folder, e.g. results/quick)")
     given = os.fspath(results_dir)
     root = Path(results_dir)
+    if root.exists() and not root.is_dir():
+        raise ConfigError(f"results_dir={given!r} is not allowed: it is a file; a set's folder "
+                          "(e.g. results/quick)")
     if not root.is_dir():
         if root.name in PROFILES and _runs_at_depth(root.parent, RUN_DEPTH):
             raise ConfigError(f"results_dir={given!r} is not allowed: every set is now "
