@@ -501,11 +501,12 @@ def test_a_complete_run_left_with_checkpoints_is_cleaned_not_retrained(tmp_path,
 
 
 def test_an_os_error_is_one_line_and_exit_1(tmp_path, capsys):
+    """A folder the system will not create (under /proc): the input itself is a fine path,
+    so this is the machine's error, exit 1 (a results folder that is a file is bad input,
+    exit 2, before any work: tests/test_cli_inputs.py)."""
     from e2m2.launch.cli import main
 
-    not_a_folder = tmp_path / "a_file"
-    not_a_folder.write_text("")
     code = main(["train", "--profile", "smoke", "--env", "Analytic-2", "--reference-point",
-                 "[0, 0]", "--results-dir", str(not_a_folder)])
+                 "[0, 0]", "--results-dir", f"/proc/e2m2-{tmp_path.name}"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 1 and len(err) == 1 and err[0].startswith("error: Not a directory")
+    assert code == 1 and len(err) == 1 and err[0].startswith("error: No such file or directory")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -246,9 +247,10 @@ def test_make_plan_estimates_the_jobs_of_its_own_make(tmp_path):
     for args, jobs in ((("-j3",), 3), ((), 2), (("-j",), 2)):
         dry = _make("-n", *args, "plan", "PROFILE=quick", f"RESULTS={tmp_path}")
         assert dry.returncode == 0, dry.stderr[-2000:]
-        assert f"--jobs {jobs}\n" in dry.stdout, (args, dry.stdout[-500:])
+        assert re.search(rf"--jobs {jobs}( |$)", dry.stdout, re.MULTILINE), (args,
+                                                                          dry.stdout[-500:])
     dry = _make("-n", "-j4", "reproduce", "PROFILE=quick", f"RESULTS={tmp_path}")
-    assert "--jobs 4\n" in dry.stdout
+    assert re.search(r"--jobs 4( |$)", dry.stdout, re.MULTILINE), dry.stdout[-500:]
 
 
 def test_plan_says_the_disk_the_checkpoints_need_and_warns_when_it_is_not_free(
