@@ -150,14 +150,24 @@ SHIFT_RUNS   := $(foreach m,e2m2 moma-td3,$(RUN_ROOT)/$(m)/seed$(SHIFT_SEED)/run
 # --- the variables, checked when make reads this file (one line, nothing run) --------------
 # make splits SEEDS and METHODS at spaces only: "0,1" would be one seed (seed0,1/) to make and
 # two to the plan, so commas are refused here; the plan checks every value of both.
-ifneq ($(and $(PROFILE_NAMES),$(filter-out $(PROFILE_NAMES),$(PROFILE))),)
-$(error PROFILE=$(PROFILE) is not allowed: one of $(PROFILE_NAMES))
+ifneq ($(PROFILE_NAMES),)
+ifneq ($(words $(PROFILE)) $(filter $(PROFILE_NAMES),$(PROFILE)),1 $(strip $(PROFILE)))
+$(error PROFILE="$(PROFILE)" is not allowed: one of $(PROFILE_NAMES))
 endif
-ifeq ($(strip $(RESULTS)),)
-$(error RESULTS= is not allowed: a folder (default results/<PROFILE>))
 endif
-ifeq ($(strip $(ENV_NAME)),)
-$(error ENV_NAME= is not allowed: a scenario, e.g. Ant-2x4 (python -m e2m2 info lists them))
+ifneq ($(words $(RESULTS)),1)
+$(error RESULTS="$(RESULTS)" is not allowed: one folder, without spaces (default results/<PROFILE>))
+endif
+ifneq ($(words $(ENV_NAME)),1)
+$(error ENV_NAME="$(ENV_NAME)" is not allowed: one scenario, e.g. Ant-2x4 (python -m e2m2 info lists them))
+endif
+ifneq ($(words $(METHODS)),$(words $(sort $(METHODS))))
+$(error METHODS="$(METHODS)" is not allowed: each method once)
+endif
+ifneq ($(filter plan reproduce routing shift,$(MAKECMDGOALS)),)
+ifeq ($(strip $(SEEDS)),)
+$(error SEEDS= is not allowed: one or more seeds, e.g. SEEDS="0 1")
+endif
 endif
 ifneq ($(findstring $(comma),$(SEEDS)),)
 $(error SEEDS="$(SEEDS)" is not allowed: seeds separated by spaces, e.g. SEEDS="0 1")
@@ -171,12 +181,12 @@ endif
 # `make routing` and `make shift` draw from runs that exist: they never train one
 ifneq ($(filter routing,$(MAKECMDGOALS)),)
 ifneq ($(filter-out $(wildcard $(ROUTING_RUNS)),$(ROUTING_RUNS)),)
-$(error make routing reads existing runs, and $(firstword $(filter-out $(wildcard $(ROUTING_RUNS)),$(ROUTING_RUNS))) is missing: give the set's RESULTS= and SEEDS=, or train it with make reproduce)
+$(error make routing reads existing runs, and $(firstword $(filter-out $(wildcard $(ROUTING_RUNS)),$(ROUTING_RUNS))) is missing: give the set's RESULTS=, ENV_NAME= and SEEDS=, or train it with make reproduce)
 endif
 endif
 ifneq ($(and $(SHIFT_FILES),$(filter shift,$(MAKECMDGOALS))),)
 ifneq ($(filter-out $(wildcard $(SHIFT_RUNS)),$(SHIFT_RUNS)),)
-$(error make shift reads existing runs, and $(firstword $(filter-out $(wildcard $(SHIFT_RUNS)),$(SHIFT_RUNS))) is missing: give the set's RESULTS= and a SHIFT_SEED= it holds)
+$(error make shift reads existing runs, and $(firstword $(filter-out $(wildcard $(SHIFT_RUNS)),$(SHIFT_RUNS))) is missing: give the set's RESULTS=, ENV_NAME= and a SHIFT_SEED= it holds)
 endif
 endif
 
@@ -196,7 +206,7 @@ reproduce: plan $(FIGURE_FILES) $(SUMMARY_FILES) $(EUM_FILES) $(ROUTING_FILES) $
 else
 reproduce: | $(STAMP) $(KERNEL)
 	@test -n "$(SEEDS)" || { echo "SEEDS= is not allowed: one or more seeds, e.g. SEEDS=\"0 1\" (PROFILE=$(PROFILE) gives none)" >&2; exit 2; }
-	$(PY) -m e2m2 launch --backend $(RUNNER) --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(ALLOW_SLOW_BF16),--allow-slow-bf16) $(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS)) --sweep-preferences $(SWEEP_PREFERENCES) --sweep-episodes $(SWEEP_EPISODES) $(LAUNCH_ARGS)
+	$(PY) -m e2m2 launch --backend $(RUNNER) --profile $(PROFILE) --env $(ENV_NAME) --methods "$(METHODS)" --seeds "$(SEEDS)" --results-dir $(RESULTS) --fleet-size $(or $(FLEET_SIZE),1) $(if $(PRECISION),--precision $(PRECISION)) $(if $(TOTAL_STEPS),--total-steps $(TOTAL_STEPS)) $(if $(ALLOW_SLOW_BF16),--allow-slow-bf16) $(if $(filter ray,$(RUNNER)),$(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS))) --sweep-preferences $(SWEEP_PREFERENCES) --sweep-episodes $(SWEEP_EPISODES) $(ANALYSIS_CHECKS) $(LAUNCH_ARGS)
 	@mkdir -p $(EXECUTED)
 	$(if $(ROUTING_FILES),$(ROUTING_CMD))
 	$(if $(SHIFT_FILES),$(SHIFT_CMD))
@@ -263,7 +273,7 @@ $(RUN_ROOT)/%/sweep.csv: | $(RUN_ROOT)/%/run.json
 	@test -f $@ || { echo "02_preference_sweep finished without writing $@" >&2; exit 1; }
 
 define draw_figures
-@test -d $(RESULTS) || { echo "RESULTS=$(RESULTS) is not allowed: no such folder (a set's folder, e.g. results/quick)" >&2; exit 2; }
+@test -d $(RESULTS) || { echo "RESULTS=$(RESULTS) is not allowed: $$(test -e $(RESULTS) && echo 'it is a file' || echo 'no such folder'); a set's folder, e.g. results/quick" >&2; exit 2; }
 @mkdir -p $(EXECUTED)
 $(call analysis_papermill,notebooks/03_figures.ipynb,$(EXECUTED)/03_figures.ipynb) -p results_dir $(RESULTS) || { rm -f $(FIGURE_FILES) $(SUMMARY_FILES); exit 1; }
 endef

@@ -23,6 +23,7 @@ import functools
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -53,7 +54,9 @@ def _check(ok: bool, name: str, value: Any, allowed: str) -> None:
 
 def check_folder_path(name: str, path: str | os.PathLike) -> None:
     """A folder results can be written into: ``path`` itself, or its nearest existing parent,
-    is a folder (not a file). Raises :class:`ConfigError` naming ``name``."""
+    is a folder (not a file). Raises :class:`ConfigError` naming ``name``. Checked where runs
+    are written (training, the plan, a launch, a reference sweep), never where a stored
+    config is read: a run's ``results_dir`` is relative to where it was trained."""
     here = Path(path).expanduser().absolute()
     while not here.exists() and here != here.parent:
         here = here.parent
@@ -261,7 +264,6 @@ class RunConfig:
                f"one of {', '.join(PROFILES)}")
         _check(isinstance(self.results_dir, str) and self.results_dir != "", "results_dir",
                self.results_dir, "a non-empty path")
-        check_folder_path("results_dir", self.results_dir)
         _positive_int("total_steps", self.total_steps)
         _positive_int("start_steps", self.start_steps, minimum=0)
         _positive_int("buffer_size", self.buffer_size)
@@ -349,14 +351,13 @@ def parse_seeds(values: Any, name: str = "seeds") -> list[int]:
         number = item
         if isinstance(item, str):
             word = item.strip()
-            if len(word) > 1 and word.startswith("0") and word.isdigit():
+            if re.fullmatch(r"0\d+", word, re.ASCII):
                 raise ConfigError(f"{name}={shown!r} is not allowed: {item!r} has a leading "
-                                  f"zero (a run's folder is seed<k>, so {int(word)} must be "
-                                  f"written {int(word)}); {allowed}")
-            try:
-                number = int(word)
-            except ValueError:
-                number = None
+                                  f"zero (a run's folder is seed<k>: write {int(word)}, not "
+                                  f"{word}); {allowed}")
+            # digits as make and the run folders spell them: int() would also take "+1",
+            # "1_0" or other scripts' digits, which name another folder than seed<k>
+            number = int(word) if re.fullmatch(r"0|-?[1-9]\d*", word, re.ASCII) else None
         if not isinstance(number, int) or isinstance(number, bool):
             raise ConfigError(f"{name}={shown!r} is not allowed: {item!r} is not an integer; "
                               f"{allowed}")

@@ -152,6 +152,12 @@ FLAG_CASES = [
     (["plan", "--profile", "smoke"], "shift", "empty", ""),
     (["plan", "--profile", "smoke"], "shift-seed", "range", "9"),  # smoke's seeds: 0
     (["plan", "--profile", "smoke"], "shift-seed", "empty", ""),
+    (["plan", "--profile", "smoke"], "shift-seed", "type", "00"),  # make: seed00/, not seed0/
+    # launch (RUNNER=ray/slurm) checks them too, before any fleet is sent
+    (["launch", "--backend", "local", "--profile", "smoke", "--env", "Analytic-2"],
+     "shift-seed", "range", "9"),
+    (["launch", "--backend", "local", "--profile", "smoke", "--env", "Analytic-2"],
+     "routing-preferences", "range", "1"),
     (["plan", "--profile", "smoke"], "jobs", "type", "abc"),
     (["plan", "--profile", "smoke"], "jobs", "range", "0"),
     (["plan", "--profile", "smoke"], "jobs", "empty", ""),
@@ -282,7 +288,9 @@ SEED_CASES = [
     ("0,abc", "'abc' is not an integer"), ("1 2.5", "'2.5' is not an integer"),
     ("3 3", "3 is repeated"),
     # make names a run's folder seed<k> from the word as written: seed01/ is not seed1/
-    ("01", "'01' has a leading zero (a run's folder is seed<k>, so 1 must be written 1)"),
+    ("01", "'01' has a leading zero (a run's folder is seed<k>: write 1, not 01)"),
+    # Python's int() takes these; make would name their folders seed+1/, seed1_0/
+    ("+1", "'+1' is not an integer"), ("1_0", "'1_0' is not an integer"),
 ]
 
 

@@ -500,6 +500,7 @@ def test_a_complete_run_left_with_checkpoints_is_cleaned_not_retrained(tmp_path,
     assert not run.checkpoint_dir.exists()
 
 
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
 def test_an_os_error_is_one_line_and_exit_1(tmp_path, capsys):
     """A folder the system will not create (under /proc): the input itself is a fine path,
     so this is the machine's error, exit 1 (a results folder that is a file is bad input,

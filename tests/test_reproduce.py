@@ -727,7 +727,9 @@ def test_a_make_without_grouped_targets_trains_two_fleets_at_once_each_once(tmp_
 
 
 @pytest.mark.parametrize("variable, goal", [
-    ("PROFILE=bogus", "plan"), ("RESULTS=", "plan"), ("ENV_NAME=", "plan"),
+    ("PROFILE=bogus", "plan"), ("PROFILE=", "plan"), ("PROFILE=quick paper", "plan"),
+    ("RESULTS=", "plan"), ("RESULTS=a b", "plan"), ("ENV_NAME=", "plan"),
+    ("ENV_NAME=Ant-2x4 x", "plan"), ("METHODS=e2m2 e2m2", "plan"), ("SEEDS=", "plan"),
     ("SEEDS=0,1", "reproduce"), ("METHODS=e2m2,moma-td3", "reproduce"),
     ("ALLOW_SLOW_BF16=0", "reproduce"), ("SHIFT_SEED=9", "shift"),
     ("SEEDS=7", "routing")])

@@ -67,6 +67,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise BadInput("give --seed K (one run) or --seeds K1 K2 ... (a fleet), not both")
     seeds = parse_seeds(args.seeds, "--seeds") if args.seeds is not None else None
     cfg = _config_from_args(args)
+    from e2m2.config import check_folder_path
+
+    check_folder_path("--results-dir", cfg.results_dir)
     cfgs = fleet_configs(cfg, seeds if seeds is not None else [cfg.seed])
     for result in train_fleet(cfgs, progress=not args.no_progress):
         final = result.metrics.iloc[-1]
@@ -423,6 +426,14 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
                              "profile's)")
     parser.add_argument("--jobs", type=int, default=2,
                         help="also estimate make -jJOBS (default: 2)")
+    add_analysis_arguments(parser)
+    return parser
+
+
+def add_analysis_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """What ``make reproduce``'s steps after training (02's GIFs, 04, 05) will be given, for
+    ``plan`` and ``launch`` to check before any training
+    (:func:`e2m2.launch.plan.check_analysis_parameters`)."""
     steps = parser.add_argument_group(
         "the steps after training", "checked before any training, as make reproduce passes "
         "them (default: not checked)")
@@ -494,6 +505,7 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("--slurm-cluster", default="slurm", choices=SLURM_CLUSTERS,
                         help="slurm, or submitit's local executor to try the array job on "
                              "this machine (default: slurm)")
+    add_analysis_arguments(parser)
     return parser
 
 
@@ -501,11 +513,14 @@ def cmd_launch(args: argparse.Namespace) -> int:
     """Launch (:func:`e2m2.launch.cluster.launch`) from the parsed :func:`add_launch_arguments`
     options: 0 when everything is done, 1 when a task failed, 2 on bad input (before anything
     was submitted)."""
-    from e2m2.config import parse_seeds
+    from e2m2.config import PROFILE_SEEDS, parse_seeds
     from e2m2.launch.cluster import LaunchError, SlurmOptions, launch
-    from e2m2.launch.plan import parse_words
+    from e2m2.launch.plan import check_analysis_parameters, parse_words
 
     seeds = None if args.seeds in (None, "") else parse_seeds(args.seeds, "--seeds")
+    check_analysis_parameters(args.env, seeds if seeds is not None else list(
+        PROFILE_SEEDS.get(args.profile, ())), args.render_steps, args.routing_preferences,
+                              args.routing_episodes, args.shift, args.shift_seed)
     defaults = add_launch_arguments(argparse.ArgumentParser()).parse_args(
         ["--backend", args.backend])
     for backend, prefix in (("slurm", "slurm_"), ("ray", "ray_")):

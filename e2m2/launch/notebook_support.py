@@ -29,6 +29,7 @@ from e2m2.config import (
     ConfigError,
     RunConfig,
     build_config,
+    check_folder_path,
     default_results_dir,
     flat_fields,
     parse_seeds,
@@ -140,6 +141,7 @@ def train_config(**parameters: Any) -> RunConfig:
     values["results_dir"] = os.fspath(project_path(
         default_results_dir(str(profile)) if given is None or given == "" else given,
         "results_dir"))
+    check_folder_path("results_dir", values["results_dir"])  # 01 writes its runs there
     return build_config(profile, **values)
 
 

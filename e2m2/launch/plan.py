@@ -153,8 +153,9 @@ def check_analysis_parameters(env: str, seeds: Sequence[int],
         except PreferenceError as err:
             raise ConfigError(str(err)) from None
     if shift_seed is not None:
-        seed = integer_parameter("shift_seed", shift_seed, 0)
-        if seed not in seeds:
+        integer_parameter("shift_seed", shift_seed, 0)
+        # as written: make names the run folder seed<SHIFT_SEED> from the word itself
+        if str(shift_seed).strip() not in {str(s) for s in seeds}:
             raise ConfigError(f"shift_seed={shift_seed!r} is not allowed: one of the set's seeds "
                               f"{' '.join(str(s) for s in seeds)} (05_preference_shift reads "
                               "that seed's E2M2 and MOMA-TD3 runs)")

@@ -148,7 +148,7 @@ def set_folder(results_dir: Any) -> Path:
     if not _runs_at_depth(root, RUN_DEPTH):
         for depth in range(RUN_DEPTH):  # a run's folder (0), a method's (1), an env's (2)
             if _runs_at_depth(root, depth):
-                above = root.absolute().parents[RUN_DEPTH - depth - 1]
+                above = Path(os.path.abspath(root)).parents[RUN_DEPTH - depth - 1]
                 raise ConfigError(f"results_dir={given!r} is not allowed: it is inside a set "
                                   f"(a set holds its runs at <env>/<method>/seed<k>/): pass "
                                   f"the set's folder, "
