@@ -129,12 +129,14 @@ def test_a_process_that_does_not_stop_is_reported_and_the_others_are_still_stopp
     try:
         started = time.monotonic()
         lines: list[str] = []
-        stopped = stop.stop_training(tmp_path, one_at_a_time=True, timeout=1.0,
+        # 5 s: a stand-in that does stop needs a moment to be scheduled on a loaded machine
+        # (1 s failed about one time in three beside a training set on 2 cores)
+        stopped = stop.stop_training(tmp_path, one_at_a_time=True, timeout=5.0,
                                      say=lines.append)
-        assert time.monotonic() - started < 15
+        assert time.monotonic() - started < 20
         by_pid = {s.trainer.pid: s for s in stopped}
         assert by_pid[ignoring.pid].problem.startswith(
-            f"pid {ignoring.pid} still trains 1 s after the signal")
+            f"pid {ignoring.pid} still trains 5 s after the signal")
         assert by_pid[stopping.pid].step == 40 and by_pid[stopping.pid].problem is None
         assert any(": not stopped: pid" in line for line in lines)
         assert ignoring.poll() is None  # still running: it was not killed
