@@ -24,7 +24,7 @@ import pandas as pd
 from scipy import stats as scipy_stats
 
 from e2m2.analysis import fewseeds, routing
-from e2m2.analysis.stats import DETECTION_ALPHA
+from e2m2.analysis.stats import DETECTION_ALPHA, welch_test
 from e2m2.methods import BASELINE, CANDIDATE
 
 HOLDS, FAILS, UNCLEAR = "holds", "does not hold", "cannot tell"
@@ -132,14 +132,10 @@ def _interval(point: float, low: float, high: float) -> str:
 
 
 def welch_p(x: np.ndarray, y: np.ndarray) -> float:
-    """Two-sided Welch's t-test p of ``x`` against ``y``; NaN with fewer than 2 values in
-    either, a NaN, or no spread in both (the t statistic is then undefined or infinite)."""
-    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-    if x.size < 2 or y.size < 2 or np.isnan(x).any() or np.isnan(y).any():
-        return math.nan
-    if np.ptp(x) == 0 and np.ptp(y) == 0:
-        return math.nan
-    return float(scipy_stats.ttest_ind(x, y, equal_var=False).pvalue)
+    """Two-sided Welch's t-test p of ``x`` against ``y``
+    (:func:`e2m2.analysis.stats.welch_test`, whose p the summaries report): NaN with fewer
+    than 2 values in either, a NaN, or no spread in both."""
+    return welch_test(x, y)[1]
 
 
 def _too_few_for_welch(n_seeds: int) -> dict[str, str] | None:
